@@ -1,0 +1,138 @@
+"""The problem contract every optimisation problem of catgait follows.
+
+A problem is built from a plain JSON-able config (so a worker on another machine can rebuild it from
+the job spec), has box bounds, and evaluates *one* genome at a time into objectives (minimised),
+constraints (pymoo convention: feasible when every value is <= 0) and free-form metrics. Evaluation
+must be a pure function of (config, genome): bit-identical in any process, any number of times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What one rollout (or test-function call) returns."""
+
+    objectives: np.ndarray  # shape (n_obj,), float64, minimised
+    constraints: np.ndarray  # shape (n_constr,), float64, feasible when <= 0
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        return bool(np.all(self.constraints <= 0.0))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "objectives": [float(v) for v in self.objectives],
+            "constraints": [float(v) for v in self.constraints],
+            "metrics": _jsonable(self.metrics),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Evaluation:
+        return cls(
+            objectives=np.asarray(data["objectives"], dtype=np.float64),
+            constraints=np.asarray(data["constraints"], dtype=np.float64),
+            metrics=dict(data.get("metrics") or {}),
+        )
+
+
+def _jsonable(value: Any) -> Any:
+    """Turn numpy scalars/arrays into plain Python; non-finite floats into None (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [_jsonable(v) for v in value.tolist()]
+    if isinstance(value, (np.floating, float)):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+class GenomeError(ValueError):
+    """A genome that cannot be evaluated: wrong shape, non-finite or out of bounds."""
+
+
+class Problem:
+    """Base class: subclasses set the attributes below and implement `_evaluate`."""
+
+    name: str = ""
+    var_names: tuple[str, ...] = ()
+    objective_names: tuple[str, ...] = ()
+    constraint_names: tuple[str, ...] = ()
+    xl: np.ndarray
+    xu: np.ndarray
+
+    def __init__(self, **config: Any) -> None:
+        self.config: dict[str, Any] = dict(config)
+
+    @property
+    def n_var(self) -> int:
+        return len(self.xl)
+
+    @property
+    def n_obj(self) -> int:
+        return len(self.objective_names)
+
+    @property
+    def n_constr(self) -> int:
+        return len(self.constraint_names)
+
+    def check_genome(self, x: Any) -> np.ndarray:
+        """Return x as a float64 vector or raise GenomeError naming what is wrong."""
+        try:
+            arr = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise GenomeError(f"genome is not a vector of numbers: {exc}") from None
+        if arr.ndim != 1 or arr.shape[0] != self.n_var:
+            raise GenomeError(f"genome must have {self.n_var} values, got shape {arr.shape}")
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise GenomeError(f"genome value {self._var(i)} is not finite ({arr[i]})")
+        tol = 1e-9 * np.maximum(1.0, np.abs(self.xu - self.xl))
+        out = (arr < self.xl - tol) | (arr > self.xu + tol)
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            raise GenomeError(
+                f"genome value {self._var(i)}={arr[i]!r} is outside its bounds [{self.xl[i]}, {self.xu[i]}]"
+            )
+        return arr
+
+    def _var(self, i: int) -> str:
+        return self.var_names[i] if i < len(self.var_names) else f"x[{i}]"
+
+    def evaluate(self, x: Any) -> Evaluation:
+        """Evaluate one genome (validated first)."""
+        return self._evaluate(self.check_genome(x))
+
+    def _evaluate(self, x: np.ndarray) -> Evaluation:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def seed_genomes(self) -> np.ndarray:
+        """Genomes to put into the initial population when a job asks for seeding (may be empty)."""
+        return np.empty((0, self.n_var))
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-able description (for the API and the job's recorded configuration)."""
+        return {
+            "name": self.name,
+            "config": _jsonable(self.config),
+            "var_names": list(self.var_names),
+            "xl": self.xl.tolist(),
+            "xu": self.xu.tolist(),
+            "objective_names": list(self.objective_names),
+            "constraint_names": list(self.constraint_names),
+        }
