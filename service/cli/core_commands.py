@@ -1,0 +1,155 @@
+"""`catgait evaluate`, `catgait urdf`: the science of catgait_core from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from service.cli import CLIError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="evaluate one gait genome in PyBullet and print its results")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--reference", action="store_true", help="the built-in reference walk")
+    src.add_argument("--genome", metavar="FILE.json", help='{"variables": {...}} or {"x": [...]}')
+    p.add_argument("--seconds", type=float, default=None, help="trial length (default 5 s)")
+    p.add_argument("--profile", default=None, metavar="V0:V1:SECONDS",
+                   help="speed profile for a 2407-parameter CPG+GRU genome (default 1:2:8)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_evaluate)
+
+    d = sub.add_parser("demo", help="the README's main job (grows into serve + submit + follow)")
+    d.set_defaults(func=cmd_demo)
+
+    u = sub.add_parser("urdf", help="print the rover's URDF (generated from the thesis tables)")
+    u.set_defaults(func=cmd_urdf)
+
+
+def _finite(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CLIError(f"{what} must be a number, got {value!r}")
+    f = float(value)
+    if not math.isfinite(f):
+        raise CLIError(f"{what} is not finite ({value!r})")
+    return f
+
+
+def load_genome_file(path: str) -> tuple[str, np.ndarray]:
+    """Read a genome file; returns (kind, vector) with kind 'fixed-speed' or 'cpg-gru'."""
+    from catgait_core import genome
+
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise CLIError(f"cannot read genome file {path}: {exc.strerror or exc}") from None
+    try:
+        data = json.loads(text, parse_constant=lambda c: float(c))
+    except json.JSONDecodeError as exc:
+        raise CLIError(f"genome file {path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if not isinstance(data, dict) or not ({"variables", "x"} & set(data)):
+        raise CLIError(f'genome file {path} must be an object with "variables" or "x"')
+    if "variables" in data:
+        values = data["variables"]
+        if not isinstance(values, dict):
+            raise CLIError('"variables" must be an object {name: value}')
+        for name, v in values.items():
+            _finite(v, f"variable {name}")
+        try:
+            return "fixed-speed", genome.from_mapping(values)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
+    x = data["x"]
+    if not isinstance(x, list):
+        raise CLIError('"x" must be a list of numbers')
+    vec = np.array([_finite(v, f"x[{i}]") for i, v in enumerate(x)], dtype=np.float64)
+    if vec.size == genome.N_VAR:
+        return "fixed-speed", vec
+    try:
+        from catgait_core.cpg.genome import N_PARAMS as CPG_N
+    except ImportError:  # pragma: no cover - before the CPG problem lands
+        CPG_N = 2407
+    if vec.size == CPG_N:
+        return "cpg-gru", vec
+    raise CLIError(f'"x" has {vec.size} values; a fixed-speed genome has {genome.N_VAR}, a CPG+GRU genome {CPG_N}')
+
+
+def _print_human(result: dict[str, Any]) -> None:
+    print("objectives")
+    for k, v in result["objectives"].items():
+        print(f"  {k:<14} {v: .6g}")
+    print(f"constraints (feasible when <= 0): {'feasible' if result['feasible'] else 'INFEASIBLE'}")
+    for k, v in result["constraints"].items():
+        print(f"  {k:<14} {v: .6g}{'  <- violated' if v > 0 else ''}")
+    print("metrics")
+    for k, v in result["metrics"].items():
+        print(f"  {k:<20} {v:.6g}" if isinstance(v, float) else f"  {k:<20} {v}")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from catgait_core import make_problem
+    from catgait_core.problems.base import GenomeError
+    from catgait_core.reference import reference_genome
+
+    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise CLIError(f"--seconds must be a positive number, got {args.seconds}")
+    kind, x = ("fixed-speed", reference_genome()) if args.reference else load_genome_file(args.genome)
+    config: dict[str, Any] = {}
+    if kind == "cpg-gru":
+        config.update(_profile_config(args.profile))
+    elif args.profile is not None:
+        raise CLIError("--profile applies to a 2407-parameter CPG+GRU genome only")
+    if args.seconds is not None and kind == "fixed-speed":
+        config["seconds"] = args.seconds
+    problem = make_problem(kind, **config)
+    try:
+        ev = problem.evaluate(x)
+    except GenomeError as exc:
+        raise CLIError(str(exc)) from None
+    d = ev.to_dict()
+    result = {
+        "problem": kind,
+        "objectives": dict(zip(problem.objective_names, d["objectives"], strict=True)),
+        "constraints": dict(zip(problem.constraint_names, d["constraints"], strict=True)),
+        "feasible": ev.feasible,
+        "metrics": d["metrics"],
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _print_human(result)
+    return 0
+
+
+def _profile_config(profile: str | None) -> dict[str, Any]:
+    if profile is None:
+        return {}
+    parts = profile.split(":")
+    if len(parts) != 3:
+        raise CLIError(f"--profile must be V0:V1:SECONDS, got {profile!r}")
+    try:
+        v0, v1, secs = (float(p) for p in parts)
+    except ValueError:
+        raise CLIError(f"--profile must be three numbers V0:V1:SECONDS, got {profile!r}") from None
+    if not all(math.isfinite(v) for v in (v0, v1, secs)) or secs <= 0 or v0 <= 0 or v1 <= 0:
+        raise CLIError(f"--profile needs positive finite speeds and seconds, got {profile!r}")
+    return {"speed_start": v0, "speed_end": v1, "seconds": secs}
+
+
+def cmd_urdf(args: argparse.Namespace) -> int:
+    from catgait_core.rover import urdf
+
+    print(urdf(), end="")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Evaluate the reference gait and print its objectives and metrics."""
+    ns = argparse.Namespace(reference=True, genome=None, seconds=None, profile=None, json=False)
+    print("catgait demo: the reference lateral-sequence walk, one 5 s PyBullet trial")
+    return cmd_evaluate(ns)
