@@ -1,0 +1,164 @@
+"""pymoo's NSGA-II driven through ask/tell, with its whole state as plain arrays.
+
+Resume must be bit-identical. Measured (SPEC §5): restoring X, F, G, CV, rank, crowding, the PCG64
+bit-generator state of `algorithm.random_state`, n_iter and n_eval reproduces every later generation
+exactly; recomputing rank/crowding or re-seeding does not. `capture()` returns exactly that set and
+`restore()` rebuilds an algorithm from it, so the database never holds a pickle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pymoo.algorithms.moo.nsga2 import NSGA2
+from pymoo.core.population import Population
+from pymoo.core.problem import Problem as PymooProblem
+from pymoo.core.termination import NoTermination
+from pymoo.operators.crossover.sbx import SBX
+from pymoo.operators.mutation.pm import PM
+from pymoo.problems.static import StaticProblem
+
+from catgait_core.problems.base import Problem
+from service.runner.spec import JobSpec
+
+
+class DeterminismError(RuntimeError):
+    """A restored algorithm asked for offspring that differ from the ones stored before the crash."""
+
+
+@dataclass(frozen=True)
+class AlgorithmState:
+    """The survivors after generation `gen` plus everything needed to continue from there."""
+
+    gen: int  # the generation whose survivors these are (1 = initial population)
+    X: np.ndarray  # (n, n_var) float64
+    F: np.ndarray  # (n, n_obj)
+    G: np.ndarray  # (n, n_constr)
+    CV: np.ndarray  # (n, 1)
+    rank: np.ndarray  # (n,) int64
+    crowding: np.ndarray  # (n,) float64, holds inf
+    origin: np.ndarray  # (n, 2) int64: (generation, index) where each survivor was evaluated
+    rng_state: dict[str, Any]  # numpy bit-generator state (PCG64: 128-bit ints)
+    n_iter: int
+    n_eval: int
+
+
+class _Shape(PymooProblem):
+    """Bounds and sizes only: evaluation happens outside pymoo (the evaluator seam)."""
+
+    def __init__(self, problem: Problem) -> None:
+        super().__init__(
+            n_var=problem.n_var,
+            n_obj=problem.n_obj,
+            n_ieq_constr=problem.n_constr,
+            xl=np.asarray(problem.xl, dtype=np.float64),
+            xu=np.asarray(problem.xu, dtype=np.float64),
+        )
+
+    def _evaluate(self, x: np.ndarray, out: dict[str, Any], *args: Any, **kwargs: Any) -> None:
+        raise RuntimeError("evaluation goes through the evaluator seam, not pymoo")
+
+
+class Nsga2Driver:
+    """Ask for offspring X, tell their F and G, capture/restore the state between generations."""
+
+    def __init__(self, spec: JobSpec, problem: Problem) -> None:
+        self.spec = spec
+        self.problem = problem
+        self._shape = _Shape(problem)
+        self.algorithm = NSGA2(
+            pop_size=spec.pop_size,
+            crossover=SBX(prob=spec.crossover_prob, eta=15),
+            mutation=PM(prob=spec.mutation_prob, eta=20),
+            output=None,
+            seed=spec.seed,
+            termination=NoTermination(),
+        )
+        self.algorithm.setup(self._shape, termination=NoTermination(), seed=spec.seed, verbose=False)
+        self._off: Population | None = None
+
+    @property
+    def next_gen(self) -> int:
+        """The generation the next `ask()` produces (1 = the initial population)."""
+        return 1 if not self.algorithm.is_initialized else int(self.algorithm.n_iter)
+
+    def ask(self) -> np.ndarray:
+        """Offspring genomes of the next generation (seed genomes first in gen 1 when asked)."""
+        gen = self.next_gen
+        off = self.algorithm.ask()
+        if off is None or len(off) == 0:
+            raise RuntimeError("NSGA-II produced no offspring (duplicate elimination exhausted)")
+        X = np.array(off.get("X"), dtype=np.float64)
+        if gen == 1 and self.spec.seed_with_reference:
+            seeds = np.asarray(self.problem.seed_genomes(), dtype=np.float64).reshape(-1, self.problem.n_var)
+            seeds = np.clip(seeds, self.problem.xl, self.problem.xu)
+            X[: len(seeds)] = seeds[: len(X)]
+            off.set("X", X)
+        off.set("origin", np.column_stack([np.full(len(off), gen, dtype=np.int64), np.arange(len(off))]))
+        self._off = off
+        return X.copy()
+
+    def replace_offspring(self, X: np.ndarray) -> None:
+        """Check that the stored offspring equal what was just asked (they must, bit for bit)."""
+        assert self._off is not None
+        asked = self._off.get("X")
+        if asked.shape != X.shape or asked.tobytes() != np.ascontiguousarray(X, dtype=np.float64).tobytes():
+            raise DeterminismError(
+                f"generation {self.next_gen}: restored algorithm asked for offspring that differ from the "
+                "stored ones; the run is not reproducible from its stored state"
+            )
+
+    def tell(self, F: np.ndarray, G: np.ndarray) -> None:
+        """Hand the evaluated objectives/constraints of the last `ask()` back to NSGA-II."""
+        off = self._off
+        if off is None:
+            raise RuntimeError("tell() without ask()")
+        values: dict[str, Any] = {"F": np.asarray(F, dtype=np.float64).reshape(len(off), -1)}
+        if self.problem.n_constr:
+            values["G"] = np.asarray(G, dtype=np.float64).reshape(len(off), -1)
+        self.algorithm.evaluator.eval(StaticProblem(self._shape, **values), off)
+        self.algorithm.tell(infills=off)
+        self._off = None
+
+    def capture(self) -> AlgorithmState:
+        """The state after the last `tell()` as plain arrays."""
+        algo = self.algorithm
+        pop = algo.pop
+        n = len(pop)
+        return AlgorithmState(
+            gen=int(algo.n_iter) - 1,
+            X=np.array(pop.get("X"), dtype=np.float64),
+            F=np.array(pop.get("F"), dtype=np.float64),
+            G=np.array(pop.get("G"), dtype=np.float64).reshape(n, self.problem.n_constr),
+            CV=np.array(pop.get("CV"), dtype=np.float64).reshape(n, 1),
+            rank=np.array(pop.get("rank"), dtype=np.int64),
+            crowding=np.array(pop.get("crowding"), dtype=np.float64),
+            origin=np.array(pop.get("origin"), dtype=np.int64).reshape(n, 2),
+            rng_state=algo.random_state.bit_generator.state,
+            n_iter=int(algo.n_iter),
+            n_eval=int(algo.evaluator.n_eval),
+        )
+
+    @classmethod
+    def restore(cls, spec: JobSpec, problem: Problem, state: AlgorithmState) -> Nsga2Driver:
+        """An algorithm that continues exactly where `state` was captured."""
+        driver = cls(spec, problem)
+        algo = driver.algorithm
+        n = len(state.X)
+        G = state.G.reshape(n, problem.n_constr)
+        pop = Population.new(
+            "X", state.X.copy(), "F", state.F.copy(), "G", G.copy(), "CV", state.CV.reshape(n, 1).copy()
+        )
+        pop.set("rank", state.rank.copy(), "crowding", state.crowding.copy(), "origin", state.origin.copy())
+        for ind in pop:
+            ind.evaluated = {"F", "G", "H"}
+        algo.pop = pop
+        algo.off = None
+        algo.is_initialized = True
+        algo.n_iter = state.n_iter
+        algo.evaluator.n_eval = state.n_eval
+        algo.random_state.bit_generator.state = state.rng_state
+        algo._set_optimum()
+        return driver

@@ -1,0 +1,108 @@
+"""The job spec: everything that determines a run, validated before a job row is written.
+
+A job is a pure function of its spec (problem + config, NSGA-II settings, seed), so the spec is
+stored verbatim in the job row and is the only input the runner needs to rebuild the problem and
+the algorithm after a crash. Validation errors name the offending field.
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from catgait_core.problems.registry import PROBLEM_NAMES, make_problem
+
+# problems whose evaluation is a timed rollout: `trial_seconds` becomes their `seconds` config key
+ROLLOUT_PROBLEMS = ("fixed-speed", "cpg-gru")
+
+
+class JobSpec(BaseModel):
+    """One NSGA-II job. Defaults are the thesis's settings (population 100, pc 0.3, pm 0.1, 2000 gens)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    problem: str = Field(description="registered problem name")
+    pop_size: int = Field(100, ge=4, le=100_000, description="NSGA-II population size")
+    generations: int = Field(2000, ge=1, le=1_000_000, description="generations incl. the initial one")
+    seed: int = Field(default_factory=lambda: secrets.randbelow(2**31), ge=0, le=2**63 - 1, description="RNG seed")
+    crossover_prob: float = Field(0.3, ge=0.0, le=1.0, description="SBX probability per mating")
+    mutation_prob: float = Field(0.1, ge=0.0, le=1.0, description="PM probability per offspring")
+    trial_seconds: float | None = Field(None, gt=0.0, le=3600.0, description="rollout length (s)")
+    seed_with_reference: bool = Field(False, description="put the problem's seed genomes in gen 1")
+    problem_config: dict[str, Any] = Field(default_factory=dict, description="extra problem config")
+    keep_every_k: int = Field(50, ge=1, le=1_000_000, description="keep genomes of every K-th gen")
+    archive_size: int | None = Field(None, ge=1, le=100_000, description="Pareto archive cap")
+
+    @field_validator("problem")
+    @classmethod
+    def _known_problem(cls, value: str) -> str:
+        if value not in PROBLEM_NAMES:
+            raise ValueError(f"unknown problem {value!r}; known: {', '.join(PROBLEM_NAMES)}")
+        return value
+
+    @field_validator("crossover_prob", "mutation_prob", "trial_seconds")
+    @classmethod
+    def _finite(cls, value: float | None) -> float | None:
+        if value is not None and not math.isfinite(value):
+            raise ValueError("must be finite")
+        return value
+
+    @model_validator(mode="after")
+    def _problem_builds(self) -> JobSpec:
+        if self.trial_seconds is not None and self.problem not in ROLLOUT_PROBLEMS:
+            raise ValueError(f"trial_seconds: not used by problem {self.problem!r} (no rollout)")
+        if self.trial_seconds is not None and "seconds" in self.problem_config:
+            raise ValueError("trial_seconds: give it either here or as problem_config.seconds, not both")
+        return self
+
+    def problem_kwargs(self) -> dict[str, Any]:
+        """The config the problem is built from (problem_config plus trial_seconds as `seconds`)."""
+        config = dict(self.problem_config)
+        if self.trial_seconds is not None:
+            config["seconds"] = self.trial_seconds
+        return config
+
+    @property
+    def effective_archive_size(self) -> int:
+        return self.archive_size if self.archive_size is not None else self.pop_size
+
+
+class SpecError(ValueError):
+    """An invalid job spec; the message names the field."""
+
+
+def _format(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err.get("loc", ()))
+        msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
+        parts.append(f"{loc}: {msg}" if loc else msg)
+    return "; ".join(parts)
+
+
+def parse_spec(data: dict[str, Any] | JobSpec) -> JobSpec:
+    """Validate a spec, including that its problem can really be built from its config.
+
+    Raises SpecError whose message starts with the field's name, e.g. `pop_size: Input should be...`.
+    """
+    if isinstance(data, JobSpec):
+        spec = data
+    else:
+        try:
+            spec = JobSpec.model_validate(data)
+        except ValidationError as exc:
+            raise SpecError(_format(exc)) from None
+    try:
+        problem = make_problem(spec.problem, **spec.problem_kwargs())
+    except ImportError as exc:
+        raise SpecError(f"problem: {spec.problem!r} is not available here ({exc})") from None
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"problem_config: {exc}") from None
+    if spec.seed_with_reference and len(problem.seed_genomes()) == 0:
+        raise SpecError(f"seed_with_reference: problem {spec.problem!r} has no seed genomes")
+    if len(problem.seed_genomes()) > spec.pop_size and spec.seed_with_reference:
+        raise SpecError("seed_with_reference: more seed genomes than pop_size")
+    return spec

@@ -1,0 +1,148 @@
+"""SQLAlchemy 2 ORM rows. The schema itself is owned by the Alembic migrations in db/migrations;
+these classes must match the head revision (a test compares them).
+
+All timestamps are seconds since the Unix epoch *from the database's clock* (`db_epoch()`), stored
+as floats: lease expiry is compared on the server, so runners on machines with skewed clocks still
+agree on who owns a job, and both dialects keep millisecond precision.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+)
+from sqlalchemy.ext.compiler import compiles
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.sql.functions import FunctionElement
+
+NAMING = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+class db_epoch(FunctionElement):  # noqa: N801 - reads like the SQL function it is
+    """The database server's current time in epoch seconds (float)."""
+
+    type = Float()
+    inherit_cache = True
+
+
+@compiles(db_epoch, "postgresql")
+def _epoch_pg(_element: Any, _compiler: Any, **_kw: Any) -> str:
+    return "CAST(EXTRACT(EPOCH FROM clock_timestamp()) AS DOUBLE PRECISION)"
+
+
+@compiles(db_epoch, "sqlite")
+def _epoch_sqlite(_element: Any, _compiler: Any, **_kw: Any) -> str:
+    return "((julianday('now') - 2440587.5) * 86400.0)"
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+
+
+class JobRow(Base):
+    """One optimisation job: its spec (immutable), status, lease and progress counters."""
+
+    __tablename__ = "jobs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    name: Mapped[str | None] = mapped_column(String(200))
+    problem: Mapped[str] = mapped_column(String(64))
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON)
+    problem_description: Mapped[dict[str, Any]] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    lease_owner: Mapped[str | None] = mapped_column(String(200))
+    lease_expires_at: Mapped[float | None] = mapped_column(Float)
+    heartbeat_at: Mapped[float | None] = mapped_column(Float)
+    created_at: Mapped[float] = mapped_column(Float)
+    started_at: Mapped[float | None] = mapped_column(Float)
+    finished_at: Mapped[float | None] = mapped_column(Float)
+    updated_at: Mapped[float | None] = mapped_column(Float)
+    generations_done: Mapped[int] = mapped_column(Integer, default=0)
+    evaluations_done: Mapped[int] = mapped_column(Integer, default=0)
+    claims: Mapped[int] = mapped_column(Integer, default=0)
+    error: Mapped[str | None] = mapped_column(Text)
+
+    __table_args__ = (Index("ix_jobs_claimable", "status", "lease_expires_at"),)
+
+
+class GenerationRow(Base):
+    """Generation `gen` of a job: its offspring (written before evaluation), then after commit its
+    survivors (population arrays) and the algorithm state to continue from. Blobs are `arrays.pack`."""
+
+    __tablename__ = "generations"
+
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    gen: Mapped[int] = mapped_column(Integer, primary_key=True)
+    state: Mapped[str] = mapped_column(String(16))  # pending | committed
+    n_offspring: Mapped[int] = mapped_column(Integer)
+    offspring_x: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_x: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_f: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_g: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_cv: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_rank: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_crowding: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_origin: Mapped[bytes | None] = mapped_column(LargeBinary)
+    rng_state: Mapped[str | None] = mapped_column(Text)
+    n_iter: Mapped[int | None] = mapped_column(Integer)
+    n_eval: Mapped[int | None] = mapped_column(Integer)
+    keep_genomes: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[float] = mapped_column(Float)
+    committed_at: Mapped[float | None] = mapped_column(Float)
+    wall_s: Mapped[float | None] = mapped_column(Float)
+    eval_s: Mapped[float | None] = mapped_column(Float)
+    overhead_s: Mapped[float | None] = mapped_column(Float)
+
+
+class EvaluationRow(Base):
+    """One offspring's evaluation, keyed by (job, generation, index). Written pending when sent to an
+    evaluator, completed once; a completed result is never overwritten."""
+
+    __tablename__ = "evaluations"
+
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    gen: Mapped[int] = mapped_column(Integer, primary_key=True)
+    idx: Mapped[int] = mapped_column(Integer, primary_key=True)
+    status: Mapped[str] = mapped_column(String(16))  # pending | done | failed
+    f: Mapped[bytes | None] = mapped_column(LargeBinary)
+    g: Mapped[bytes | None] = mapped_column(LargeBinary)
+    metrics: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    error: Mapped[str | None] = mapped_column(Text)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    dispatches: Mapped[int] = mapped_column(Integer, default=0)
+    duration_s: Mapped[float | None] = mapped_column(Float)
+    worker: Mapped[str | None] = mapped_column(String(200))
+    dispatched_at: Mapped[float | None] = mapped_column(Float)
+    finished_at: Mapped[float | None] = mapped_column(Float)
+
+
+class ArchiveRow(Base):
+    """A member of the job's bounded Pareto archive (feasible non-dominated individuals seen so far);
+    added by migration 0002. Its genome is kept even when its generation's genomes are pruned."""
+
+    __tablename__ = "archive"
+
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    gen: Mapped[int] = mapped_column(Integer, primary_key=True)
+    idx: Mapped[int] = mapped_column(Integer, primary_key=True)
+    x: Mapped[bytes] = mapped_column(LargeBinary)
+    f: Mapped[bytes] = mapped_column(LargeBinary)
+    g: Mapped[bytes] = mapped_column(LargeBinary)
+    added_in_gen: Mapped[int] = mapped_column(Integer)
