@@ -61,6 +61,9 @@ def joint_index(leg: int, joint: int) -> int:
 TOE_LINKS: tuple[int, ...] = tuple(joint_index(k, 2) for k in range(4))
 
 
+_LEG_RGBA = {True: "0.25 0.30 0.45 1", False: "0.20 0.45 0.35 1"}  # front legs blue-grey, hind green
+
+
 def _box_inertia(m: float, a: float, b: float, c: float) -> tuple[float, float, float]:
     return (m * (b * b + c * c) / 12, m * (a * a + c * c) / 12, m * (a * a + b * b) / 12)
 
@@ -75,7 +78,8 @@ def urdf(model: RoverModel = ROVER) -> str:
         '  <link name="body">',
         f'    <inertial><origin xyz="0 0 0"/><mass value="{model.body_mass}"/>'
         f'<inertia ixx="{ixx:.9g}" ixy="0" ixz="0" iyy="{iyy:.9g}" iyz="0" izz="{izz:.9g}"/></inertial>',
-        f'    <visual><geometry><box size="{length} {width} {height}"/></geometry></visual>',
+        f'    <visual><geometry><box size="{length} {width} {height}"/></geometry>'
+        '<material name="body"><color rgba="0.90 0.55 0.20 1"/></material></visual>',
         f'    <collision><geometry><box size="{length} {width} {height}"/></geometry></collision>',
         "  </link>",
     ]
@@ -100,7 +104,9 @@ def urdf(model: RoverModel = ROVER) -> str:
                 f'<inertia ixx="{i_perp:.9g}" ixy="0" ixz="0" iyy="{i_perp:.9g}" iyz="0" izz="{i_axis:.9g}"/>'
                 "</inertial>",
                 f'    <visual><origin xyz="0 0 {-L / 2:.9g}"/><geometry>'
-                f'<cylinder radius="{model.link_radius}" length="{L}"/></geometry></visual>',
+                f'<cylinder radius="{model.link_radius}" length="{L}"/></geometry>'
+                f'<material name="{"front" if k < 2 else "hind"}_leg"><color rgba="{_LEG_RGBA[k < 2]}"/></material>'
+                "</visual>",
             ]
             if j == 2:
                 out += [
