@@ -25,13 +25,18 @@ class Archive:
     def empty(cls, n_obj: int, n_constr: int) -> Archive:
         return cls(np.empty((0, 2), np.int64), np.empty((0, n_obj)), np.empty((0, n_constr)))
 
-    def update(self, *, gen: int, X: np.ndarray, F: np.ndarray, G: np.ndarray, cap: int) -> ArchiveUpdate:
-        """Merge generation `gen`'s evaluated offspring; mutate self and return the row changes."""
+    def update(
+        self, *, gen: int, X: np.ndarray, F: np.ndarray, G: np.ndarray, cap: int, failed: np.ndarray | None = None
+    ) -> ArchiveUpdate:
+        """Merge generation `gen`'s evaluated offspring (failed ones never enter); mutate self and
+        return the row changes."""
         n_new = len(F)
         keys = np.vstack([self.keys, np.column_stack([np.full(n_new, gen), np.arange(n_new)])]).astype(np.int64)
         allF = np.vstack([self.F.reshape(len(self.keys), F.shape[1]), F])
         allG = np.vstack([self.G.reshape(len(self.keys), G.shape[1]), G])
         feasible = np.all(allG <= 0.0, axis=1) & np.all(np.isfinite(allF), axis=1)
+        if failed is not None:
+            feasible[len(self.keys) :] &= ~np.asarray(failed, dtype=bool)
         cand = np.flatnonzero(feasible)
         if len(cand):
             front = cand[NonDominatedSorting().do(allF[cand], only_non_dominated_front=True)]

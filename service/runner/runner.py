@@ -262,7 +262,8 @@ class JobRunner:
         G = np.stack([results[i].g for i in range(len(X))]).reshape(len(X), problem.n_constr)
         driver.tell(F, G)
         state = driver.capture()
-        change = archive.update(gen=gen, X=X, F=F, G=G, cap=archive_size)
+        failed = np.array([results[i].status == "failed" for i in range(len(X))])
+        change = archive.update(gen=gen, X=X, F=F, G=G, cap=archive_size, failed=failed)
         repo.commit_generation(
             s,
             job_id=job_id,
