@@ -121,6 +121,12 @@ def db_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:  # type: 
     yield from _make_db(request, tmp_path, migrated=True)
 
 
+@pytest.fixture(params=BACKENDS[1:])
+def pg_db_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:  # type: ignore[no-untyped-def]
+    """URL of a fresh PostgreSQL database migrated to head (the multi-coordinator store)."""
+    yield from _make_db(request, tmp_path, migrated=True)
+
+
 @pytest.fixture(params=BACKENDS)
 def blank_db_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:  # type: ignore[no-untyped-def]
     """URL of a fresh, empty database (for migration tests)."""

@@ -1,0 +1,51 @@
+"""Job specs: thesis defaults, and invalid specs rejected with a message naming the field."""
+
+from __future__ import annotations
+
+import pytest
+
+from service.runner.spec import SpecError, parse_spec
+
+BASE = {"problem": "zdt1", "problem_config": {"n_var": 5}}
+
+
+def test_defaults_are_the_thesis_settings() -> None:
+    spec = parse_spec({"problem": "zdt2"})
+    assert (spec.pop_size, spec.generations, spec.crossover_prob, spec.mutation_prob) == (100, 2000, 0.3, 0.1)
+    assert isinstance(spec.seed, int) and spec.seed_with_reference is False
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"pop_size": 2}, "pop_size"),
+        ({"pop_size": "many"}, "pop_size"),
+        ({"generations": 0}, "generations"),
+        ({"seed": -1}, "seed"),
+        ({"crossover_prob": 1.5}, "crossover_prob"),
+        ({"mutation_prob": -0.1}, "mutation_prob"),
+        ({"mutation_prob": float("nan")}, "mutation_prob"),
+        ({"problem": "zdt9"}, "problem"),
+        ({"trial_seconds": 5.0}, "trial_seconds"),  # zdt has no rollout
+        ({"problem_config": {"n_var": 1}}, "problem_config"),
+        ({"problem_config": {"bogus": 1}}, "problem_config"),
+        ({"seed_with_reference": True}, "seed_with_reference"),  # zdt has no seed genomes
+        ({"keep_every_k": 0}, "keep_every_k"),
+        ({"popsize": 10}, "popsize"),  # unknown fields are refused, not ignored
+    ],
+)
+def test_invalid_spec_names_the_field(change: dict, field: str) -> None:
+    with pytest.raises(SpecError) as info:
+        parse_spec({**BASE, **change})
+    assert str(info.value).startswith(f"{field}:"), str(info.value)
+
+
+def test_problem_is_required() -> None:
+    with pytest.raises(SpecError, match=r"^problem: Field required"):
+        parse_spec({"pop_size": 10})
+
+
+def test_fixed_speed_trial_seconds_becomes_problem_seconds() -> None:
+    pytest.importorskip("catgait_core.problems.fixed_speed")
+    spec = parse_spec({"problem": "fixed-speed", "trial_seconds": 2.0, "seed_with_reference": True})
+    assert spec.problem_kwargs()["seconds"] == 2.0

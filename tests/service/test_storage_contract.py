@@ -1,0 +1,194 @@
+"""The storage contract (docs/storage.md), one suite run on SQLite and on PostgreSQL."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from sqlalchemy import select, text, update
+
+from service.runner.algorithm import AlgorithmState
+from service.storage import repository as repo
+from service.storage.arrays import unpack
+from service.storage.models import EvaluationRow, GenerationRow, JobRow
+
+SPEC = {"problem": "zdt1", "pop_size": 8, "generations": 3, "seed": 1, "problem_config": {"n_var": 4}}
+
+
+def _state(gen: int, n: int = 8, n_var: int = 4) -> AlgorithmState:
+    rng = np.random.default_rng(gen)
+    return AlgorithmState(
+        gen=gen,
+        X=rng.random((n, n_var)),
+        F=rng.random((n, 2)),
+        G=np.empty((n, 0)),
+        CV=np.zeros((n, 1)),
+        rank=np.arange(n, dtype=np.int64) % 3,
+        crowding=np.r_[np.inf, rng.random(n - 2), np.inf],
+        origin=np.column_stack([np.full(n, gen), np.arange(n)]).astype(np.int64),
+        rng_state=np.random.default_rng(gen).bit_generator.state,
+        n_iter=gen + 1,
+        n_eval=n * gen,
+    )
+
+
+def _claimed(s, owner: str = "A", lease: float = 30.0) -> int:  # type: ignore[no-untyped-def]
+    job = repo.create_job(s, spec=SPEC)
+    assert repo.claim_job(s, owner=owner, lease_seconds=lease) is not None
+    return job.id
+
+
+def test_sqlite_runs_wal_with_busy_timeout(sessions, db_url: str) -> None:  # type: ignore[no-untyped-def]
+    if not db_url.startswith("sqlite"):
+        pytest.skip("SQLite pragmas")
+    with sessions() as s:
+        assert s.execute(text("PRAGMA journal_mode")).scalar_one() == "wal"
+        assert s.execute(text("PRAGMA busy_timeout")).scalar_one() == 30000
+
+
+def test_create_list_get_job_records_spec_and_problem(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        a = repo.create_job(s, spec=SPEC, name="first")
+        b = repo.create_job(s, spec={**SPEC, "seed": 2})
+        assert [j.id for j in repo.list_jobs(s)] == [b.id, a.id]
+        assert [j.id for j in repo.list_jobs(s, status="queued", limit=1)] == [b.id]
+        got = repo.get_job(s, job_id=a.id)
+        assert got.status == "queued" and got.name == "first"
+        assert repo.job_spec(got).crossover_prob == 0.3 and repo.job_spec(got).mutation_prob == 0.1
+        assert got.problem_description["var_names"] == ["x0", "x1", "x2", "x3"]
+        assert abs(got.created_at - time.time()) < 60
+        with pytest.raises(repo.JobNotFound):
+            repo.get_job(s, job_id=9999)
+
+
+def test_claim_is_exclusive_and_lease_uses_database_clock(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=SPEC).id
+        claimed = repo.claim_job(s, owner="A", lease_seconds=30)
+        assert claimed is not None and claimed.lease_owner == "A" and claimed.status == "running"
+        now = repo.db_now(s)
+        assert claimed.lease_expires_at == pytest.approx(now + 30, abs=2)
+        assert repo.claim_job(s, owner="B", lease_seconds=30) is None
+        assert repo.renew_lease(s, job_id=job_id, owner="B", lease_seconds=30) is None
+        # expire the lease in the database's terms: B may now take it, and A's renewals fail
+        s.execute(update(JobRow).where(JobRow.id == job_id).values(lease_expires_at=now - 1))
+        s.commit()
+        taken = repo.claim_job(s, owner="B", lease_seconds=30)
+        assert taken is not None and taken.lease_owner == "B" and taken.claims == 2
+        assert repo.renew_lease(s, job_id=job_id, owner="A", lease_seconds=30) is None
+        before = repo.get_job(s, job_id=job_id).lease_expires_at
+        time.sleep(0.05)
+        assert repo.renew_lease(s, job_id=job_id, owner="B", lease_seconds=30) == "running"
+        job = repo.get_job(s, job_id=job_id)
+        assert job.lease_expires_at > before
+        assert job.heartbeat_at == pytest.approx(repo.db_now(s), abs=2)
+
+
+def test_concurrent_claims_have_exactly_one_winner(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        repo.create_job(s, spec=SPEC)
+    winners: list[str] = []
+    barrier = threading.Barrier(6)
+
+    def claim(name: str) -> None:
+        with sessions() as s:
+            barrier.wait()
+            if repo.claim_job(s, owner=name, lease_seconds=30) is not None:
+                winners.append(name)
+
+    threads = [threading.Thread(target=claim, args=(f"r{i}",)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(winners) == 1
+
+
+def test_status_transitions(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = _claimed(s)
+        assert repo.set_status(s, job_id=job_id, action="pause").status == "paused"
+        assert repo.set_status(s, job_id=job_id, action="pause").status == "paused"  # idempotent
+        assert repo.claim_job(s, owner="B", lease_seconds=30) is None  # paused jobs are not claimable
+        assert repo.renew_lease(s, job_id=job_id, owner="A", lease_seconds=30) == "paused"
+        assert repo.release_job(s, job_id=job_id, owner="A")
+        assert repo.get_job(s, job_id=job_id).status == "paused"  # release keeps a pause
+        assert repo.set_status(s, job_id=job_id, action="resume").status == "queued"
+        assert repo.set_status(s, job_id=job_id, action="cancel").status == "cancelled"
+        with pytest.raises(repo.IllegalTransition, match=f"cannot resume job {job_id}: it is cancelled"):
+            repo.set_status(s, job_id=job_id, action="resume")
+        with pytest.raises(ValueError, match="unknown action"):
+            repo.set_status(s, job_id=job_id, action="explode")
+        other = _claimed(s, owner="C")
+        assert repo.release_job(s, job_id=other, owner="C", status="completed")
+        with pytest.raises(repo.IllegalTransition, match="it is completed"):
+            repo.set_status(s, job_id=other, action="pause")
+
+
+def test_offspring_are_stored_once_and_fenced_by_the_lease(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = _claimed(s)
+        x = np.random.default_rng(0).random((8, 4))
+        with pytest.raises(repo.LeaseLost):
+            repo.store_offspring(s, job_id=job_id, owner="B", gen=1, x=x, keep_genomes=True)
+        got = repo.store_offspring(s, job_id=job_id, owner="A", gen=1, x=x, keep_genomes=True)
+        assert got.tobytes() == x.tobytes()
+        again = repo.store_offspring(s, job_id=job_id, owner="A", gen=1, x=x + 1, keep_genomes=True)
+        assert again.tobytes() == x.tobytes()  # the first stored offspring are authoritative
+
+
+def test_evaluation_results_are_idempotent(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = _claimed(s)
+        repo.store_offspring(s, job_id=job_id, owner="A", gen=1, x=np.zeros((8, 4)), keep_genomes=True)
+        repo.mark_dispatched(s, job_id=job_id, gen=1, indices=range(8))
+        f, g = np.array([0.1, 0.2]), np.empty(0)
+        kw = dict(job_id=job_id, gen=1, index=3, g=g, metrics={"speed": 1.5}, worker="w1")
+        assert repo.store_evaluation(s, f=f, **kw) == "stored"
+        assert repo.store_evaluation(s, f=f.copy(), **kw) == "duplicate"
+        assert repo.store_evaluation(s, f=f + 1e-9, **kw) == "conflict"
+        assert repo.store_evaluation(s, f=f, failed=True, error="boom", **kw) == "conflict"
+        repo.mark_dispatched(s, job_id=job_id, gen=1, indices=[3, 4])
+        res = repo.load_results(s, job_id=job_id, gen=1)
+        assert list(res) == [3] and res[3].f.tobytes() == f.tobytes()
+        row = s.get(EvaluationRow, (job_id, 1, 3))
+        assert row.dispatches == 1 and row.metrics == {"speed": 1.5} and row.status == "done"
+        assert s.get(EvaluationRow, (job_id, 1, 4)).dispatches == 2
+        assert repo.store_evaluation(s, job_id=job_id, gen=1, index=5, f=f, g=g, failed=True, error="E") == "stored"
+        assert repo.load_results(s, job_id=job_id, gen=1)[5].status == "failed"
+
+
+def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = _claimed(s)
+        st = _state(1)
+        repo.store_offspring(s, job_id=job_id, owner="A", gen=1, x=st.X, keep_genomes=True)
+        with pytest.raises(repo.LeaseLost):
+            repo.commit_generation(s, job_id=job_id, owner="B", state=st)
+        assert repo.load_latest_generation(s, job_id=job_id) is None
+        repo.commit_generation(s, job_id=job_id, owner="A", state=st, wall_s=1.0, eval_s=0.9)
+        with pytest.raises(repo.LeaseLost):  # a committed generation is never committed again
+            repo.commit_generation(s, job_id=job_id, owner="A", state=_state(1))
+        back = repo.load_latest_generation(s, job_id=job_id)
+        assert back is not None
+        for name in ("X", "F", "G", "CV", "rank", "crowding", "origin"):
+            a, b = getattr(back, name), getattr(st, name)
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+        assert back.rng_state == st.rng_state  # PCG64's 128-bit integers survive exactly
+        assert np.isinf(back.crowding[0])
+        assert (back.n_iter, back.n_eval) == (2, 8)
+        job = repo.get_job(s, job_id=job_id)
+        assert job.generations_done == 1 and job.evaluations_done == 8
+        row = s.scalars(select(GenerationRow).where(GenerationRow.job_id == job_id)).one()
+        assert row.overhead_s == pytest.approx(0.1)
+        # the fence's first statement failed for B: nothing of a half-commit is visible
+        st2 = _state(2)
+        repo.store_offspring(s, job_id=job_id, owner="A", gen=2, x=st2.X, keep_genomes=False)
+        s.execute(update(JobRow).where(JobRow.id == job_id).values(lease_expires_at=repo.db_now(s) - 1))
+        s.commit()
+        with pytest.raises(repo.LeaseLost):
+            repo.commit_generation(s, job_id=job_id, owner="A", state=st2)
+        assert repo.load_latest_generation(s, job_id=job_id).gen == 1
+        assert unpack(s.get(GenerationRow, (job_id, 2), populate_existing=True).offspring_x) is not None
