@@ -1,0 +1,334 @@
+"""The Ray evaluator: rollouts on a pool of long-lived Ray actors, one per CPU of the cluster.
+
+Why actors and not tasks: an actor is one process that keeps its problem, and so its PyBullet client,
+between evaluations (the problem rebuilds a fresh world per rollout, so results stay bit-identical).
+Each actor gets at most `tasks_per_worker` evaluations at a time (2: one running, one queued, so no
+CPU idles while a result travels back), and results are streamed with `ray.wait(num_returns=1)`.
+
+Faults are handled here, not by Ray's own retries, so that each evaluation's attempts are counted:
+- an actor that dies (SIGKILLed process, simulator segfault, lost node) or runs past `timeout_s`
+  (then it is killed) is dropped; the evaluation it was running counts one attempt, the ones queued
+  behind it go back to the queue unchanged, and a replacement actor is started if the cluster
+  still has the CPU for it;
+- a rollout that raises comes back as error text (`run_task` never raises) and counts one attempt;
+- after `max_attempts` attempts the task is yielded as failed with its error text: the runner
+  records it as failed and infeasible, which quarantines a genome that crashes the simulator.
+Only genomes (float64 vectors) and `Evaluation.to_dict()` results cross the wire; actors never
+open the database. The actor pool follows the cluster's CPU count, checked at every `evaluate`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import ray
+from ray.exceptions import RayError, RayTaskError
+
+from catgait_core.problems.base import Evaluation
+from workers.base import EvalOutcome, EvalTask, ProblemSpec
+from workers.cluster import RayConnection, connect_ray
+from workers.local import run_task
+
+log = logging.getLogger(__name__)
+
+
+class NoWorkersError(RuntimeError):
+    """The cluster offers no CPU on which an evaluation actor can start."""
+
+
+@ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)
+class EvaluationActor:
+    """One worker process; its problems (and their PyBullet clients) live as long as it does."""
+
+    def info(self) -> dict[str, Any]:
+        import os
+        import socket
+
+        return {"pid": os.getpid(), "host": socket.gethostname(), "node_id": ray.get_runtime_context().get_node_id()}
+
+    def evaluate(self, spec: ProblemSpec, index: int, x: np.ndarray) -> tuple:
+        return run_task(spec, index, x)
+
+
+@dataclass
+class _Attempt:
+    task: EvalTask
+    attempt: int  # 1-based number of this try
+    ref: Any = None
+
+
+@dataclass
+class _Worker:
+    actor: Any
+    ready_ref: Any  # the pending info() call until the actor has started, then None
+    info: dict[str, Any] = field(default_factory=dict)
+    inflight: deque[_Attempt] = field(default_factory=deque)
+    head_started: float = 0.0  # when the evaluation at the head of `inflight` began (estimated)
+
+    @property
+    def ready(self) -> bool:
+        return self.ready_ref is None
+
+    @property
+    def name(self) -> str:
+        return f"{self.info.get('host', '?')}:{self.info.get('pid', '?')}" if self.info else "starting actor"
+
+
+class RayEvaluator:
+    """Evaluator seam over a Ray cluster; see the module docstring for dispatch and faults.
+
+    `address`/`num_cpus`/`temp_dir` go to `connect_ray` when this process is not yet connected to
+    Ray (then `close()` also disconnects); an existing connection is used as it is. `timeout_s`
+    bounds one evaluation (None: unbounded); `startup_timeout_s` bounds how long a generation
+    waits with no actor able to start before it raises `NoWorkersError`.
+    """
+
+    def __init__(
+        self,
+        address: str | None = None,
+        num_cpus: int | None = None,
+        temp_dir: str | None = None,
+        max_attempts: int = 3,
+        timeout_s: float | None = 300.0,
+        tasks_per_worker: int = 2,
+        startup_timeout_s: float = 120.0,
+        max_workers: int | None = None,
+    ) -> None:
+        if max_attempts < 1:
+            raise ValueError(f"max_attempts must be at least 1, got {max_attempts}")
+        if timeout_s is not None and not timeout_s > 0:
+            raise ValueError(f"timeout_s must be positive or None, got {timeout_s}")
+        if tasks_per_worker < 1:
+            raise ValueError(f"tasks_per_worker must be at least 1, got {tasks_per_worker}")
+        self.address, self.num_cpus, self.temp_dir = address, num_cpus, temp_dir
+        self.max_attempts = max_attempts
+        self.timeout_s = timeout_s
+        self.tasks_per_worker = tasks_per_worker
+        self.startup_timeout_s = startup_timeout_s
+        self.max_workers = max_workers
+        self._connection: RayConnection | None = None
+        self._workers: list[_Worker] = []
+        self._startup_failures = 0
+
+    # -- pool management -------------------------------------------------------------------------
+
+    def _connect(self) -> None:
+        if not ray.is_initialized():
+            self._connection = connect_ray(self.address, self.num_cpus, self.temp_dir)
+
+    def target_workers(self) -> int:
+        """One actor per CPU of the cluster (capped by `max_workers`)."""
+        cpus = int(ray.cluster_resources().get("CPU", 0))
+        return min(cpus, self.max_workers) if self.max_workers is not None else cpus
+
+    def _spawn(self) -> _Worker:
+        actor = EvaluationActor.remote()
+        return _Worker(actor=actor, ready_ref=actor.info.remote())
+
+    def _reconcile(self) -> None:
+        """Grow the pool to the cluster's CPU count; drop actors that cannot start any more."""
+        target = self.target_workers()
+        surplus = len(self._workers) - target
+        for w in [w for w in self._workers if not w.ready][: max(surplus, 0)]:
+            self._drop(w)
+        while len(self._workers) < target:
+            self._workers.append(self._spawn())
+
+    def _drop(self, worker: _Worker) -> None:
+        if worker in self._workers:
+            self._workers.remove(worker)
+        try:
+            ray.kill(worker.actor, no_restart=True)
+        except Exception:  # noqa: BLE001 - already dead is fine
+            pass
+
+    def workers(self) -> list[dict[str, Any]]:
+        """The started actors: pid, host and Ray node id of each (for status pages and tests)."""
+        return [dict(w.info) for w in self._workers if w.ready]
+
+    def wait_for_workers(self, timeout_s: float = 60.0) -> list[dict[str, Any]]:
+        """Start the pool now (instead of at the first evaluation) and wait until every actor runs."""
+        self._connect()
+        self._reconcile()
+        deadline = time.monotonic() + timeout_s
+        while any(not w.ready for w in self._workers) and time.monotonic() < deadline:
+            refs = [w.ready_ref for w in self._workers if not w.ready]
+            done, _ = ray.wait(refs, num_returns=1, timeout=max(0.0, deadline - time.monotonic()))
+            for ref in done:
+                self._on_ready(next(w for w in self._workers if w.ready_ref == ref))
+        return self.workers()
+
+    def _on_ready(self, worker: _Worker) -> None:
+        try:
+            worker.info = ray.get(worker.ready_ref)
+            worker.ready_ref = None
+            self._startup_failures = 0
+        except RayError as exc:
+            self._drop(worker)
+            self._startup_failures += 1
+            log.warning("evaluation actor failed to start: %s", _first_line(exc))
+            if self._startup_failures > 3 * max(1, self.target_workers()):
+                raise NoWorkersError(f"evaluation actors keep failing to start: {exc}") from exc
+
+    # -- evaluation ------------------------------------------------------------------------------
+
+    def evaluate(self, problem: ProblemSpec, tasks: Sequence[EvalTask]) -> Iterator[EvalOutcome]:
+        """Yield one outcome per task as each finishes (see the module docstring for retries)."""
+        self._connect()
+        self._reconcile()
+        queue: deque[_Attempt] = deque()
+        for task in tasks:
+            try:
+                x = np.ascontiguousarray(task.x, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                yield EvalOutcome(index=task.index, evaluation=None, error=f"GenomeError: {exc}", attempts=0)
+                continue
+            queue.append(_Attempt(EvalTask(task.index, x), 1))
+        owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
+        remaining = len(queue)
+        starved_since: float | None = None  # since when nothing has been in flight
+        try:
+            while remaining:
+                self._dispatch(problem, queue, owner)
+                if owner:
+                    starved_since = None
+                else:
+                    starved_since = starved_since or time.monotonic()
+                    if time.monotonic() - starved_since > self.startup_timeout_s:
+                        raise NoWorkersError(
+                            f"no evaluation actor could start for {self.startup_timeout_s:g} s "
+                            f"(cluster CPUs: {ray.cluster_resources().get('CPU', 0)})"
+                        )
+                starting = {w.ready_ref: w for w in self._workers if not w.ready}
+                if not owner and not starting:  # no actor at all: wait for the cluster to offer a CPU
+                    time.sleep(0.5)
+                    self._reconcile()
+                    continue
+                done, _ = ray.wait([*owner, *starting], num_returns=1, timeout=self._wait_timeout())
+                for ref in done:
+                    if ref in starting:
+                        self._on_ready(starting[ref])
+                        continue
+                    outcome = self._collect(ref, queue, owner)
+                    if outcome is not None:
+                        remaining -= 1
+                        yield outcome
+                for outcome in self._expire(queue, owner):
+                    remaining -= 1
+                    yield outcome
+        finally:
+            for ref in owner:  # a consumer that stops early: drop what is still queued on the actors
+                try:
+                    ray.cancel(ref)
+                except Exception:  # noqa: BLE001
+                    pass
+            for w in self._workers:
+                w.inflight.clear()
+
+    def _collect(self, ref: Any, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> EvalOutcome | None:
+        """Take one finished evaluation; an outcome when its task is done for good."""
+        worker = owner.pop(ref)
+        item = next(a for a in worker.inflight if a.ref == ref)
+        try:
+            result = ray.get(ref)
+        except RayTaskError as exc:  # the actor method itself raised (run_task never does on its own)
+            result = (item.task.index, None, f"{type(exc).__name__}: {exc}", 0.0, worker.name)
+        except RayError as exc:  # the actor is gone: process killed, node lost, ...
+            return self._lose(worker, f"worker process died ({worker.name}): {_first_line(exc)}", queue, owner)
+        worker.inflight.remove(item)
+        worker.head_started = time.monotonic()
+        return self._settle(item, result, queue)
+
+    def _dispatch(self, problem: ProblemSpec, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> None:
+        """Top every started actor up to `tasks_per_worker` evaluations, least loaded first."""
+        ready = [w for w in self._workers if w.ready]
+        while queue and ready:
+            worker = min(ready, key=lambda w: len(w.inflight))
+            if len(worker.inflight) >= self.tasks_per_worker:
+                return
+            item = queue.popleft()
+            item.ref = worker.actor.evaluate.remote(problem, item.task.index, item.task.x)
+            if not worker.inflight:
+                worker.head_started = time.monotonic()
+            worker.inflight.append(item)
+            owner[item.ref] = worker
+
+    def _settle(self, item: _Attempt, result: tuple, queue: deque[_Attempt]) -> EvalOutcome | None:
+        """An outcome when the task is finished (success or attempts used up), else requeue it."""
+        index, ev, err, dt, name = result
+        if err is not None and item.attempt < self.max_attempts:
+            log.info("evaluation %d failed (attempt %d/%d): %s", index, item.attempt, self.max_attempts, err)
+            queue.appendleft(_Attempt(item.task, item.attempt + 1))
+            return None
+        if err is not None:
+            err = f"failed after {item.attempt} attempt(s): {err}"
+        evaluation = Evaluation.from_dict(ev) if ev is not None else None
+        return EvalOutcome(index=index, evaluation=evaluation, error=err, attempts=item.attempt, duration_s=dt,
+                           worker=name)
+
+    def _lose(
+        self, worker: _Worker, error: str, queue: deque[_Attempt], owner: dict[Any, _Worker]
+    ) -> EvalOutcome | None:
+        """Drop a dead or hung actor: its running evaluation costs one attempt, the rest are requeued.
+
+        Returns the failed outcome of the running evaluation if that was its last attempt.
+        """
+        log.warning("%s", error)
+        pending = list(worker.inflight)
+        worker.inflight.clear()
+        for a in pending:
+            owner.pop(a.ref, None)
+        self._drop(worker)
+        for a in reversed(pending[1:]):
+            queue.appendleft(_Attempt(a.task, a.attempt))
+        self._reconcile()
+        if not pending:
+            return None
+        return self._settle(pending[0], (pending[0].task.index, None, error, 0.0, worker.name), queue)
+
+    def _expire(self, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> list[EvalOutcome]:
+        """Kill every actor whose running evaluation is past `timeout_s`; return the tasks that failed for good."""
+        if self.timeout_s is None:
+            return []
+        now = time.monotonic()
+        failed = []
+        for w in [w for w in self._workers if w.inflight and now - w.head_started > self.timeout_s]:
+            outcome = self._lose(w, f"evaluation timed out after {self.timeout_s:g} s on {w.name}", queue, owner)
+            if outcome is not None:
+                failed.append(outcome)
+        return failed
+
+    def _wait_timeout(self) -> float:
+        waits = [5.0]
+        if self.timeout_s is not None:
+            now = time.monotonic()
+            waits += [w.head_started + self.timeout_s - now for w in self._workers if w.inflight]
+        return max(0.01, min(waits))
+
+    def close(self) -> None:
+        """Kill the actors; disconnect from Ray if this evaluator connected."""
+        for w in list(self._workers):
+            self._drop(w)
+        if self._connection is not None:
+            self._connection.close()
+            self._connection = None
+
+    def __enter__(self) -> RayEvaluator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}"
+
+
+__all__ = ["EvaluationActor", "NoWorkersError", "RayEvaluator"]
