@@ -93,9 +93,20 @@ class ProcessPoolEvaluator:
         pending: dict[Future, tuple[EvalTask, int]] = {
             pool.submit(run_task, problem, t.index, t.x): (t, 1) for t in tasks
         }
+        try:
+            yield from self._drain(problem, pool, pending)
+        finally:  # the consumer stopped early (pause, cancel, lost lease): drop what has not started
+            for fut in pending:
+                fut.cancel()
+
+    def _drain(
+        self, problem: ProblemSpec, pool: ProcessPoolExecutor, pending: dict[Future, tuple[EvalTask, int]]
+    ) -> Iterator[EvalOutcome]:
         while pending:
             done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
             for fut in done:
+                if fut not in pending:  # resubmitted below after the pool broke
+                    continue
                 task, attempt = pending.pop(fut)
                 try:
                     result = fut.result()
@@ -103,7 +114,9 @@ class ProcessPoolEvaluator:
                     result = (task.index, None, f"worker process died: {exc}", 0.0, "")
                     self.close()
                     pool = self._executor()
-                    pending = {pool.submit(run_task, problem, t.index, t.x): (t, a) for t, a in pending.values()}
+                    survivors = list(pending.values())
+                    pending.clear()  # in place: the caller's dict is what gets cancelled on close
+                    pending.update({pool.submit(run_task, problem, t.index, t.x): (t, a) for t, a in survivors})
                 if result[2] is not None and attempt < self.max_attempts:
                     pending[pool.submit(run_task, problem, task.index, task.x)] = (task, attempt + 1)
                 else:

@@ -204,9 +204,9 @@ def archive(session: Session, *, job_id: int) -> dict[str, np.ndarray]:
     n_var, n_obj, n_con = len(d["xl"]), len(d["objective_names"]), len(d["constraint_names"])
     return {
         "keys": np.array([(r.gen, r.idx) for r in rows], dtype=np.int64).reshape(-1, 2),
-        "X": np.array([unpack(r.x) for r in rows], dtype=np.float64).reshape(-1, n_var),
-        "F": np.array([unpack(r.f) for r in rows], dtype=np.float64).reshape(-1, n_obj),
-        "G": np.array([unpack(r.g) for r in rows], dtype=np.float64).reshape(-1, n_con),
+        "X": np.array([unpack(r.x) for r in rows], dtype=np.float64).reshape(len(rows), n_var),
+        "F": np.array([unpack(r.f) for r in rows], dtype=np.float64).reshape(len(rows), n_obj),
+        "G": np.array([unpack(r.g) for r in rows], dtype=np.float64).reshape(len(rows), n_con),
     }
 
 
@@ -235,6 +235,7 @@ def _find_genome(session: Session, job_id: int, gen: int, index: int) -> np.ndar
 
 def get_individual(session: Session, *, job_id: int, gen: int, index: int) -> Individual:
     """One evaluated individual with its metrics and (if retained anywhere) its genome."""
+    job_id, gen, index = int(job_id), int(gen), int(index)
     row = session.get(EvaluationRow, (job_id, gen, index))
     if row is None:
         get_job(session, job_id=job_id)

@@ -1,0 +1,108 @@
+"""The schema exists only through Alembic: upgrade empty and *old* databases, keep their data, and
+match the ORM models at head."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from sqlalchemy import inspect, text
+
+from service.runner.runner import JobRunner
+from service.storage import queries
+from service.storage import repository as repo
+from service.storage.arrays import pack
+from service.storage.engine import create_db_engine, get_engine, session_factory
+from service.storage.migrate import (
+    SchemaNotCurrent,
+    current_revision,
+    downgrade,
+    ensure_current,
+    head_revision,
+    upgrade,
+)
+from service.storage.models import Base
+from tests.service.helpers import REPO, catgait_cmd
+from workers.local import SerialEvaluator
+
+
+def test_upgrade_empty_database_matches_models(blank_db_url: str) -> None:
+    engine = create_db_engine(blank_db_url)
+    try:
+        with pytest.raises(SchemaNotCurrent, match="catgait db upgrade"):
+            ensure_current(engine)
+        upgrade(blank_db_url)
+        assert current_revision(engine) == head_revision() == "0002"
+        with engine.connect() as conn:
+            diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
+        assert diff == [], diff
+        ensure_current(engine)
+    finally:
+        engine.dispose()
+
+
+def test_upgrade_old_database_keeps_data_and_resumes(blank_db_url: str) -> None:
+    """A 0001 database with a job stopped mid-run: after the upgrade the runner finishes it."""
+    upgrade(blank_db_url, "0001")
+    spec = {"problem": "zdt1", "pop_size": 8, "generations": 3, "seed": 4, "problem_config": {"n_var": 4}}
+    engine = create_db_engine(blank_db_url)
+    with engine.begin() as conn:
+        assert "archive" not in inspect(conn).get_table_names()
+        conn.execute(
+            text(
+                "INSERT INTO jobs (name, problem, spec, problem_description, status, created_at, "
+                "generations_done, evaluations_done) VALUES ('old', 'zdt1', :spec, :desc, 'queued', 1.0, 0, 0)"
+            ),
+            {
+                "spec": json.dumps(spec),
+                "desc": json.dumps({"xl": [0] * 4, "objective_names": ["f1", "f2"], "constraint_names": []}),
+            },
+        )
+        conn.execute(
+            text(
+                "INSERT INTO generations (job_id, gen, state, n_offspring, offspring_x, keep_genomes, created_at) "
+                "VALUES (1, 1, 'pending', 2, :x, :keep, 2.0)"
+            ),
+            {"x": pack(np.zeros((2, 4))), "keep": True},
+        )
+        conn.execute(text("DELETE FROM generations"))  # offspring from an older run are discarded below
+    engine.dispose()
+    upgrade(blank_db_url)
+    sessions = session_factory(get_engine(blank_db_url))
+    with sessions() as s:
+        job = repo.get_job(s, job_id=1)
+        assert job.claims == 0 and job.name == "old"
+    JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=10, heartbeat_seconds=1).run_forever(
+        job_id=1
+    )
+    with sessions() as s:
+        assert repo.get_job(s, job_id=1).status == "completed"
+        assert len(queries.archive(s, job_id=1)["keys"]) > 0  # the 0002 table is in use
+
+
+def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
+    upgrade(blank_db_url)
+    downgrade(blank_db_url, "0001")
+    engine = create_db_engine(blank_db_url)
+    try:
+        assert current_revision(engine) == "0001"
+        with engine.connect() as conn:
+            assert "archive" not in inspect(conn).get_table_names()
+        upgrade(blank_db_url)
+        assert current_revision(engine) == "0002"
+    finally:
+        engine.dispose()
+
+
+def test_cli_db_upgrade_works_from_any_directory(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    url = f"sqlite:///{tmp_path / 'cli.sqlite'}"
+    out = subprocess.run(catgait_cmd("db", "upgrade", "--db", url), cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    cur = subprocess.run(catgait_cmd("db", "current", "--db", url), cwd="/", capture_output=True, text=True)
+    assert "current 0002 head 0002" in cur.stdout
+    bad = subprocess.run(catgait_cmd("db", "upgrade", "--db", "mysql://x/y"), cwd=REPO, capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "db upgrade failed" in bad.stderr

@@ -1,0 +1,163 @@
+"""The runner loop in-process: pause/resume exactly, cancel, failed evaluations, lost lease, and the
+process-pool evaluator giving the serial result."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select, update
+
+from service.runner.runner import JobRunner, RunResult
+from service.storage import queries
+from service.storage import repository as repo
+from service.storage.models import EvaluationRow, JobRow
+from tests.service.helpers import reference_run
+from workers.base import EvalOutcome, EvalTask, ProblemSpec
+from workers.local import ProcessPoolEvaluator, SerialEvaluator
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _spec(**kw):  # type: ignore[no-untyped-def]
+    base = {"problem": "zdt1", "pop_size": 10, "generations": 5, "seed": 8, "problem_config": {"n_var": 5}}
+    base.update(kw)
+    return base
+
+
+def _runner(sessions, evaluator=None, **kw) -> JobRunner:  # type: ignore[no-untyped-def]
+    return JobRunner(
+        sessions=sessions,
+        evaluator=evaluator or SerialEvaluator(),
+        lease_seconds=kw.pop("lease", 5.0),
+        heartbeat_seconds=kw.pop("hb", 0.05),
+        poll_seconds=0.05,
+        **kw,
+    )
+
+
+def _in_thread(runner: JobRunner, job_id: int) -> tuple[threading.Thread, list[list[RunResult]]]:
+    out: list[list[RunResult]] = []
+    t = threading.Thread(target=lambda: out.append(runner.run_forever(job_id=job_id, once=True)))
+    t.start()
+    return t, out
+
+
+def _stored(sessions, job_id: int, gen: int) -> int:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        return s.execute(
+            select(func.count()).where(
+                EvaluationRow.job_id == job_id, EvaluationRow.gen == gen, EvaluationRow.status != "pending"
+            )
+        ).scalar_one()
+
+
+def _wait_for(pred, timeout: float = 30.0) -> None:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.005)
+
+
+def test_pause_mid_generation_and_resume_exactly(sessions) -> None:  # type: ignore[no-untyped-def]
+    spec = _spec(problem_config={"n_var": 5, "eval_delay": 0.02})
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=spec).id
+    t, out = _in_thread(_runner(sessions), job_id)
+    _wait_for(lambda: _stored(sessions, job_id, 3) >= 3)
+    with sessions() as s:
+        repo.set_status(s, job_id=job_id, action="pause")
+    t.join(10)
+    assert out[0][0].outcome == "paused"
+    with sessions() as s:
+        job = repo.get_job(s, job_id=job_id)
+        assert job.status == "paused" and job.lease_owner is None and job.generations_done == 2
+        progress = queries.job_progress(s, job_id=job_id)
+        assert progress.pending_generation == 3 and 3 <= progress.pending_done < 10
+        repo.set_status(s, job_id=job_id, action="resume")
+    assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
+    ref = reference_run(spec)
+    with sessions() as s:
+        final = repo.load_latest_generation(s, job_id=job_id)
+        assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
+        assert s.execute(select(func.max(EvaluationRow.dispatches)).where(EvaluationRow.job_id == job_id)).scalar() <= 2
+
+
+def test_cancel_stops_between_evaluations(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=_spec(problem_config={"n_var": 5, "eval_delay": 0.02})).id
+    t, out = _in_thread(_runner(sessions), job_id)
+    _wait_for(lambda: _stored(sessions, job_id, 1) >= 2)
+    with sessions() as s:
+        repo.set_status(s, job_id=job_id, action="cancel")
+    t.join(10)
+    assert out[0][0].outcome == "cancelled"
+    assert _stored(sessions, job_id, 1) < 10
+    with sessions() as s:
+        job = repo.get_job(s, job_id=job_id)
+        assert job.status == "cancelled" and job.lease_owner is None and job.finished_at is not None
+        assert repo.claim_job(s, owner="x", lease_seconds=5) is None
+
+
+class FlakyEvaluator:
+    """A real evaluator (serial underneath) whose rollouts 'crash' for genomes with x0 < 0.3."""
+
+    def __init__(self) -> None:
+        self.inner = SerialEvaluator()
+
+    def evaluate(self, problem: ProblemSpec, tasks: Sequence[EvalTask]) -> Iterator[EvalOutcome]:
+        for task in tasks:
+            if task.x[0] < 0.3:
+                yield EvalOutcome(index=task.index, evaluation=None, error="SimulatorCrash: boom", attempts=2)
+            else:
+                yield from self.inner.evaluate(problem, [task])
+
+
+def test_failed_evaluations_are_recorded_and_the_job_goes_on(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=_spec(generations=4)).id
+    assert _runner(sessions, FlakyEvaluator()).run_forever(job_id=job_id)[0].outcome == "completed"
+    with sessions() as s:
+        failed = s.scalars(
+            select(EvaluationRow).where(EvaluationRow.job_id == job_id, EvaluationRow.status == "failed")
+        ).all()
+        assert failed and all("SimulatorCrash" in r.error and r.attempts == 2 for r in failed)
+        ind = queries.get_individual(s, job_id=job_id, gen=failed[0].gen, index=failed[0].idx)
+        assert ind.f is not None and np.all(ind.f >= 1e12) and ind.metrics == {"failed": True}
+        arch = queries.archive(s, job_id=job_id)
+        assert not np.any(arch["F"] >= 1e12)  # failures never enter the Pareto archive
+        assert repo.get_job(s, job_id=job_id).generations_done == 4
+
+
+def test_runner_stops_when_its_lease_is_taken(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=_spec(generations=50, problem_config={"n_var": 5, "eval_delay": 0.01})).id
+    t, out = _in_thread(_runner(sessions), job_id)
+    _wait_for(lambda: _stored(sessions, job_id, 2) >= 1)
+    with sessions() as s:  # someone else owns the job now (as after an expiry + takeover)
+        s.execute(update(JobRow).where(JobRow.id == job_id).values(lease_owner="thief"))
+        s.commit()
+        done_at_theft = repo.get_job(s, job_id=job_id).generations_done
+    t.join(10)
+    assert out[0][0].outcome == "lost"
+    with sessions() as s:
+        job = repo.get_job(s, job_id=job_id)
+        assert job.lease_owner == "thief" and job.generations_done <= done_at_theft + 1
+
+
+def test_pool_evaluator_gives_the_serial_result(sessions) -> None:  # type: ignore[no-untyped-def]
+    spec = _spec(generations=4)
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=spec).id
+    pool = ProcessPoolEvaluator(processes=2)
+    try:
+        assert _runner(sessions, pool).run_forever(job_id=job_id)[0].outcome == "completed"
+    finally:
+        pool.close()
+    ref = reference_run(spec)
+    with sessions() as s:
+        final = repo.load_latest_generation(s, job_id=job_id)
+    assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
