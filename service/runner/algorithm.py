@@ -37,8 +37,8 @@ class AlgorithmState:
     F: np.ndarray  # (n, n_obj)
     G: np.ndarray  # (n, n_constr)
     CV: np.ndarray  # (n, 1)
-    rank: np.ndarray  # (n,) int64
-    crowding: np.ndarray  # (n,) float64, holds inf
+    rank: np.ndarray  # (n,) int64; -1 = not ranked (infeasible survivor)
+    crowding: np.ndarray  # (n,) float64, holds inf; NaN = not computed (infeasible survivor)
     origin: np.ndarray  # (n, 2) int64: (generation, index) where each survivor was evaluated
     rng_state: dict[str, Any]  # numpy bit-generator state (PCG64: 128-bit ints)
     n_iter: int
@@ -133,8 +133,8 @@ class Nsga2Driver:
             F=np.array(pop.get("F"), dtype=np.float64),
             G=np.array(pop.get("G"), dtype=np.float64).reshape(n, self.problem.n_constr),
             CV=np.array(pop.get("CV"), dtype=np.float64).reshape(n, 1),
-            rank=np.array(pop.get("rank"), dtype=np.int64),
-            crowding=np.array(pop.get("crowding"), dtype=np.float64),
+            rank=np.array([-1 if r is None else r for r in pop.get("rank")], dtype=np.int64),
+            crowding=np.array([np.nan if c is None else c for c in pop.get("crowding")], dtype=np.float64),
             origin=np.array(pop.get("origin"), dtype=np.int64).reshape(n, 2),
             rng_state=algo.random_state.bit_generator.state,
             n_iter=int(algo.n_iter),
@@ -151,7 +151,13 @@ class Nsga2Driver:
         pop = Population.new(
             "X", state.X.copy(), "F", state.F.copy(), "G", G.copy(), "CV", state.CV.reshape(n, 1).copy()
         )
-        pop.set("rank", state.rank.copy(), "crowding", state.crowding.copy(), "origin", state.origin.copy())
+        # infeasible survivors were never ranked by pymoo (rank/crowding None): stored as -1 / NaN
+        rank = [None if r < 0 else int(r) for r in state.rank]
+        crowding = [None if np.isnan(c) else float(c) for c in state.crowding]
+        pop.set("origin", state.origin.copy())
+        for ind, r, c in zip(pop, rank, crowding, strict=True):
+            ind.set("rank", r)
+            ind.set("crowding", c)
         for ind in pop:
             ind.evaluated = {"F", "G", "H"}
         algo.pop = pop

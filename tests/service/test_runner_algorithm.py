@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from catgait_core.problems.base import Evaluation, Problem
 from catgait_core.problems.registry import make_problem
 from service.runner.algorithm import AlgorithmState, DeterminismError, Nsga2Driver
 from service.runner.spec import parse_spec
@@ -66,3 +67,47 @@ def test_different_offspring_after_restore_is_detected() -> None:
     with pytest.raises(DeterminismError):
         d.replace_offspring(X + 1e-12)
     d.replace_offspring(X.copy())
+
+
+class _OSY(Problem):
+    """pymoo's OSY (6 variables, 6 constraints, mostly infeasible at first) behind the catgait contract."""
+
+    name = "osy"
+    objective_names = ("f1", "f2")
+    constraint_names = tuple(f"g{i}" for i in range(6))
+
+    def __init__(self) -> None:
+        from pymoo.problems import get_problem
+
+        super().__init__()
+        self._p = get_problem("osy")
+        self.xl, self.xu = np.asarray(self._p.xl, float), np.asarray(self._p.xu, float)
+        self.var_names = tuple(f"x{i}" for i in range(6))
+
+    def _evaluate(self, x: np.ndarray) -> Evaluation:
+        F, G = self._p.evaluate(x[None, :], return_values_of=["F", "G"])
+        return Evaluation(objectives=F[0], constraints=G[0])
+
+
+def test_constrained_problem_with_infeasible_survivors_resumes_exactly() -> None:
+    spec = parse_spec({"problem": "zdt1", "pop_size": 40, "generations": 10, "seed": 2})
+    problem = _OSY()
+
+    def step(d: Nsga2Driver) -> None:
+        X = d.ask()
+        evs = [problem.evaluate(x) for x in X]
+        d.tell(np.array([e.objectives for e in evs]), np.array([e.constraints for e in evs]))
+
+    ref = Nsga2Driver(spec, problem)
+    states = []
+    for _ in range(10):
+        step(ref)
+        states.append(ref.capture())
+    assert any((st.rank < 0).any() for st in states), "no infeasible survivor: the test would prove nothing"
+    assert any((st.rank >= 0).any() for st in states)
+    for cut in range(1, 10):
+        d = Nsga2Driver.restore(spec, problem, _roundtrip(states[cut - 1]))
+        for _ in range(cut, 10):
+            step(d)
+        assert d.capture().X.tobytes() == states[-1].X.tobytes(), f"cut {cut}"
+        assert d.capture().F.tobytes() == states[-1].F.tobytes(), f"cut {cut}"
