@@ -25,3 +25,8 @@ class Settings(BaseSettings):
     cpus: int | None = Field(None, ge=1, description="CPUs for local evaluation (None: all)")
     keep_every_k: int = Field(50, ge=1, description="default genome retention for new jobs")
     runner_id: str | None = Field(None, description="lease owner name (None: host:pid:random)")
+    # REST API (issue 5)
+    cors_origins: list[str] = Field(
+        default_factory=list, description="origins allowed by CORS (JSON list); empty: no CORS headers at all"
+    )
+    max_body_bytes: int = Field(1_048_576, ge=1024, description="request bodies above this size get 413")

@@ -24,7 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_evaluate)
 
-    d = sub.add_parser("demo", help="the README's main job (grows into serve + submit + follow)")
+    d = sub.add_parser("demo", help="the README's main job: serve + submit a short fixed-speed job + follow it")
+    from service.cli.demo import add_arguments as _demo_arguments
+
+    _demo_arguments(d)
     d.set_defaults(func=cmd_demo)
 
     u = sub.add_parser("urdf", help="print the rover's URDF (generated from the thesis tables)")
@@ -149,7 +152,7 @@ def cmd_urdf(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Evaluate the reference gait and print its objectives and metrics."""
-    ns = argparse.Namespace(reference=True, genome=None, seconds=None, profile=None, json=False)
-    print("catgait demo: the reference lateral-sequence walk, one 5 s PyBullet trial")
-    return cmd_evaluate(ns)
+    """Start the service on the embedded default, run a short fixed-speed job, follow it, show the dashboard."""
+    from service.cli.demo import run_demo
+
+    return run_demo(args)

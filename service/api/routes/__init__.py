@@ -1,0 +1,1 @@
+"""One router per resource: jobs, results (generations, pareto, history, individuals), export, system."""

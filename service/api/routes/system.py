@@ -1,0 +1,63 @@
+"""Service endpoints: health, Prometheus metrics, and the problems a job can use."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import PlainTextResponse
+from sqlalchemy import text
+
+from service.api.deps import SessionDep
+from service.api.hypervolume import rule_for
+from service.api.schemas import HealthOut, ProblemOut
+from service.runner.spec import ROLLOUT_PROBLEMS
+from service.storage import api_reads
+from service.storage.repository import JOB_STATUSES
+
+router = APIRouter(tags=["system"])
+PROMETHEUS = "text/plain; version=0.0.4; charset=utf-8"
+
+
+@router.get("/healthz", response_model=HealthOut, responses={503: {"description": "database unreachable"}})
+def healthz(request: Request, session: SessionDep) -> HealthOut:
+    """200 when the database answers; reports its schema revision."""
+    try:
+        session.execute(text("SELECT 1"))
+        rev = session.execute(text("SELECT version_num FROM alembic_version")).scalar_one_or_none()
+    except Exception as exc:  # noqa: BLE001 - health is a yes/no with a reason
+        raise HTTPException(503, detail=f"database unreachable: {type(exc).__name__}") from None
+    return HealthOut(status="ok", database=session.get_bind().dialect.name, schema_revision=rev)
+
+
+def _metric(lines: list[str], name: str, kind: str, help_: str, samples: list[tuple[str, float]]) -> None:
+    lines += [f"# HELP {name} {help_}", f"# TYPE {name} {kind}"]
+    lines += [f"{name}{labels} {value:g}" for labels, value in samples]
+
+
+@router.get("/metrics", response_class=PlainTextResponse, responses={200: {"content": {PROMETHEUS: {}}}})
+def metrics(session: SessionDep) -> PlainTextResponse:
+    """Prometheus text format: jobs by status, evaluations, failures, generations."""
+    by_status = api_reads.jobs_by_status(session)
+    totals = api_reads.job_totals(session)
+    evals = api_reads.evaluation_counts(session)
+    lines: list[str] = []
+    _metric(lines, "catgait_jobs", "gauge", "Jobs by status.",
+            [(f'{{status="{s}"}}', by_status.get(s, 0)) for s in JOB_STATUSES])
+    _metric(lines, "catgait_evaluations_total", "counter",
+            "Evaluations counted by NSGA-II in committed generations, all jobs.", [("", totals["evaluations"])])
+    _metric(lines, "catgait_evaluation_results", "gauge",
+            "Stored evaluation rows by status (pending: dispatched, no result yet).",
+            [(f'{{status="{s}"}}', evals.get(s, 0)) for s in ("done", "failed", "pending")])
+    _metric(lines, "catgait_evaluation_failures_total", "counter",
+            "Evaluations that failed after the evaluator's retries (stored as infeasible).",
+            [("", evals.get("failed", 0))])
+    _metric(lines, "catgait_generations_committed_total", "counter", "Committed generations, all jobs.",
+            [("", totals["generations"])])
+    return PlainTextResponse("\n".join(lines) + "\n", media_type=PROMETHEUS)
+
+
+@router.get("/api/problems", response_model=list[ProblemOut], tags=["jobs"])
+def problems() -> list[ProblemOut]:
+    """Problems a job spec may name, and how each one's hypervolume reference point is chosen."""
+    from catgait_core.problems.registry import PROBLEM_NAMES
+
+    return [ProblemOut(name=n, rollout=n in ROLLOUT_PROBLEMS, hypervolume_rule=rule_for(n)) for n in PROBLEM_NAMES]

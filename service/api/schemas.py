@@ -1,0 +1,213 @@
+"""Request and response bodies of the REST API: pydantic models, separate from the ORM rows.
+
+Requests reject unknown fields (`extra="forbid"`) so a typo never silently becomes a default. Responses
+are column-oriented where they carry a population (`objectives[i]` is member i's objective vector), so
+the dashboard can plot them without reshaping. Objectives are in the problem's *minimised* form (e.g.
+fixed-speed's `speed` is minus the mean forward speed). Non-finite floats (a crowding distance of
+infinity at a front's boundary) are sent as null: JSON has no infinity.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from catgait_core.problems.registry import PROBLEM_NAMES
+from service.runner.spec import JobSpec
+
+JobStatus = Literal["queued", "running", "paused", "cancelled", "completed", "failed"]
+INT32_MAX = 2**31 - 1  # ids and generation numbers are 32-bit integers in PostgreSQL
+
+# problem_config keys a client may not set through the API: they are hooks for trusted local code
+# (ZDT's `eval_log` makes the evaluating process append to a file path of the caller's choosing)
+SERVER_ONLY_CONFIG = {"eval_log": "it makes the server write to a file of the caller's choosing"}
+MAX_CONFIG_N_VAR = 10_000  # a larger ZDT allocates gigabytes before any check could refuse it
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ErrorOut(_Out):
+    """Every 4xx answer: one line that names the field, the id or the rule that was violated."""
+
+    detail: str = Field(description="what was wrong, in one line")
+
+
+class FieldError(_Out):
+    loc: list[str | int]
+    msg: str
+    type: str
+
+
+class ValidationErrorOut(_Out):
+    detail: str = Field(description="all problems, one line: `field: message; field: message`")
+    errors: list[FieldError] = Field(default_factory=list, description="the same, one entry per field")
+
+
+class JobCreate(JobSpec):
+    """A job spec (the runner's `JobSpec`, so the API accepts exactly what the runner can run) plus a
+    display name. `seed` defaults to a random one, which is then stored: every job is reproducible."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        frozen=True,
+        json_schema_extra={"examples": [{"problem": "zdt1", "pop_size": 20, "generations": 10, "seed": 1}]},
+    )
+
+    problem: str = Field(description="registered problem name", json_schema_extra={"enum": list(PROBLEM_NAMES)})
+    name: str | None = Field(None, max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$", description="display name")
+
+    @model_validator(mode="after")
+    def _api_safe_config(self) -> JobCreate:
+        for key, why in SERVER_ONLY_CONFIG.items():
+            if key in self.problem_config:
+                raise ValueError(f"problem_config.{key}: not accepted through the API ({why})")
+        n_var = self.problem_config.get("n_var")
+        if isinstance(n_var, (int, float)) and not isinstance(n_var, bool) and abs(n_var) > MAX_CONFIG_N_VAR:
+            raise ValueError(f"problem_config.n_var: at most {MAX_CONFIG_N_VAR} through the API, got {n_var}")
+        return self
+
+    def to_spec(self) -> JobSpec:
+        return JobSpec.model_validate(self.model_dump(exclude={"name"}))
+
+
+class JobOut(_Out):
+    """A job and its progress. Counters count what is committed; `pending_*` is the generation in flight."""
+
+    id: int
+    name: str | None
+    problem: str
+    status: JobStatus
+    spec: dict[str, Any] = Field(description="the job spec as stored (immutable)")
+    objective_names: list[str]
+    constraint_names: list[str]
+    n_var: int
+    generation: int = Field(description="generations committed so far (1 = the initial population)")
+    generations_total: int
+    evaluations_done: int = Field(description="evaluations counted by NSGA-II up to the last committed generation")
+    evaluations_per_s: float | None = Field(description="over the last (up to) 10 committed generations")
+    eta_s: float | None = Field(description="seconds to the last generation at the recent rate (queued/running)")
+    hypervolume: float | None = Field(description="normalised hypervolume of the latest committed generation")
+    pending_generation: int | None = Field(description="generation being evaluated, if any")
+    pending_done: int = Field(description="results already stored for the pending generation")
+    pending_total: int
+    created_at: float = Field(description="epoch seconds, database clock")
+    started_at: float | None
+    finished_at: float | None
+    updated_at: float | None
+    lease_owner: str | None = Field(description="the runner that owns the job now")
+    error: str | None
+
+
+class JobPage(_Out):
+    items: list[JobOut] = Field(description="newest first")
+    total: int
+    limit: int
+    offset: int
+
+
+class Origin(_Out):
+    generation: int
+    index: int
+
+
+class PopulationOut(_Out):
+    """A committed generation's population (or a subset of it, e.g. its first front)."""
+
+    job_id: int
+    generation: int
+    size: int
+    positions: list[int] = Field(description="positions of these members in the generation's population")
+    objective_names: list[str]
+    constraint_names: list[str]
+    var_names: list[str]
+    genomes: list[list[float]] | None = Field(description="null when retention pruned this generation's genomes")
+    genomes_retained: bool
+    genome_note: str | None = Field(description="why genomes are missing (the retention policy)")
+    objectives: list[list[float]]
+    constraints: list[list[float]]
+    cv: list[float] = Field(description="constraint violation (0: feasible)")
+    rank: list[int] = Field(description="non-domination rank (0: first front), constraint-domination as NSGA-II")
+    crowding: list[float | None] = Field(description="crowding distance; null for infinity (front boundary)")
+    origin: list[Origin] = Field(description="the (generation, index) of each member's evaluation: see individuals")
+    evaluations: int = Field(description="evaluations counted by NSGA-II up to this generation")
+    committed_at: float
+    wall_s: float | None
+    hypervolume: float | None
+
+
+class GenomesOut(_Out):
+    job_id: int
+    generation: int
+    var_names: list[str]
+    genomes: list[list[float]]
+
+
+class ObjectiveStats(_Out):
+    """Over the feasible members of one generation, for one (minimised) objective."""
+
+    best: float
+    top10: float = Field(description="mean of the best ceil(10 % of the feasible members) values")
+    top20: float
+    top50: float
+
+
+class HistoryPoint(_Out):
+    generation: int
+    evaluations: int = Field(description="cumulative, as counted by NSGA-II")
+    evaluations_in_generation: int
+    wall_s: float | None
+    eval_s: float | None
+    committed_at: float
+    n_feasible: int
+    hypervolume: float | None
+    objectives: dict[str, ObjectiveStats] | None = Field(description="null when no member is feasible")
+    genomes_retained: bool
+
+
+class HVReferenceOut(_Out):
+    ideal: list[float]
+    reference: list[float]
+    rule: str = Field(description="how ideal and reference point were chosen for this problem")
+
+
+class HistoryOut(_Out):
+    job_id: int
+    objective_names: list[str]
+    statistic: str = Field(description="definition of best/top10/top20/top50")
+    hypervolume_reference: HVReferenceOut | None
+    generations: list[HistoryPoint]
+
+
+class IndividualOut(_Out):
+    """One evaluated individual: evaluation (generation, index) as in a population's `origin`."""
+
+    job_id: int
+    generation: int
+    index: int
+    status: Literal["pending", "done", "failed"]
+    genome: list[float] | None
+    genome_note: str | None
+    objectives: dict[str, float] | None
+    constraints: dict[str, float] | None
+    feasible: bool | None
+    metrics: dict[str, Any]
+    error: str | None
+    attempts: int
+    dispatches: int
+    duration_s: float | None
+    worker: str | None
+
+
+class ProblemOut(_Out):
+    name: str
+    rollout: bool = Field(description="a timed simulation: accepts trial_seconds")
+    hypervolume_rule: str
+
+
+class HealthOut(_Out):
+    status: Literal["ok"]
+    database: str = Field(description="the SQL dialect in use")
+    schema_revision: str | None

@@ -1,0 +1,261 @@
+"""Turn committed storage reads into API response models (and compute what the API adds: hypervolume,
+convergence statistics). Routes stay thin; everything here reads, nothing writes."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from service.api import hypervolume as hvmod
+from service.api.schemas import (
+    HistoryOut,
+    HistoryPoint,
+    HVReferenceOut,
+    IndividualOut,
+    JobOut,
+    ObjectiveStats,
+    Origin,
+    PopulationOut,
+)
+from service.storage import api_reads, queries
+from service.storage import repository as repo
+from service.storage.models import JobRow
+
+TOP_FRACTIONS = {"top10": 0.10, "top20": 0.20, "top50": 0.50}
+STATISTIC = (
+    "per objective, over the feasible members (CV <= 0) of the generation's population (the survivors): "
+    "best = minimum; topP = mean of the best ceil(P % of the feasible members) values (at least one), "
+    "as the top 10/20/50 % convergence curves of the thesis, Fig. 10a/b; objectives are minimised"
+)
+
+
+class GenomesPruned(LookupError):
+    """Genomes asked for were removed by the retention policy (objectives remain)."""
+
+
+def retention_note(job: JobRow, gen: int) -> str:
+    k = repo.job_spec(job).keep_every_k
+    return (
+        f"genomes of job {job.id} generation {gen} were pruned by the retention policy (keep_every_k={k}): "
+        f"genomes are kept for generation 1, every generation divisible by {k}, the latest committed generation and "
+        "the Pareto archive; objectives and constraints of every generation are kept"
+    )
+
+
+def _floats(a: np.ndarray) -> list[float | None]:
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(a, dtype=np.float64).reshape(-1)]
+
+
+def _rows(a: np.ndarray | None, n: int) -> list[list[float]]:
+    if a is None:
+        return []
+    return np.asarray(a, dtype=np.float64).reshape(n, -1).tolist()
+
+
+# -------------------------------------------------------------------------------------- hypervolume
+
+
+def hv_reference(session: Session, job: JobRow, cache_ns: str) -> hvmod.HVReference | None:
+    ref = hvmod.static_reference(job.problem, job.problem_description or {})
+    if ref is not None:
+        return ref
+    key = ("ref", cache_ns, job.id, job.created_at)
+    found = hvmod.HV_CACHE.get_or_compute(key, lambda: api_reads.first_feasible_objectives(session, job_id=job.id))
+    if found is None:  # nothing feasible yet: do not keep the miss, a later generation may fix it
+        hvmod.HV_CACHE.discard(key)
+        return None
+    _, F, CV = found
+    return hvmod.reference_from_population(F, CV)
+
+
+def generation_hv(
+    session: Session, job: JobRow, gen: int, cache_ns: str, F: np.ndarray | None = None, CV: np.ndarray | None = None
+) -> float | None:
+    """HV of committed generation `gen` (cached; F/CV may be passed when already loaded)."""
+    ref = hv_reference(session, job, cache_ns)
+    if ref is None:
+        return None
+
+    def compute() -> float | None:
+        nonlocal F, CV
+        if F is None or CV is None:
+            got = api_reads.generation_objectives(session, job_id=job.id, gen=gen)
+            if got is None:
+                return None
+            F, CV = got
+        return hvmod.hypervolume(F, CV, ref)
+
+    return hvmod.HV_CACHE.get_or_compute(("hv", cache_ns, job.id, job.created_at, gen), compute)
+
+
+# --------------------------------------------------------------------------------------------- jobs
+
+
+def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
+    p = queries.job_progress(session, job_id=job_id)
+    job = p.job
+    d = job.problem_description or {}
+    hv = generation_hv(session, job, p.generations_done, cache_ns) if p.generations_done > 0 else None
+    return JobOut(
+        id=job.id,
+        name=job.name,
+        problem=job.problem,
+        status=job.status,  # type: ignore[arg-type]
+        spec=dict(job.spec),
+        objective_names=list(d.get("objective_names", [])),
+        constraint_names=list(d.get("constraint_names", [])),
+        n_var=len(d.get("xl", [])),
+        generation=p.generations_done,
+        generations_total=p.generations_total,
+        evaluations_done=p.evaluations_done,
+        evaluations_per_s=p.evals_per_s,
+        eta_s=p.eta_s,
+        hypervolume=hv,
+        pending_generation=p.pending_generation,
+        pending_done=p.pending_done,
+        pending_total=p.pending_total,
+        created_at=job.created_at,
+        started_at=job.started_at,
+        finished_at=job.finished_at,
+        updated_at=job.updated_at,
+        lease_owner=job.lease_owner,
+        error=job.error,
+    )
+
+
+# -------------------------------------------------------------------------------------- populations
+
+
+def population_out(
+    session: Session, job: JobRow, pop: queries.Population, cache_ns: str, positions: np.ndarray | None = None
+) -> PopulationOut:
+    d = job.problem_description or {}
+    n_all = len(pop.F)
+    pos = np.arange(n_all) if positions is None else np.asarray(positions)
+    F = pop.F.reshape(n_all, -1)
+    CV = pop.CV.reshape(-1)
+    hv = generation_hv(session, job, pop.gen, cache_ns, F=F, CV=CV)
+    sel = pos
+    n = len(sel)
+    X = None if pop.X is None else pop.X.reshape(n_all, -1)[sel]
+    origin = pop.origin.reshape(n_all, 2)[sel]
+    return PopulationOut(
+        job_id=job.id,
+        generation=pop.gen,
+        size=n,
+        positions=[int(i) for i in sel],
+        objective_names=list(d.get("objective_names", [])),
+        constraint_names=list(d.get("constraint_names", [])),
+        var_names=list(d.get("var_names", [])),
+        genomes=None if X is None else _rows(X, n),
+        genomes_retained=X is not None,
+        genome_note=None if X is not None else retention_note(job, pop.gen),
+        objectives=_rows(F[sel], n),
+        constraints=_rows(pop.G.reshape(n_all, -1)[sel], n),
+        cv=[float(v) for v in CV[sel]],
+        rank=[int(v) for v in pop.rank.reshape(-1)[sel]],
+        crowding=_floats(pop.crowding.reshape(-1)[sel]),
+        origin=[Origin(generation=int(g), index=int(i)) for g, i in origin],
+        evaluations=pop.n_eval,
+        committed_at=pop.committed_at,
+        wall_s=pop.wall_s,
+        hypervolume=hv,
+    )
+
+
+def first_front_positions(pop: queries.Population) -> np.ndarray:
+    return np.flatnonzero(pop.rank.reshape(-1) == 0)
+
+
+# ------------------------------------------------------------------------------------------ history
+
+
+def objective_stats(F: np.ndarray, CV: np.ndarray, names: list[str]) -> tuple[int, dict[str, ObjectiveStats] | None]:
+    """(number feasible, per-objective best/top10/top20/top50) as defined in STATISTIC."""
+    feasible = F[np.asarray(CV).reshape(-1) <= 0.0]
+    n = len(feasible)
+    if n == 0:
+        return 0, None
+    out: dict[str, ObjectiveStats] = {}
+    for j, name in enumerate(names):
+        v = np.sort(feasible[:, j])
+        tops = {k: float(v[: max(1, math.ceil(frac * n))].mean()) for k, frac in TOP_FRACTIONS.items()}
+        out[name] = ObjectiveStats(best=float(v[0]), **tops)
+    return n, out
+
+
+def history_out(session: Session, job_id: int, cache_ns: str, since: int = 1) -> HistoryOut:
+    """Generations >= `since` (for incremental polling); evaluations per generation are the deltas of
+    NSGA-II's cumulative count, so the generation before `since` is read too."""
+    job = repo.get_job(session, job_id=job_id)
+    d = job.problem_description or {}
+    names = list(d.get("objective_names", []))
+    ref = hv_reference(session, job, cache_ns)
+    points: list[HistoryPoint] = []
+    prev_eval: int | None = None
+    for r in queries.history(session, job_id=job_id, since_gen=max(0, since - 2)):
+        n_eval = int(r["n_eval"] or 0)
+        in_gen = n_eval - prev_eval if prev_eval is not None else n_eval
+        prev_eval = n_eval
+        if r["gen"] < since:
+            continue
+        F = np.asarray(r["F"]).reshape(len(r["F"]), -1)
+        CV = np.asarray(r["CV"]).reshape(-1)
+        n_feasible, stats = objective_stats(F, CV, names)
+        points.append(
+            HistoryPoint(
+                generation=r["gen"],
+                evaluations=n_eval,
+                evaluations_in_generation=in_gen,
+                wall_s=r["wall_s"],
+                eval_s=r["eval_s"],
+                committed_at=float(r["committed_at"] or 0.0),
+                n_feasible=n_feasible,
+                hypervolume=generation_hv(session, job, r["gen"], cache_ns, F=F, CV=CV) if ref is not None else None,
+                objectives=stats,
+                genomes_retained=bool(r["genomes_kept"]),
+            )
+        )
+    return HistoryOut(
+        job_id=job.id,
+        objective_names=names,
+        statistic=STATISTIC,
+        hypervolume_reference=None
+        if ref is None
+        else HVReferenceOut(ideal=ref.ideal.tolist(), reference=ref.reference.tolist(), rule=ref.rule),
+        generations=points,
+    )
+
+
+# -------------------------------------------------------------------------------------- individuals
+
+
+def individual_out(session: Session, job_id: int, gen: int, index: int) -> IndividualOut:
+    job = repo.get_job(session, job_id=job_id)
+    ind = queries.get_individual(session, job_id=job_id, gen=gen, index=index)
+    d = job.problem_description or {}
+    onames, cnames = list(d.get("objective_names", [])), list(d.get("constraint_names", []))
+    f = None if ind.f is None else np.asarray(ind.f).reshape(-1)
+    g = None if ind.g is None else np.asarray(ind.g).reshape(-1)
+    done = ind.status != "pending" and f is not None
+    metrics: dict[str, Any] = dict(ind.metrics or {})
+    return IndividualOut(
+        job_id=job_id,
+        generation=gen,
+        index=index,
+        status=ind.status,  # type: ignore[arg-type]
+        genome=None if ind.x is None else [float(v) for v in np.asarray(ind.x).reshape(-1)],
+        genome_note=None if ind.x is not None else retention_note(job, gen),
+        objectives=dict(zip(onames, map(float, f), strict=False)) if done else None,
+        constraints=dict(zip(cnames, map(float, g), strict=False)) if done and g is not None else None,
+        feasible=None if not done else (ind.status == "done" and bool(np.all(g <= 0.0))),
+        metrics=metrics,
+        error=ind.error,
+        attempts=ind.attempts,
+        dispatches=ind.dispatches,
+        duration_s=ind.duration_s,
+        worker=ind.worker,
+    )

@@ -1,0 +1,113 @@
+"""Read-only queries the REST API needs beyond `repository` and `queries`: counts for pagination and
+/metrics, light objective-only reads for hypervolume, and a streaming walk over committed generations
+for exports. They read only what is committed (a generation row in state `committed` is immutable,
+except that retention may null its genome blob, which every caller here expects)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from service.storage.arrays import unpack
+from service.storage.models import EvaluationRow, GenerationRow, JobRow
+from service.storage.queries import Population
+
+_COMMITTED = GenerationRow.state == "committed"
+
+
+def count_jobs(session: Session, *, status: str | None = None) -> int:
+    q = select(func.count()).select_from(JobRow)
+    if status is not None:
+        q = q.where(JobRow.status == status)
+    return int(session.execute(q).scalar_one())
+
+
+def jobs_by_status(session: Session) -> dict[str, int]:
+    rows = session.execute(select(JobRow.status, func.count()).group_by(JobRow.status)).all()
+    return {str(status): int(n) for status, n in rows}
+
+
+def job_totals(session: Session) -> dict[str, int]:
+    """Committed generations and NSGA-II-counted evaluations summed over all jobs."""
+    row = session.execute(
+        select(func.coalesce(func.sum(JobRow.generations_done), 0), func.coalesce(func.sum(JobRow.evaluations_done), 0))
+    ).one()
+    return {"generations": int(row[0]), "evaluations": int(row[1])}
+
+
+def evaluation_counts(session: Session) -> dict[str, int]:
+    """Stored evaluation rows by status: done, failed, pending (dispatched, no result yet)."""
+    rows = session.execute(select(EvaluationRow.status, func.count()).group_by(EvaluationRow.status)).all()
+    return {str(status): int(n) for status, n in rows}
+
+
+def generation_objectives(session: Session, *, job_id: int, gen: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """F and CV of committed generation `gen` (no genomes: cheap enough for every status poll)."""
+    row = session.execute(
+        select(GenerationRow.pop_f, GenerationRow.pop_cv).where(
+            GenerationRow.job_id == job_id, GenerationRow.gen == gen, _COMMITTED
+        )
+    ).one_or_none()
+    if row is None:
+        return None
+    F, CV = unpack(row.pop_f), unpack(row.pop_cv)
+    return F.reshape(len(F), -1), CV.reshape(-1)
+
+
+def first_feasible_objectives(session: Session, *, job_id: int) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """(gen, F, CV) of the job's first committed generation with a feasible member, oldest first."""
+    rows = session.execute(
+        select(GenerationRow.gen, GenerationRow.pop_f, GenerationRow.pop_cv)
+        .where(GenerationRow.job_id == job_id, _COMMITTED)
+        .order_by(GenerationRow.gen)
+        .execution_options(yield_per=50)
+    )
+    for row in rows:
+        CV = unpack(row.pop_cv).reshape(-1)
+        if np.any(CV <= 0.0):
+            F = unpack(row.pop_f)
+            rows.close()
+            return int(row.gen), F.reshape(len(F), -1), CV
+    return None
+
+
+def generation_state(session: Session, *, job_id: int, gen: int) -> tuple[str, bool] | None:
+    """(state, genomes retained) of a generation row, or None if there is no such row."""
+    row = session.execute(
+        select(GenerationRow.state, GenerationRow.pop_x.is_not(None)).where(
+            GenerationRow.job_id == job_id, GenerationRow.gen == gen
+        )
+    ).one_or_none()
+    return None if row is None else (str(row[0]), bool(row[1]))
+
+
+def iter_populations(session: Session, *, job_id: int) -> Iterator[Population]:
+    """Every committed generation of a job, oldest first, streamed (X is None where pruned)."""
+    rows = session.execute(
+        select(GenerationRow)
+        .where(GenerationRow.job_id == job_id, _COMMITTED)
+        .order_by(GenerationRow.gen)
+        .execution_options(yield_per=20)
+    ).scalars()
+    for row in rows:
+        F = unpack(row.pop_f)
+        n = len(F)
+        yield Population(
+            gen=row.gen,
+            X=unpack(row.pop_x),
+            F=F.reshape(n, -1),
+            G=unpack(row.pop_g).reshape(n, -1),
+            CV=unpack(row.pop_cv).reshape(-1),
+            rank=unpack(row.pop_rank).reshape(-1),
+            crowding=unpack(row.pop_crowding).reshape(-1),
+            origin=unpack(row.pop_origin).reshape(n, 2),
+            n_eval=int(row.n_eval or 0),
+            committed_at=float(row.committed_at or 0.0),
+            wall_s=row.wall_s,
+            eval_s=row.eval_s,
+            overhead_s=row.overhead_s,
+        )
+        session.expunge(row)
