@@ -2,7 +2,7 @@
 fraction of evaluation time, for pop 100 on zdt1 and on fixed-speed, on SQLite and PostgreSQL.
 
     .venv/bin/python benchmarks/runner_overhead.py [--pop 100] [--zdt-generations 10]
-        [--fixed-generations 3] [--trial-seconds 1.0] [--backends sqlite,postgresql]
+        [--fixed-generations 3] [--trial-seconds 5.0] [--backends sqlite,postgresql]
 
 The goal is < 2 % for fixed-speed and <= 1 ms of coordination per evaluation. The runner records
 wall and evaluation seconds in every committed generation row; this script reads them back, and also
@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pop", type=int, default=100)
     ap.add_argument("--zdt-generations", type=int, default=10)
     ap.add_argument("--fixed-generations", type=int, default=3)
-    ap.add_argument("--trial-seconds", type=float, default=1.0)
+    ap.add_argument("--trial-seconds", type=float, default=5.0, help="fixed-speed rollout length (thesis: 5 s)")
     ap.add_argument("--backends", default="sqlite,postgresql")
     args = ap.parse_args(argv)
 

@@ -15,7 +15,8 @@ import socket
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,7 +161,7 @@ class JobRunner:
             driver = Nsga2Driver.restore(spec, problem, state) if state else Nsga2Driver(spec, problem)
             archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
             pspec = ProblemSpec(name=spec.problem, config=spec.problem_kwargs())
-            with self.sessions() as s:
+            with self.sessions() as s, self._results_session() as rs:
                 while True:
                     gen = driver.next_gen
                     if gen > spec.generations:
@@ -172,6 +173,7 @@ class JobRunner:
                         return self._halt(s, job_id, reason, gens)
                     done = self._generation(
                         s,
+                        rs,
                         job_id,
                         gen,
                         driver,
@@ -201,6 +203,25 @@ class JobRunner:
 
     # ------------------------------------------------------------------------------------ internals
 
+    @contextmanager
+    def _results_session(self) -> Iterator[Session]:
+        """A session on one dedicated autocommit connection for the per-result writes.
+
+        Each result is a single conditional UPDATE, atomic on its own, so it needs no BEGIN/COMMIT
+        round trips, no pool checkout/ping/reset per result: one round trip per evaluation. On
+        PostgreSQL this connection also uses synchronous_commit=off (a *server* crash may forget the
+        last results, which are then evaluated again; see docs/storage.md).
+        """
+        engine = self.sessions.kw["bind"]
+        conn = engine.connect().execution_options(isolation_level="AUTOCOMMIT")
+        try:
+            if conn.dialect.name == "postgresql":
+                conn.exec_driver_sql("SET synchronous_commit TO off")
+            with Session(bind=conn, expire_on_commit=False) as session:
+                yield session
+        finally:
+            conn.close()
+
     def _reason(self, hb: _Heartbeat, status: str | None | bool = False) -> str | None:
         """Why the runner must stop now (checked between evaluations), or None. `status` is the
         result of a direct lease renewal (None: not the owner any more), False when there was none."""
@@ -221,6 +242,7 @@ class JobRunner:
     def _generation(
         self,
         s: Session,
+        rs: Session,
         job_id: int,
         gen: int,
         driver: Nsga2Driver,
@@ -248,7 +270,7 @@ class JobRunner:
                 t = time.perf_counter()
                 for outcome in outcomes:
                     eval_s += time.perf_counter() - t
-                    results[outcome.index] = self._store(s, job_id, gen, outcome, problem)
+                    results[outcome.index] = self._store(rs, job_id, gen, outcome, problem)
                     if self._reason(hb) is not None:
                         break
                     t = time.perf_counter()

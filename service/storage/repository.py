@@ -353,9 +353,6 @@ def store_evaluation(
         "v_worker": worker,
     }
     conn = session.connection()
-    if conn.dialect.name == "postgresql":
-        # losing the last results on a *server* crash only costs re-evaluation (at-least-once)
-        conn.exec_driver_sql("SET LOCAL synchronous_commit TO OFF")
     if conn.execute(_STORE_RESULT, params).rowcount == 1:
         session.commit()
         return "stored"
