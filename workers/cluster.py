@@ -128,6 +128,7 @@ def connect_ray(
     tmp, owned = _private_temp_dir(temp_dir)
     saved = {key: os.environ.get(key) for key in _ENV_KEYS}
     try:
+        os.makedirs(os.path.join(tmp, "ray"), exist_ok=True)  # $RAY_TMPDIR/ray/ replaces /tmp/ray/
         os.environ["RAY_TMPDIR"] = tmp
         if os.environ.get("RAY_AUTH_MODE", "").lower() != "disabled":
             os.environ["RAY_AUTH_MODE"] = "token"

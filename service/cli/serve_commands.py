@@ -146,3 +146,26 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 log.warning("error while closing %r", c, exc_info=True)
         sock.close()
     return 0
+
+
+# ------------------------------------------------------------------------------------------ worker (issue 4)
+
+
+def _register_worker(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("worker", help="run a Ray worker node that joins a cluster (foreground)")
+    p.add_argument("--address", required=True, metavar="HEAD:PORT", help="the Ray head's GCS address")
+    p.add_argument("--cpus", type=int, help="CPUs this node offers (default: all of this machine's)")
+    p.add_argument("--temp-dir", help="Ray's files on this node (default: Ray's, under the system temp dir)")
+    p.set_defaults(func=_cmd_worker)
+
+
+def _cmd_worker(args: argparse.Namespace) -> int:
+    """`ray start --address ... --block` with this interpreter's Ray, so its workers import this catgait."""
+    from workers.cluster import start_worker_node
+
+    if args.cpus is not None and args.cpus < 1:
+        raise CLIError(f"--cpus must be at least 1, got {args.cpus}")
+    host, _, port = args.address.rpartition(":")
+    if not host or not port.isdigit():
+        raise CLIError(f"--address must be HEAD:PORT, got {args.address!r}")
+    return start_worker_node(args.address, args.cpus, args.temp_dir)

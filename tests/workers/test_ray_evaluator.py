@@ -1,0 +1,138 @@
+"""RayEvaluator on a real local cluster (head with 0 CPUs + 2 worker nodes of 1 CPU each).
+
+One cluster serves the whole module: the faults here (a SIGKILLed worker process, timeouts,
+failing rollouts) leave the nodes alive; losing a node is tested in test_ray_node_loss.py.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import ray
+
+from tests.workers.helpers import (
+    FIXED_SPEED,
+    LocalCluster,
+    assert_identical,
+    fixed_speed_batch,
+    local_cluster,
+    pid_of,
+    serial_reference,
+)
+from workers.base import EvalOutcome, EvalTask, Evaluator, ProblemSpec
+from workers.local import SerialEvaluator
+from workers.ray_evaluator import RayEvaluator
+
+pytestmark = pytest.mark.timeout(180)
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[LocalCluster]:
+    with local_cluster(worker_nodes=2) as c:
+        yield c
+
+
+def zdt_tasks(n: int, seed: int = 0) -> list[EvalTask]:
+    rng = np.random.default_rng(seed)
+    return [EvalTask(i, rng.uniform(0.0, 1.0, 30)) for i in range(n)]
+
+
+def serial_by_index(spec: ProblemSpec, tasks: list[EvalTask]) -> dict[int, EvalOutcome]:
+    return {o.index: o for o in SerialEvaluator().evaluate(spec, tasks)}
+
+
+def test_fixed_speed_batch_is_bit_identical_to_serial(cluster: LocalCluster) -> None:
+    tasks = fixed_speed_batch()
+    reference = serial_reference(FIXED_SPEED, tasks)
+    with RayEvaluator() as ev:
+        assert isinstance(ev, Evaluator)
+        outcomes = list(ev.evaluate(FIXED_SPEED, tasks))
+        workers = ev.workers()
+    assert_identical(outcomes, reference)
+    assert all(o.attempts == 1 for o in outcomes)
+    # one actor per CPU, one on each worker node, and both did work
+    assert len(workers) == 2 and len({w["node_id"] for w in workers}) == 2
+    assert {pid_of(o) for o in outcomes} == {w["pid"] for w in workers}
+    assert sum(o.evaluation.metrics["simulated"] for o in outcomes) >= 8
+
+
+def test_sigkilled_worker_process_mid_generation_is_replaced_and_results_identical(cluster: LocalCluster) -> None:
+    tasks = fixed_speed_batch()
+    reference = serial_reference(FIXED_SPEED, tasks)
+    with RayEvaluator() as ev:
+        before = ev.wait_for_workers()
+        stream = ev.evaluate(FIXED_SPEED, tasks)
+        first = next(stream)
+        victim = next(w["pid"] for w in before if w["pid"] != pid_of(first))  # busy on its first rollout
+        os.kill(victim, signal.SIGKILL)
+        outcomes = [first, *stream]
+        after = ev.workers()
+    assert_identical(outcomes, reference)
+    assert len([o for o in outcomes if pid_of(o) == victim]) <= 1  # only one that finished before the kill
+    assert max(o.attempts for o in outcomes) == 2  # the killed rollout ran again, once
+    assert victim not in {w["pid"] for w in after}
+
+
+def test_failing_rollout_is_quarantined_and_the_rest_of_the_generation_completes(cluster: LocalCluster) -> None:
+    # a NaN genome makes Problem.evaluate raise GenomeError inside the worker on every attempt
+    spec = ProblemSpec("zdt1", {})
+    tasks = zdt_tasks(8)
+    bad = EvalTask(3, np.where(np.arange(30) == 5, np.nan, tasks[3].x))
+    tasks[3] = bad
+    with RayEvaluator(max_attempts=3) as ev:
+        outcomes = {o.index: o for o in ev.evaluate(spec, tasks)}
+    assert sorted(outcomes) == list(range(8))
+    failed = outcomes.pop(3)
+    assert failed.failed and failed.attempts == 3
+    assert "GenomeError" in failed.error and "x5 is not finite" in failed.error
+    assert "after 3 attempt" in failed.error
+    assert_identical(list(outcomes.values()), serial_by_index(spec, [t for t in tasks if t.index != 3]))
+
+
+def test_evaluation_past_its_timeout_kills_the_actor_retries_then_fails(cluster: LocalCluster) -> None:
+    slow = ProblemSpec("zdt1", {"eval_delay": 30.0})
+    with RayEvaluator(timeout_s=1.0, max_attempts=2) as ev:
+        before = {w["pid"] for w in ev.wait_for_workers()}
+        outcomes = list(ev.evaluate(slow, zdt_tasks(2)))
+        assert sorted(o.index for o in outcomes) == [0, 1]
+        for o in outcomes:
+            assert o.failed and o.attempts == 2
+            assert "timed out after 1 s" in o.error
+        # the hung actors were killed and replaced: the same evaluator goes on working
+        spec = ProblemSpec("zdt1", {})
+        tasks = zdt_tasks(6, seed=1)
+        assert_identical(list(ev.evaluate(spec, tasks)), serial_by_index(spec, tasks))
+        after = {w["pid"] for w in ev.workers()}
+    assert len(after) == 2 and not (after & before)
+    for pid in before:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_timeout_counts_only_running_time_not_time_queued_behind_other_evaluations(cluster: LocalCluster) -> None:
+    # 3 in flight per actor, 0.4 s each: the third waits 0.8 s, so 1.2 s after submission > timeout 1.0 s
+    spec = ProblemSpec("zdt1", {"eval_delay": 0.4})
+    tasks = zdt_tasks(6, seed=2)
+    with RayEvaluator(timeout_s=1.0, tasks_per_worker=3) as ev:
+        ev.wait_for_workers()
+        list(ev.evaluate(spec, zdt_tasks(2, seed=3)))  # build the problem on both actors first
+        outcomes = list(ev.evaluate(spec, tasks))
+    assert all(o.attempts == 1 for o in outcomes)
+    assert_identical(outcomes, serial_by_index(spec, tasks))
+
+
+def test_consumer_stopping_early_leaves_the_evaluator_usable(cluster: LocalCluster) -> None:
+    spec = ProblemSpec("zdt1", {"eval_delay": 0.2})
+    tasks = zdt_tasks(10, seed=4)
+    with RayEvaluator() as ev:
+        stream = ev.evaluate(spec, tasks)
+        next(stream)
+        stream.close()  # what the runner does when it must stop mid-generation
+        outcomes = list(ev.evaluate(spec, tasks))
+        assert len(ev.workers()) == 2
+    assert_identical(outcomes, serial_by_index(spec, tasks))
+    assert ray.cluster_resources().get("CPU") == 2

@@ -1,0 +1,77 @@
+"""Losing a whole Ray node mid-generation, and the pool following the cluster when a node joins.
+
+Its own cluster, because the fault destroys a node. The head's health checks are shortened so the
+killed node is declared dead in ~2 s instead of Ray's default ~15-30 s.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+import ray
+
+from tests.workers.helpers import (
+    FAST_HEALTH_CHECKS,
+    FIXED_SPEED,
+    assert_identical,
+    fixed_speed_batch,
+    local_cluster,
+    pid_of,
+    serial_reference,
+)
+from workers.ray_evaluator import RayEvaluator
+
+pytestmark = pytest.mark.timeout(180)
+
+
+def _wait_for_cpus(n: int, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while ray.cluster_resources().get("CPU", 0) != n:
+        assert time.monotonic() < deadline, f"cluster CPUs stayed {ray.cluster_resources().get('CPU')}, not {n}"
+        time.sleep(0.2)
+
+
+def _wait_until_dead(pid: int, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        assert time.monotonic() < deadline, f"worker process {pid} of the removed node is still alive"
+        time.sleep(0.1)
+
+
+def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool_regrows() -> None:
+    tasks = fixed_speed_batch()
+    reference = serial_reference(FIXED_SPEED, tasks)
+    with local_cluster(worker_nodes=2, system_config=FAST_HEALTH_CHECKS) as cluster, RayEvaluator() as ev:
+        workers = ev.wait_for_workers()
+        assert len({w["node_id"] for w in workers}) == 2
+        stream = ev.evaluate(FIXED_SPEED, tasks)
+        first = next(stream)
+        victim = next(w for w in workers if w["pid"] != pid_of(first))  # mid-rollout on the other node
+        survivor = next(w for w in workers if w is not victim)
+        # SIGKILL the node's raylet, object store and worker processes
+        cluster.cluster.remove_node(cluster.worker_node(victim["node_id"]), allow_graceful=False)
+        rest = list(stream)
+        outcomes = [first, *rest]
+        assert_identical(outcomes, reference)
+        _wait_until_dead(victim["pid"])
+        # the victim's process may outlive its raylet by a moment (and deliver what it finished then);
+        # whatever it did not finish was redone by the survivor, which also did the rest
+        assert {pid_of(o) for o in outcomes} <= {victim["pid"], survivor["pid"]}
+        assert rest[-1].worker.endswith(f":{survivor['pid']}")
+        assert max(o.attempts for o in outcomes) <= 2
+
+        _wait_for_cpus(1)
+        cluster.add_worker_node()
+        _wait_for_cpus(2)
+        again = list(ev.evaluate(FIXED_SPEED, tasks))  # the pool grows back to one actor per CPU
+        assert_identical(again, reference)
+        now = ev.workers()
+        assert len(now) == 2 and len({w["node_id"] for w in now}) == 2
+        assert victim["node_id"] not in {w["node_id"] for w in now}
+        assert len({pid_of(o) for o in again}) == 2
