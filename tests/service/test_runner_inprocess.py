@@ -161,3 +161,40 @@ def test_pool_evaluator_gives_the_serial_result(sessions) -> None:  # type: igno
     with sessions() as s:
         final = repo.load_latest_generation(s, job_id=job_id)
     assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
+
+
+def test_fixed_speed_job_seeded_with_reference_resumes_exactly(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The real problem: a short fixed-speed run, stopped after generation 1 and resumed (SQLite)."""
+    pytest.importorskip("catgait_core.problems.fixed_speed")
+    from catgait_core.problems.registry import make_problem
+    from service.storage.engine import get_engine, session_factory
+    from service.storage.migrate import upgrade
+
+    url = f"sqlite:///{tmp_path / 'fs.sqlite'}"
+    upgrade(url)
+    sessions = session_factory(get_engine(url))
+    spec = {
+        "problem": "fixed-speed",
+        "pop_size": 6,
+        "generations": 2,
+        "seed": 3,
+        "trial_seconds": 0.4,
+        "seed_with_reference": True,
+    }
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=spec).id
+        assert repo.get_job(s, job_id=job_id).problem_description["config"]["seconds"] == 0.4
+    runner = _runner(sessions, on_generation=lambda j, g: runner.stop())
+    assert runner.run_forever(job_id=job_id, once=True)[0].outcome == "stopped"
+    with sessions() as s:
+        job = repo.get_job(s, job_id=job_id)
+        assert job.generations_done == 1 and job.status == "queued" and job.lease_owner is None
+    assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
+    ref = reference_run(spec)
+    problem = make_problem("fixed-speed", seconds=0.4)
+    with sessions() as s:
+        final = repo.load_latest_generation(s, job_id=job_id)
+        first = queries.get_individual(s, job_id=job_id, gen=1, index=0)
+    assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
+    assert first.x is not None and first.x.tobytes() == problem.seed_genomes()[0].tobytes()
+    assert "mean_speed" in first.metrics and first.g is not None and first.g.shape == (problem.n_constr,)

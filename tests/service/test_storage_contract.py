@@ -40,12 +40,17 @@ def _claimed(s, owner: str = "A", lease: float = 30.0) -> int:  # type: ignore[n
     return job.id
 
 
-def test_sqlite_runs_wal_with_busy_timeout(sessions, db_url: str) -> None:  # type: ignore[no-untyped-def]
-    if not db_url.startswith("sqlite"):
-        pytest.skip("SQLite pragmas")
-    with sessions() as s:
-        assert s.execute(text("PRAGMA journal_mode")).scalar_one() == "wal"
-        assert s.execute(text("PRAGMA busy_timeout")).scalar_one() == 30000
+def test_sqlite_runs_wal_with_busy_timeout(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from service.storage.engine import create_db_engine
+
+    engine = create_db_engine(f"sqlite:///{tmp_path / 'wal.sqlite'}")
+    try:
+        with engine.connect() as conn:
+            assert conn.execute(text("PRAGMA journal_mode")).scalar_one() == "wal"
+            assert conn.execute(text("PRAGMA busy_timeout")).scalar_one() == 30000
+            assert conn.execute(text("PRAGMA synchronous")).scalar_one() == 1  # NORMAL
+    finally:
+        engine.dispose()
 
 
 def test_create_list_get_job_records_spec_and_problem(sessions) -> None:  # type: ignore[no-untyped-def]
