@@ -20,6 +20,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from catgait_core.problems.base import Problem
@@ -124,11 +125,16 @@ class JobRunner:
         with `job_id`, work only on that job and return when it is finished (completed/cancelled/failed)."""
         results: list[RunResult] = []
         while not self._stop.is_set():
-            with self.sessions() as s:
-                job = repo.claim_job(s, owner=self.owner, lease_seconds=self.lease_seconds, job_id=job_id)
-                terminal = False
-                if job is None and job_id is not None:
-                    terminal = repo.get_job(s, job_id=job_id).status in repo.TERMINAL_STATUSES
+            try:
+                with self.sessions() as s:
+                    job = repo.claim_job(s, owner=self.owner, lease_seconds=self.lease_seconds, job_id=job_id)
+                    terminal = False
+                    if job is None and job_id is not None:
+                        terminal = repo.get_job(s, job_id=job_id).status in repo.TERMINAL_STATUSES
+            except OperationalError:  # database restarting or unreachable: keep polling, never die
+                log.warning("cannot reach the database; retrying in %.1f s", self.poll_seconds, exc_info=True)
+                self._stop.wait(self.poll_seconds)
+                continue
             if job is not None:
                 results.append(self.run_claimed(job.id))
                 if once:

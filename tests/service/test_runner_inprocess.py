@@ -198,3 +198,27 @@ def test_fixed_speed_job_seeded_with_reference_resumes_exactly(tmp_path) -> None
     assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
     assert first.x is not None and first.x.tobytes() == problem.seed_genomes()[0].tobytes()
     assert "mean_speed" in first.metrics and first.g is not None and first.g.shape == (problem.n_constr,)
+
+
+def test_background_runner_thread_runs_queued_jobs(db_url: str) -> None:
+    """What `catgait serve` uses: a runner thread from settings and an evaluator; stop() requeues."""
+    from service.runner.background import start_runner_thread
+    from service.settings import Settings
+    from service.storage.engine import get_engine, session_factory
+
+    sessions = session_factory(get_engine(db_url))
+    with sessions() as s:
+        quick = repo.create_job(s, spec=_spec(generations=2)).id
+        slow = repo.create_job(s, spec=_spec(generations=500, problem_config={"n_var": 5, "eval_delay": 0.01})).id
+    settings = Settings(db_url=db_url, poll_seconds=0.05, heartbeat_seconds=0.1, lease_seconds=5)
+    thread = start_runner_thread(settings, SerialEvaluator())
+    try:
+        _wait_for(lambda: _stored(sessions, slow, 1) >= 1)
+        with sessions() as s:
+            assert repo.get_job(s, job_id=quick).status == "completed"
+    finally:
+        thread.stop(timeout=10)
+    assert not thread.is_alive() and thread.error is None
+    with sessions() as s:
+        job = repo.get_job(s, job_id=slow)
+        assert job.status == "queued" and job.lease_owner is None  # handed back for the next start
