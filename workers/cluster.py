@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -166,17 +167,27 @@ def ray_start_command(address: str, num_cpus: int | None = None, temp_dir: str |
 def start_worker_node(address: str, num_cpus: int | None = None, temp_dir: str | None = None) -> int:
     """Run a Ray worker node that joins the head at `address` until it is stopped; return its exit code.
 
-    A thin wrapper over `ray start --block` (foreground, so a supervisor or a terminal owns it; SIGTERM
-    or Ctrl-C stops the node and its workers). Its workers use this interpreter, so they import the
-    catgait installed here.
+    A thin wrapper over `ray start --block` (foreground, so a supervisor or a terminal owns it); its
+    workers use this interpreter, so they import the catgait installed here. SIGTERM and SIGHUP are
+    passed on to `ray start` as SIGTERM, which stops the node's raylet and workers; Ctrl-C reaches it
+    directly (same process group), so SIGINT is not passed on twice. `ray start` exits with 1 after a
+    SIGTERM by design; a stop we passed on is reported as 0.
     """
     proc = subprocess.Popen(ray_start_command(address, num_cpus, temp_dir))
+    stopped: list[int] = []
+
+    def forward(signum: int, _frame: object) -> None:
+        stopped.append(signum)
+        proc.send_signal(signal.SIGTERM)
+
+    previous = {
+        signal.SIGTERM: signal.signal(signal.SIGTERM, forward),
+        signal.SIGHUP: signal.signal(signal.SIGHUP, forward),
+        signal.SIGINT: signal.signal(signal.SIGINT, lambda _s, _f: None),
+    }
     try:
-        return proc.wait()
-    except KeyboardInterrupt:
-        proc.terminate()
-        try:
-            return proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            return proc.wait()
+        code = proc.wait()
+        return 0 if stopped and code in (1, -signal.SIGTERM, 128 + signal.SIGTERM) else code
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -6,6 +6,7 @@ import contextlib
 import os
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -68,6 +69,18 @@ def assert_identical(outcomes: Sequence[EvalOutcome], reference: dict[int, EvalO
         assert o.evaluation.constraints.tobytes() == ref.evaluation.constraints.tobytes(), o.index
 
 
+def wait_until_dead(pid: int, timeout_s: float = 20.0) -> None:
+    """Wait for a process to be gone (a removed node's workers may outlive its raylet by a moment)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        assert time.monotonic() < deadline, f"process {pid} is still alive after {timeout_s:g} s"
+        time.sleep(0.1)
+
+
 def pid_of(outcome: EvalOutcome) -> int:
     return int(outcome.worker.rsplit(":", 1)[1])
 
@@ -110,7 +123,7 @@ def local_cluster(worker_nodes: int = 2, system_config: dict[str, Any] | None = 
             local.add_worker_node()
         cluster.wait_for_nodes()
         conn = connect_ray(address=cluster.address, temp_dir=tmp)
-        assert ray.cluster_resources().get("CPU") == worker_nodes
+        assert ray.cluster_resources().get("CPU", 0) == worker_nodes
         yield local
     finally:
         if conn is not None:

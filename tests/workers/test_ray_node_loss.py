@@ -6,7 +6,6 @@ killed node is declared dead in ~2 s instead of Ray's default ~15-30 s.
 
 from __future__ import annotations
 
-import os
 import time
 
 import pytest
@@ -20,6 +19,7 @@ from tests.workers.helpers import (
     local_cluster,
     pid_of,
     serial_reference,
+    wait_until_dead,
 )
 from workers.ray_evaluator import RayEvaluator
 
@@ -31,17 +31,6 @@ def _wait_for_cpus(n: int, timeout_s: float = 60.0) -> None:
     while ray.cluster_resources().get("CPU", 0) != n:
         assert time.monotonic() < deadline, f"cluster CPUs stayed {ray.cluster_resources().get('CPU')}, not {n}"
         time.sleep(0.2)
-
-
-def _wait_until_dead(pid: int, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return
-        assert time.monotonic() < deadline, f"worker process {pid} of the removed node is still alive"
-        time.sleep(0.1)
 
 
 def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool_regrows() -> None:
@@ -59,7 +48,7 @@ def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool
         rest = list(stream)
         outcomes = [first, *rest]
         assert_identical(outcomes, reference)
-        _wait_until_dead(victim["pid"])
+        wait_until_dead(victim["pid"])
         # the victim's process may outlive its raylet by a moment (and deliver what it finished then);
         # whatever it did not finish was redone by the survivor, which also did the rest
         assert {pid_of(o) for o in outcomes} <= {victim["pid"], survivor["pid"]}
