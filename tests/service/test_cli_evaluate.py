@@ -30,8 +30,10 @@ def test_evaluate_genome_files_by_name_and_by_vector(tmp_path):
     by_name.write_text(json.dumps({"variables": genome.to_mapping(x)}))
     by_vec = tmp_path / "vec.json"
     by_vec.write_text(json.dumps({"x": x.tolist()}))
-    outs = [json.loads(run_cli("evaluate", "--genome", str(f), "--seconds", "0.5", "--json").stdout)
-            for f in (by_name, by_vec)]
+    outs = [
+        json.loads(run_cli("evaluate", "--genome", str(f), "--seconds", "0.5", "--json").stdout)
+        for f in (by_name, by_vec)
+    ]
     assert outs[0]["objectives"] == outs[1]["objectives"]
 
 
@@ -50,8 +52,10 @@ BAD_FILES = {
     "malformed": ("{not json", "not valid JSON"),
     "wrong_length": (json.dumps({"x": [0.1] * 42}), "42 values"),
     "unknown_name": (json.dumps({"variables": _variables(bogus=1.0)}), "unknown genome variable"),
-    "missing_name": (json.dumps({"variables": {k: v for k, v in _variables().items() if k != "speed"}}),
-                     "missing genome variable"),
+    "missing_name": (
+        json.dumps({"variables": {k: v for k, v in _variables().items() if k != "speed"}}),
+        "missing genome variable",
+    ),
     "nan": (json.dumps({"x": [float("nan")] + reference_genome().tolist()[1:]}), "not finite"),
     "inf": (json.dumps({"variables": _variables(speed=float("inf"))}), "not finite"),
     "out_of_bounds": (json.dumps({"variables": _variables(speed=99.0)}), "outside its bounds"),
