@@ -1,0 +1,258 @@
+// Job page: Pareto front per generation (slider, overlays, live), convergence (Fig. 10a/10b),
+// hypervolume, and pause/resume/cancel. Asks the server for one generation at a time and for the
+// per-generation summaries; never for the whole population history.
+import {
+  COLORS, PLOT_CONFIG, api, axis, badge, el, fmt, fmtDuration, layout, objectiveAxis, objectiveTitle,
+  pathParts, poll, progressBar, setupHeader, showMessage,
+} from "./common.js";
+
+const jobId = Number(pathParts()[1]);
+const Plotly = window.Plotly;
+const state = {
+  job: null,
+  shown: null, // generation on the plot
+  pinned: [], // overlaid generations
+  fronts: new Map(), // `${kind}:${gen}` -> population (small bounded cache)
+  history: [],
+  historyMeta: null,
+  loading: 0,
+};
+const slider = document.getElementById("gen-slider");
+const follow = document.getElementById("follow-latest");
+const showPop = document.getElementById("show-population");
+
+function axes() {
+  const names = state.job.objective_names;
+  const problem = state.job.problem;
+  // thesis Fig. 10c: speed on x, torque on y; otherwise the first two objectives
+  if (names.includes("speed") && names.includes("torque")) {
+    return [["speed", objectiveAxis(problem, "speed")], ["torque", objectiveAxis(problem, "torque")]];
+  }
+  return [[names[0], objectiveAxis(problem, names[0])], [names[1] ?? names[0], objectiveAxis(problem, names[1] ?? names[0])]];
+}
+
+async function population(gen) {
+  const kind = showPop.checked ? "pop" : "front";
+  const key = `${kind}:${gen}`;
+  if (state.fronts.has(key)) return state.fronts.get(key);
+  const url = kind === "pop" ? `/api/jobs/${jobId}/generations/${gen}` : `/api/jobs/${jobId}/pareto?generation=${gen}`;
+  const data = await api(url);
+  state.fronts.set(key, data);
+  while (state.fronts.size > 60) state.fronts.delete(state.fronts.keys().next().value);
+  return data;
+}
+
+function trace(pop, { name, color, current }) {
+  const [[xName, xAx], [yName, yAx]] = axes();
+  const xi = pop.objective_names.indexOf(xName), yi = pop.objective_names.indexOf(yName);
+  const x = [], y = [], custom = [], text = [], symbols = [], colors = [];
+  pop.objectives.forEach((f, k) => {
+    x.push(xAx.map(f[xi]));
+    y.push(yAx.map(f[yi]));
+    const o = pop.origin[k];
+    custom.push([o.generation, o.index]);
+    const feasible = pop.cv[k] <= 0;
+    const rank = pop.rank[k];
+    symbols.push(feasible ? "circle" : "x");
+    colors.push(current && showPop.checked && rank > 0 ? "#b9c2d0" : color);
+    text.push(`individual ${o.generation}/${o.index} · rank ${rank}${feasible ? "" : ` · infeasible (CV ${fmt(pop.cv[k], 3)})`}`);
+  });
+  return {
+    type: "scatter", mode: "markers", name, x, y, customdata: custom, text,
+    hovertemplate: `%{text}<br>${xAx.title}: %{x:.4g}<br>${yAx.title}: %{y:.4g}<extra>${name}</extra>`,
+    marker: { size: current ? 9 : 7, color: colors, symbol: symbols, opacity: current ? 0.95 : 0.55,
+      line: { width: current ? 0.5 : 0, color: "#fff" } },
+  };
+}
+
+async function drawFront() {
+  if (!state.job || state.shown === null) return;
+  const gen = state.shown;
+  const ticket = ++state.loading;
+  let current;
+  const overlays = [];
+  try {
+    current = await population(gen);
+    for (const g of state.pinned) if (g !== gen) overlays.push([g, await population(g)]);
+  } catch (err) {
+    showMessage("job-error", "error", `Cannot load generation ${gen}: ${err.message}`);
+    return;
+  }
+  if (ticket !== state.loading) return; // a newer slider position won
+  showMessage("job-error", "error", "");
+  const traces = overlays.map(([g, pop], k) => trace(pop, { name: `gen ${g}`, color: COLORS[(k + 1) % COLORS.length], current: false }));
+  traces.push(trace(current, { name: `gen ${gen}${showPop.checked ? " population" : " front"}`, color: COLORS[0], current: true }));
+  const [[, xAx], [, yAx]] = axes();
+  const plot = document.getElementById("front-plot");
+  await Plotly.react(plot, traces, layout({ xaxis: axis(xAx.title), yaxis: axis(yAx.title), uirevision: "front", showlegend: true }), PLOT_CONFIG);
+  if (!plot.dataset.clickBound) {
+    plot.on("plotly_click", (ev) => {
+      const p = ev.points && ev.points[0];
+      if (p && p.customdata) location.href = `/jobs/${jobId}/individuals/${p.customdata[0]}/${p.customdata[1]}`;
+    });
+    plot.dataset.clickBound = "1";
+  }
+  plot.dataset.generation = String(gen);
+  plot.dataset.points = String(current.objectives.length);
+  const feasible = current.cv.filter((c) => c <= 0).length;
+  const nFront = current.rank.filter((r) => r === 0).length;
+  document.getElementById("front-note").textContent =
+    `· generation ${gen}: ${showPop.checked ? `${current.size} members, ` : ""}${nFront} on the first front, ${feasible} feasible` +
+    (current.hypervolume == null ? "" : ` · HV ${fmt(current.hypervolume, 4)}`);
+}
+
+function setShown(gen, { redraw = true } = {}) {
+  state.shown = gen;
+  slider.value = String(gen);
+  document.getElementById("gen-label").textContent = `generation ${gen} of ${state.job.generation}`;
+  if (redraw) drawFront();
+}
+
+function renderJob(job) {
+  document.title = `catgait · job ${job.id}`;
+  document.getElementById("job-title").textContent = `Job #${job.id}${job.name ? ` · ${job.name}` : ""}`;
+  document.getElementById("job-status").replaceChildren(badge(job.status));
+  const spec = job.spec;
+  document.getElementById("job-sub").textContent =
+    `${job.problem} · population ${spec.pop_size} · seed ${spec.seed}` + (spec.trial_seconds ? ` · ${spec.trial_seconds} s trials` : "");
+  const stat = (k, v) => el("div", { class: "stat" }, el("div", { class: "k" }, k), el("div", { class: "v" }, v));
+  const pending = job.pending_generation ? ` (gen ${job.pending_generation}: ${job.pending_done}/${job.pending_total})` : "";
+  document.getElementById("job-stats").replaceChildren(
+    stat("Generation", `${job.generation} / ${job.generations_total}`),
+    stat("Evaluations", `${fmt(job.evaluations_done)}${pending}`),
+    stat("Evaluations/s", job.evaluations_per_s == null ? "—" : fmt(job.evaluations_per_s, 3)),
+    stat("ETA", fmtDuration(job.eta_s)),
+    stat("Hypervolume", fmt(job.hypervolume, 4)),
+  );
+  document.getElementById("job-progress").replaceChildren(progressBar(job));
+  const s = job.status;
+  document.getElementById("btn-pause").disabled = !["queued", "running"].includes(s);
+  document.getElementById("btn-resume").disabled = !["paused", "failed"].includes(s);
+  document.getElementById("btn-cancel").disabled = !["queued", "running", "paused", "failed"].includes(s);
+  if (job.error) showMessage("control-msg", "error", `Error: ${job.error.split("\n")[0]}`);
+}
+
+async function control(action) {
+  if (action === "cancel" && !confirm(`Cancel job #${jobId}? A cancelled job cannot be resumed.`)) return;
+  try {
+    const job = await api(`/api/jobs/${jobId}/${action}`, { method: "POST" });
+    showMessage("control-msg", "ok", `${action}: job is now ${job.status}`);
+    state.job = job;
+    renderJob(job);
+  } catch (err) {
+    showMessage("control-msg", "error", `${action} refused: ${err.message}`);
+  }
+}
+
+function genAxis(gens) {
+  // generations are integers: no 1.5 ticks on short runs
+  return axis("Generation", gens.length <= 12 ? { dtick: 1 } : { tickformat: "d" });
+}
+
+function drawHistory() {
+  const rows = decimate(state.history);
+  const gens = rows.map((r) => r.generation);
+  const conv = document.getElementById("convergence");
+  const names = state.job.objective_names;
+  if (conv.children.length !== names.length) {
+    conv.replaceChildren(...names.map((n) => el("div", { class: "plot", id: `conv-${n}` })));
+  }
+  const levels = [["top10", "Top 10 %"], ["top20", "Top 20 %"], ["top50", "Top 50 %"]];
+  for (const name of names) {
+    const traces = levels.map(([key, label], k) => ({
+      type: "scatter", mode: "lines", name: label, x: gens, line: { color: COLORS[k], width: 1.8 },
+      y: rows.map((r) => (r.objectives && r.objectives[name] ? r.objectives[name][key] : null)),
+    }));
+    traces.push({ type: "scatter", mode: "lines", name: "best", x: gens, visible: "legendonly",
+      line: { color: "#7a8597", width: 1, dash: "dot" },
+      y: rows.map((r) => (r.objectives && r.objectives[name] ? r.objectives[name].best : null)) });
+    Plotly.react(`conv-${name}`, traces, layout({
+      title: { text: `${name} convergence`, font: { size: 13 }, x: 0.02 },
+      xaxis: genAxis(gens), yaxis: axis(objectiveTitle(state.job.problem, name)), uirevision: name,
+    }), PLOT_CONFIG);
+  }
+  Plotly.react("hv-plot", [{
+    type: "scatter", mode: gens.length > 60 ? "lines" : "lines+markers", name: "hypervolume", x: gens,
+    y: rows.map((r) => r.hypervolume), line: { color: COLORS[0], width: 2 }, marker: { size: 5 },
+    hovertemplate: "generation %{x}<br>HV %{y:.4f}<extra></extra>",
+  }], layout({ xaxis: genAxis(gens), yaxis: axis("Normalised hypervolume (–)", { rangemode: "tozero" }), showlegend: false, uirevision: "hv" }), PLOT_CONFIG);
+  const ref = state.historyMeta && state.historyMeta.hypervolume_reference;
+  document.getElementById("hv-rule").textContent = ref
+    ? `Feasible members, objectives normalised to ideal (${ref.ideal.map((v) => fmt(v, 3)).join(", ")}) → reference (${ref.reference.map((v) => fmt(v, 3)).join(", ")}). ${ref.rule}.`
+    : "";
+  document.getElementById("hv-plot").dataset.points = String(state.history.length);
+}
+
+// Per-generation summaries only, and only the new ones on each poll (`since`).
+async function loadHistory() {
+  const last = state.history.length ? state.history[state.history.length - 1].generation : 0;
+  const data = await api(`/api/jobs/${jobId}/history?since=${last + 1}`);
+  state.historyMeta = data;
+  state.history = state.history.concat(data.generations.filter((r) => r.generation > last));
+  drawHistory();
+}
+
+// At most ~2000 points per curve: every k-th generation plus the latest (Plotly stays fast).
+function decimate(rows, max = 2000) {
+  if (rows.length <= max) return rows;
+  const k = Math.ceil(rows.length / max);
+  const out = rows.filter((_, i) => i % k === 0);
+  if (out[out.length - 1] !== rows[rows.length - 1]) out.push(rows[rows.length - 1]);
+  return out;
+}
+
+async function refresh() {
+  const job = await api(`/api/jobs/${jobId}`);
+  const grew = !state.job || job.generation !== state.job.generation;
+  state.job = job;
+  renderJob(job);
+  if (job.generation < 1) {
+    document.getElementById("gen-label").textContent = "no generation committed yet";
+    document.getElementById("front-note").textContent = `· waiting for generation 1 (${job.status})`;
+    return;
+  }
+  slider.max = String(job.generation);
+  slider.disabled = job.generation <= 1;
+  if (grew) {
+    if (state.shown === null || follow.checked) setShown(job.generation);
+    else setShown(state.shown, { redraw: false });
+    await loadHistory();
+  }
+}
+
+function pin(gens) {
+  for (const g of gens) if (!state.pinned.includes(g)) state.pinned.push(g);
+  state.pinned.sort((a, b) => a - b);
+  while (state.pinned.length > 7) state.pinned.shift();
+  drawFront();
+}
+
+let sliderTimer = null;
+slider.addEventListener("input", () => {
+  const g = Number(slider.value);
+  follow.checked = g === state.job.generation;
+  document.getElementById("gen-label").textContent = `generation ${g} of ${state.job.generation}`;
+  clearTimeout(sliderTimer);
+  sliderTimer = setTimeout(() => setShown(g), 120);
+});
+follow.addEventListener("change", () => { if (follow.checked && state.job) setShown(state.job.generation); });
+showPop.addEventListener("change", drawFront);
+document.getElementById("btn-pin").addEventListener("click", () => state.shown && pin([state.shown]));
+document.getElementById("btn-spread").addEventListener("click", () => {
+  const n = state.job ? state.job.generation : 0;
+  if (n < 2) return;
+  state.pinned = [];
+  pin([...new Set([0, 1, 2, 3, 4].map((k) => 1 + Math.round((k * (n - 1)) / 4)))]);
+});
+document.getElementById("btn-clear").addEventListener("click", () => { state.pinned = []; drawFront(); });
+for (const action of ["pause", "resume", "cancel"]) {
+  document.getElementById(`btn-${action}`).addEventListener("click", () => control(action));
+}
+
+setupHeader();
+refresh()
+  .then(() => {
+    document.body.setAttribute("data-ready", "1");
+  })
+  .catch((err) => showMessage("job-error", "error", `Cannot load job ${jobId}: ${err.message}`));
+poll(refresh, 2000);
