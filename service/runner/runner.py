@@ -15,8 +15,8 @@ import socket
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
+from contextlib import closing
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +27,7 @@ from catgait_core.problems.base import Problem
 from catgait_core.problems.registry import make_problem
 from service.runner.algorithm import Nsga2Driver
 from service.runner.archive import Archive
+from service.runner.writer import ResultWriter
 from service.storage import repository as repo
 from workers.base import EvalOutcome, EvalTask, Evaluator, ProblemSpec, failed_evaluation
 
@@ -167,7 +168,7 @@ class JobRunner:
             driver = Nsga2Driver.restore(spec, problem, state) if state else Nsga2Driver(spec, problem)
             archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
             pspec = ProblemSpec(name=spec.problem, config=spec.problem_kwargs())
-            with self.sessions() as s, self._results_session() as rs:
+            with self.sessions() as s, closing(ResultWriter(self.sessions.kw["bind"])) as rs:
                 while True:
                     gen = driver.next_gen
                     if gen > spec.generations:
@@ -209,25 +210,6 @@ class JobRunner:
 
     # ------------------------------------------------------------------------------------ internals
 
-    @contextmanager
-    def _results_session(self) -> Iterator[Session]:
-        """A session on one dedicated autocommit connection for the per-result writes.
-
-        Each result is a single conditional UPDATE, atomic on its own, so it needs no BEGIN/COMMIT
-        round trips, no pool checkout/ping/reset per result: one round trip per evaluation. On
-        PostgreSQL this connection also uses synchronous_commit=off (a *server* crash may forget the
-        last results, which are then evaluated again; see docs/storage.md).
-        """
-        engine = self.sessions.kw["bind"]
-        conn = engine.connect().execution_options(isolation_level="AUTOCOMMIT")
-        try:
-            if conn.dialect.name == "postgresql":
-                conn.exec_driver_sql("SET synchronous_commit TO off")
-            with Session(bind=conn, expire_on_commit=False) as session:
-                yield session
-        finally:
-            conn.close()
-
     def _reason(self, hb: _Heartbeat, status: str | None | bool = False) -> str | None:
         """Why the runner must stop now (checked between evaluations), or None. `status` is the
         result of a direct lease renewal (None: not the owner any more), False when there was none."""
@@ -248,7 +230,7 @@ class JobRunner:
     def _generation(
         self,
         s: Session,
-        rs: Session,
+        rs: ResultWriter,
         job_id: int,
         gen: int,
         driver: Nsga2Driver,
@@ -284,6 +266,18 @@ class JobRunner:
                 close = getattr(outcomes, "close", None)
                 if close is not None:
                     close()
+                conflicts = rs.flush()  # every result is in the database before we go on or stop
+            if conflicts:  # the first stored result wins
+                log.warning(
+                    "job %s gen %s: retries gave different results for %s; keeping the stored ones",
+                    job_id,
+                    gen,
+                    [i for _, i in conflicts],
+                )
+                stored = repo.load_results(s, job_id=job_id, gen=gen)
+                s.rollback()
+                for _, i in conflicts:
+                    results[i] = stored[i]
             if len(results) < len(X):
                 return self._reason(hb) or "stopped"
         F = np.stack([results[i].f for i in range(len(X))])
@@ -303,8 +297,10 @@ class JobRunner:
         )
         return None
 
-    def _store(self, s: Session, job_id: int, gen: int, outcome: EvalOutcome, problem: Problem) -> repo.StoredResult:
-        """Store one outcome (failures as infeasible with their error) and return what is stored."""
+    def _store(
+        self, rs: ResultWriter, job_id: int, gen: int, outcome: EvalOutcome, problem: Problem
+    ) -> repo.StoredResult:
+        """Queue one outcome for storing (failures as infeasible with their error); return it."""
         ev, error = outcome.evaluation, outcome.error
         if ev is not None:
             f = np.asarray(ev.objectives, dtype=np.float64).reshape(-1)
@@ -321,8 +317,7 @@ class JobRunner:
             metrics = ev.to_dict()["metrics"]
         f = np.asarray(ev.objectives, dtype=np.float64)
         g = np.asarray(ev.constraints, dtype=np.float64)
-        verdict = repo.store_evaluation(
-            s,
+        rs.put(
             job_id=job_id,
             gen=gen,
             index=outcome.index,
@@ -335,11 +330,4 @@ class JobRunner:
             duration_s=outcome.duration_s,
             worker=outcome.worker,
         )
-        if verdict == "conflict":  # the first stored result wins
-            log.warning(
-                "job %s gen %s #%s: retry gave a different result; keeping the stored one", job_id, gen, outcome.index
-            )
-            stored = repo.load_results(s, job_id=job_id, gen=gen)[outcome.index]
-            s.rollback()
-            return stored
         return repo.StoredResult(outcome.index, "failed" if failed else "done", f, g, error)

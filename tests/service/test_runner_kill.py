@@ -4,6 +4,7 @@ the populations of an uninterrupted run, without re-running evaluations that had
 
 from __future__ import annotations
 
+import hashlib
 import random
 import time
 from collections import Counter
@@ -52,6 +53,16 @@ def _snapshot(sessions, job_id: int) -> dict:  # type: ignore[no-untyped-def]
         }
 
 
+def _stored_keys(sessions, job_id: int) -> set[tuple[int, int]]:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        rows = s.execute(
+            select(EvaluationRow.gen, EvaluationRow.idx).where(
+                EvaluationRow.job_id == job_id, EvaluationRow.status != "pending"
+            )
+        ).all()
+    return {(r.gen, r.idx) for r in rows}
+
+
 def _wait(sessions, job_id: int, proc, cond, timeout: float = 30.0) -> dict:  # type: ignore[no-untyped-def]
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -69,6 +80,7 @@ def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
         "pop_size": 12,
         "generations": 7,
         "seed": 20240601,
+        "keep_every_k": 1,  # keep every genome so the test can map stored results to log lines
         "problem_config": {"n_var": 6, "eval_delay": 0.025, "eval_log": str(log)},
     }
     sessions = session_factory(get_engine(db_url))
@@ -76,6 +88,7 @@ def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
         job_id = repo.create_job(s, spec=spec).id
     rnd = random.Random(7)
     kills: list[tuple[str, dict]] = []
+    stored_at_kill: list[tuple[float, set[tuple[int, int]]]] = []
     for kind in ["mid", "between", "random", "mid", "random", "between"]:
         before = _snapshot(sessions, job_id)
         if before["status"] == "completed":
@@ -96,7 +109,9 @@ def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
             snap = _snapshot(sessions, job_id)
         assert proc.poll() is None, (tmp_path / "runner.out").read_text()[-2000:]
         sigkill(proc)
+        killed_at = time.time()
         kills.append((kind, snap))
+        stored_at_kill.append((killed_at, _stored_keys(sessions, job_id)))
     proc = start_runner(db_url, job_id, *LEASE, log_path=tmp_path / "runner.out")
     assert proc.wait(timeout=90) == 0, (tmp_path / "runner.out").read_text()[-2000:]
 
@@ -131,7 +146,20 @@ def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
     runs = read_eval_log(log)
     per_genome = Counter(h for _, _, h in runs)
     assert len(per_genome) == total
-    # a serial runner has at most one evaluation in flight when it is killed: only those re-run
-    assert len(runs) <= total + len(kills), (len(runs), total, kills)
-    assert sum(c - 1 for c in per_genome.values()) <= len(kills)
+    with sessions() as s:
+        offspring = {
+            r.gen: unpack(r.offspring_x)
+            for r in s.execute(
+                select(GenerationRow.gen, GenerationRow.offspring_x).where(GenerationRow.job_id == job_id)
+            )
+        }
+    digest = {(g, i): hashlib.sha1(x.tobytes()).hexdigest()[:16] for g, X in offspring.items() for i, x in enumerate(X)}
+    # no evaluation whose result was in the database at a kill ran again after that kill
+    for killed_at, stored in stored_at_kill:
+        done_before = {digest[k] for k in stored}
+        rerun = [h for _, t, h in runs if t > killed_at and h in done_before]
+        assert not rerun, f"{len(rerun)} stored evaluations were run again after a kill"
+    # only work in flight at a kill is repeated: the running evaluation, and at most one result the
+    # writer thread had not yet stored
+    assert len(runs) <= total + 2 * len(kills), (len(runs), total, kills)
     assert np.isfinite(final.F).all()
