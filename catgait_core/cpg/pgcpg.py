@@ -225,19 +225,21 @@ def integrate(
     x = np.zeros((batch, n_neurons))
     f = np.zeros((batch, n_neurons))
     s = np.ones((batch, n_neurons))
+    blended = bool(np.any(sigma != sigma[:, :1]))
+    # A(t) y = A1 y + σ(t) (A2 − A1) y (eq. 15): two small products instead of re-blending A each step
+    A = A1 if blended else A1 + sigma[:, 0, None, None] * (A2 - A1)
     dA = A2 - A1
-    blended = np.any(sigma != sigma[:, :1])
-    A = A1 + sigma[:, 0, None, None] * dA
     out = np.empty((batch, n_steps, n_neurons))
     startup_steps = int(np.max(np.sum(cycle_phase < design.startup_cycles, axis=1)))
     for k in range(n_steps):
-        if blended:
-            A = A1 + sigma[:, k, None, None] * dA
         if k <= startup_steps:
             s[:, :N_PHASE] = startup_input(cycle_phase[:, k], design)
         c = time_scale[:, k, None]
-        y = np.maximum(x, 0.0)
-        inhibition = np.matmul(A, y[..., None])[..., 0]
+        y = np.maximum(x, 0.0)[..., None]
+        inhibition = np.matmul(A, y)[..., 0]
+        if blended:
+            inhibition += sigma[:, k, None] * np.matmul(dA, y)[..., 0]
+        y = y[..., 0]
         x, f = x + (dt / (c * T0)) * (s - x - inhibition - b * f), f + (dt / (c * tau0)) * (y - f)
         out[:, k] = x
     return out
