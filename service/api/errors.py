@@ -77,6 +77,7 @@ R404 = {404: {"model": ErrorOut, "description": "unknown job, generation or indi
 R422 = {422: {"model": ValidationErrorOut, "description": "invalid input; `detail` names the field"}}
 R401 = {401: {"model": ErrorOut, "description": "bearer token missing or wrong (only when a token is set)"}}
 R409 = {409: {"model": ErrorOut, "description": "the job's status does not allow this transition"}}
+R400 = {400: {"model": ErrorOut, "description": "request body could not be decoded"}}
 R413 = {413: {"model": ErrorOut, "description": "request body larger than the configured limit"}}
 READ = {**R404, **R422}
 WRITE = {**R401, **R404, **R413, **R422}

@@ -7,8 +7,9 @@ JSON and NPZ add the job (spec, problem description) and the Pareto archive (who
 kept). CSV and JSON are streamed generation by generation from their own session, so a 2000-generation
 job is never held in memory; NPZ (a zip) is written to a spooled temporary file first.
 
-- CSV: header `generation,position,origin_generation,origin_index,rank,crowding,cv,feasible,<objective
-  names>,<constraint names>,<variable names>`; genome cells are empty where pruned; crowding `inf`.
+- CSV: header `generation,position,origin_generation,origin_index,rank,crowding,cv,feasible`, then
+  `f_<objective>`, `g_<constraint>`, `x_<variable>` (prefixed: fixed-speed has both an objective and a
+  variable named `speed`); genome cells are empty where pruned; floats in repr (exact round trip).
 - JSON: {"job": {...}, "generations": [{"generation", "evaluations", "wall_s", "committed_at",
   "genomes_retained", "origin", "rank", "crowding", "cv", "objectives", "constraints", "genomes"}],
   "archive": {"keys", "genomes", "objectives", "constraints"}}; infinite crowding is null.
@@ -70,7 +71,7 @@ def iter_csv(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(
             ["generation", "position", "origin_generation", "origin_index", "rank", "crowding", "cv", "feasible"]
-            + onames + cnames + vnames
+            + [f"f_{n}" for n in onames] + [f"g_{n}" for n in cnames] + [f"x_{n}" for n in vnames]
         )
         for pop in api_reads.iter_populations(s, job_id=job_id):
             blank = [""] * len(vnames)

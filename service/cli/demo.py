@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # imported lazily: `catgait evaluate` registers this module's
 DEMO_SPEC = {
     "name": "demo: fixed-speed, seeded with the reference walk",
     "problem": "fixed-speed",
-    "pop_size": 10,
+    "pop_size": 12,
     "generations": 3,
     "seed": 1,
     "trial_seconds": 2.0,
@@ -80,7 +80,7 @@ def _print_front(client: ApiClient, job_id: int) -> None:
         (f[names.index("speed")], f[names.index("torque")], cv, o) for f, cv, o in
         zip(front["objectives"], front["cv"], front["origin"], strict=True)
     )
-    print(f"first front of generation {front['generation']} ({front['size']} gaits):")
+    print(f"first front of generation {front['generation']}: {front['size']} gait(s)")
     print("    speed m/s   torque  feasible  individual")
     for speed, torque, cv, o in rows:
         print(f"   {-speed:9.3f}  {torque:7.3f}  {'yes' if cv <= 0 else 'no':>8}  {o['generation']}/{o['index']}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import socket
 from typing import Any
 
@@ -102,6 +103,14 @@ def build_evaluator(kind: str, settings: Settings) -> tuple[Any, list[Any]]:
     return evaluator, [evaluator]
 
 
+class _Stop(Exception):
+    """SIGTERM after uvicorn's graceful shutdown."""
+
+
+def _raise_stop(_signum: int, _frame: object) -> None:
+    raise _Stop
+
+
 def _display_host(host: str) -> str:
     return "127.0.0.1" if host in ("0.0.0.0", "", "::") else (f"[{host}]" if ":" in host else host)
 
@@ -135,7 +144,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
               flush=True)
         config = uvicorn.Config(app, log_level=args.log_level, access_log=args.log_level == "debug",
                                 timeout_graceful_shutdown=10)
-        uvicorn.Server(config).run(sockets=[sock])
+        # uvicorn re-raises the SIGINT/SIGTERM it shut down on; both end here, so cleanup below runs
+        previous = signal.signal(signal.SIGTERM, _raise_stop)
+        try:
+            uvicorn.Server(config).run(sockets=[sock])
+        except (KeyboardInterrupt, _Stop):
+            pass
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        print("catgait: server stopped; stopping the runner (its job goes back to the queue)", flush=True)
     finally:
         if runner is not None:
             runner.stop()

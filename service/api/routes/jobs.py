@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Body, Path, Query, status
 
 from service.api.deps import Authorized, CacheNs, SessionDep, SettingsDep
-from service.api.errors import R409, READ, WRITE
+from service.api.errors import R400, R409, READ, WRITE
 from service.api.schemas import INT32_MAX, JobCreate, JobOut, JobPage, JobStatus
 from service.api.views import job_out
 from service.runner.spec import parse_spec
@@ -19,7 +19,7 @@ JobId = Annotated[int, Path(ge=1, le=INT32_MAX, description="job id")]
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=JobOut, dependencies=[Authorized],
-             responses=WRITE)
+             responses={**WRITE, **R400})
 def submit_job(body: Annotated[JobCreate, Body()], session: SessionDep, settings: SettingsDep, ns: CacheNs) -> JobOut:
     """Queue a new job. The spec is validated completely (including that its problem can be built from
     its config) before anything is written; a rejected spec leaves the database untouched."""
