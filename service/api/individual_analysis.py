@@ -110,6 +110,10 @@ class AnalysisCache:
         """An animated GIF of the rollout rendered by TinyRenderer, played at real time; and its source."""
         return self._cached("replay", subject, self._compute_replay)
 
+    def peek(self, kind: str, subject: Subject) -> bytes | None:
+        """The in-memory result if there is one (never computes, never blocks on a rollout)."""
+        return self.memory.get(subject.key(kind))
+
     # ------------------------------------------------------------------ caching
 
     def _cached(self, kind: str, subject: Subject, compute: Callable[[Problem, Subject], bytes]) -> tuple[bytes, str]:

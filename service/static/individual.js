@@ -34,7 +34,7 @@ function renderIndividual(ind, job) {
   kvRows(document.getElementById("objectives-table"), Object.entries(obj).map(([k, v]) => [
     `${k}${OBJECTIVE_UNITS[k] ? ` (${OBJECTIVE_UNITS[k]})` : ""}`,
     fmt(v, 6),
-    k === "speed" && job && job.problem === "fixed-speed" ? el("span", { class: "muted small" }, `${fmt(-v, 4)} m/s forward`) : "",
+    k === "speed" && job && job.problem === "fixed-speed" ? el("span", { class: "muted small" }, `${fmt(-v || 0, 4)} m/s forward`) : "",
   ]));
   const con = ind.constraints || {};
   kvRows(document.getElementById("constraints-table"), Object.entries(con).map(([k, v]) => [
@@ -74,21 +74,28 @@ async function renderGenome(ind) {
 
 function gaitPlot() {
   const ff = report.footfalls;
+  // numeric rows (FL on top) so that a leg without any stance still has its row
+  const row = (leg) => LEGS.length - 1 - LEGS.indexOf(leg);
   const traces = LEGS.map((leg) => {
     const iv = ff[leg] || [];
     return {
-      type: "bar", orientation: "h", name: leg, y: iv.map(() => leg), base: iv.map((p) => p[0]), x: iv.map((p) => p[1] - p[0]),
+      type: "bar", orientation: "h", name: leg, y: iv.map(() => row(leg)), base: iv.map((p) => p[0]), x: iv.map((p) => p[1] - p[0]),
       marker: { color: LEG_COLORS[leg] }, width: 0.6,
       hovertemplate: `${leg} stance %{base:.3f}–%{customdata:.3f} s<extra></extra>`, customdata: iv.map((p) => p[1]),
     };
   });
   const warm = Math.min(1.0, report.duration || 0);
+  const m = (report.evaluation && report.evaluation.metrics) || {};
+  const fell = m.fell && m.fall_time != null ? [{ type: "line", xref: "x", yref: "paper", x0: m.fall_time, x1: m.fall_time,
+    y0: 0, y1: 1, line: { color: "#c53030", width: 2, dash: "dot" } }] : [];
+  const fellNote = fell.length ? [{ x: m.fall_time, y: 0.02, xref: "x", yref: "paper", yanchor: "bottom", xanchor: "right", bgcolor: "rgba(255,255,255,0.85)",
+    text: `fell: ${m.fall_reason || "fall"}`, showarrow: false, font: { size: 10, color: "#c53030" } }] : [];
   Plotly.react("gait-plot", traces, layout({
     barmode: "overlay", showlegend: false, margin: { l: 44, r: 16, t: 24, b: 46 },
     xaxis: axis("Time (s)", { range: [0, report.duration] }),
-    yaxis: axis("", { categoryorder: "array", categoryarray: [...LEGS].reverse() }),
-    shapes: warm > 0 ? [{ type: "rect", xref: "x", yref: "paper", x0: 0, x1: warm, y0: 0, y1: 1, fillcolor: "#8894a8", opacity: 0.1, line: { width: 0 } }] : [],
-    annotations: warm > 0 ? [{ x: warm / 2, y: 1, xref: "x", yref: "paper", yanchor: "bottom", text: "warm-up (not in realised figures)", showarrow: false, font: { size: 10, color: "#657086" } }] : [],
+    yaxis: axis("", { tickvals: LEGS.map(row), ticktext: LEGS, range: [-0.5, LEGS.length - 0.5], zeroline: false }),
+    shapes: (warm > 0 ? [{ type: "rect", xref: "x", yref: "paper", x0: 0, x1: warm, y0: 0, y1: 1, fillcolor: "#8894a8", opacity: 0.12, layer: "below", line: { width: 0 } }] : []).concat(fell),
+    annotations: (warm > 0 ? [{ x: warm / 2, y: 1, xref: "x", yref: "paper", yanchor: "bottom", text: "warm-up (not in realised figures)", showarrow: false, font: { size: 10, color: "#657086" } }] : []).concat(fellNote),
   }), PLOT_CONFIG);
   const g = report.gait;
   const head = el("tr", {}, el("th", {}, ""), ...LEGS.map((l) => el("th", { class: "num" }, l)));

@@ -20,6 +20,7 @@ const state = {
 const slider = document.getElementById("gen-slider");
 const follow = document.getElementById("follow-latest");
 const showPop = document.getElementById("show-population");
+const genInput = document.getElementById("gen-input");
 
 function axes() {
   const names = state.job.objective_names;
@@ -81,7 +82,8 @@ async function drawFront() {
   if (ticket !== state.loading) return; // a newer slider position won
   showMessage("job-error", "error", "");
   const traces = overlays.map(([g, pop], k) => trace(pop, { name: `gen ${g}`, color: COLORS[(k + 1) % COLORS.length], current: false }));
-  traces.push(trace(current, { name: `gen ${gen}${showPop.checked ? " population" : " front"}`, color: COLORS[0], current: true }));
+  const label = showPop.checked ? `gen ${gen} population (grey: dominated)` : `gen ${gen} front`;
+  traces.push(trace(current, { name: label, color: COLORS[0], current: true }));
   const [[, xAx], [, yAx]] = axes();
   const plot = document.getElementById("front-plot");
   await Plotly.react(plot, traces, layout({ xaxis: axis(xAx.title), yaxis: axis(yAx.title), uirevision: "front", showlegend: true }), PLOT_CONFIG);
@@ -104,6 +106,7 @@ async function drawFront() {
 function setShown(gen, { redraw = true } = {}) {
   state.shown = gen;
   slider.value = String(gen);
+  genInput.value = String(gen);
   document.getElementById("gen-label").textContent = `generation ${gen} of ${state.job.generation}`;
   if (redraw) drawFront();
 }
@@ -212,12 +215,15 @@ async function refresh() {
     return;
   }
   slider.max = String(job.generation);
+  genInput.max = String(job.generation);
   slider.disabled = job.generation <= 1;
+  genInput.disabled = job.generation <= 1;
   if (grew) {
     if (state.shown === null || follow.checked) setShown(job.generation);
     else setShown(state.shown, { redraw: false });
-    await loadHistory();
   }
+  const lastSummary = state.history.length ? state.history[state.history.length - 1].generation : 0;
+  if (lastSummary < job.generation) await loadHistory(); // also retries after a failed poll
 }
 
 function pin(gens) {
@@ -231,9 +237,17 @@ let sliderTimer = null;
 slider.addEventListener("input", () => {
   const g = Number(slider.value);
   follow.checked = g === state.job.generation;
+  genInput.value = String(g);
   document.getElementById("gen-label").textContent = `generation ${g} of ${state.job.generation}`;
   clearTimeout(sliderTimer);
   sliderTimer = setTimeout(() => setShown(g), 120);
+});
+genInput.addEventListener("change", () => {
+  const g = Math.round(Number(genInput.value));
+  if (!state.job || !Number.isFinite(g)) return;
+  const clamped = Math.min(Math.max(1, g), state.job.generation);
+  follow.checked = clamped === state.job.generation;
+  setShown(clamped);
 });
 follow.addEventListener("change", () => { if (follow.checked && state.job) setShown(state.job.generation); });
 showPop.addEventListener("change", drawFront);

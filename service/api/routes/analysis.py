@@ -11,6 +11,7 @@ import json
 import threading
 from typing import Annotated, Any
 
+import anyio
 import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Request, Response, status
 from pydantic import BaseModel, ConfigDict, Field
@@ -70,34 +71,47 @@ def analysis_cache(request: Request) -> AnalysisCache:
         if cache is None:
             cache = AnalysisCache(cache_dir=getattr(state.settings, "cache_dir", None))
             state.analysis_cache = cache
+            # one rollout thread per kind: requests queue here, in the event loop, instead of holding
+            # threads of the pool every other (sync) endpoint of the API runs on
+            state.analysis_limiters = {"report": anyio.CapacityLimiter(1), "replay": anyio.CapacityLimiter(1)}
     return cache
 
 
-def _subject(session: SessionDep, job_id: int, generation: int, index: int) -> tuple[Subject, Any]:
-    """The problem as the job built it and the individual's genome; 404/409 with a reason otherwise."""
-    job = repo.get_job(session, job_id=job_id)
-    ind = queries.get_individual(session, job_id=job_id, gen=generation, index=index)
-    if ind.status != "done" or ind.f is None:
-        why = f": {ind.error.splitlines()[0]}" if ind.error else ""
-        raise HTTPException(status.HTTP_409_CONFLICT,
-                            detail=f"individual {generation}/{index} of job {job_id} is {ind.status}{why}")
-    if ind.x is None:
-        raise GenomesPruned(retention_note(job, generation))
-    spec = repo.job_spec(job)
-    subject = Subject(problem=spec.problem, config=spec.problem_kwargs(), x=np.asarray(ind.x, dtype=np.float64),
-                      stored_f=np.asarray(ind.f, dtype=np.float64).reshape(-1))
-    return subject, job
+def _load_subject(request: Request, job_id: int, generation: int, index: int) -> Subject:
+    """The problem as the job built it and the individual's genome; 404/409 with a reason otherwise.
+    Its own short session: the rollout that follows may take seconds and needs no connection."""
+    with request.app.state.sessions() as session:
+        job = repo.get_job(session, job_id=job_id)
+        ind = queries.get_individual(session, job_id=job_id, gen=generation, index=index)
+        if ind.status != "done" or ind.f is None:
+            why = f": {ind.error.splitlines()[0]}" if ind.error else ""
+            raise HTTPException(status.HTTP_409_CONFLICT,
+                                detail=f"individual {generation}/{index} of job {job_id} is {ind.status}{why}")
+        if ind.x is None:
+            raise GenomesPruned(retention_note(job, generation))
+        spec = repo.job_spec(job)
+        return Subject(problem=spec.problem, config=spec.problem_kwargs(), x=np.asarray(ind.x, dtype=np.float64),
+                       stored_f=np.asarray(ind.f, dtype=np.float64).reshape(-1))
+
+
+async def _analyse(request: Request, kind: str, job_id: int, generation: int, index: int) -> tuple[bytes, str]:
+    """A cached result at once; otherwise the rollout on the kind's single worker thread."""
+    subject = await anyio.to_thread.run_sync(_load_subject, request, job_id, generation, index)
+    cache = analysis_cache(request)
+    hit = cache.peek(kind, subject)
+    if hit is not None:
+        return hit, "memory"
+    compute = cache.report if kind == "report" else cache.replay
+    return await anyio.to_thread.run_sync(compute, subject, limiter=request.app.state.analysis_limiters[kind])
 
 
 @router.get("/analysis", response_model=None, responses={200: {"model": AnalysisOut}, **READ, **R409})
-def get_analysis(job_id: JobId, generation: Gen, index: Index, session: SessionDep, request: Request) -> Response:
+async def get_analysis(job_id: JobId, generation: Gen, index: Index, request: Request) -> Response:
     """Gait diagram (footfalls with realised duty factors and phase offsets), joint torques of each
     leg over one cycle after lift-off (Fig. 11) and body speed against the target (Fig. 16), from a
     re-run of the rollout with recording on. Seconds on first request, cached afterwards."""
-    subject, _job = _subject(session, job_id, generation, index)
-    session.close()  # the rollout may take seconds: do not hold a connection meanwhile
     try:
-        body, source = analysis_cache(request).report(subject)
+        body, source = await _analyse(request, "report", job_id, generation, index)
     except NoRollout as exc:
         body, source = json.dumps({"simulated": False, "reason": str(exc)}).encode(), "none"
     return Response(body, media_type="application/json",
@@ -105,14 +119,12 @@ def get_analysis(job_id: JobId, generation: Gen, index: Index, session: SessionD
 
 
 @router.get("/replay.gif", response_model=None, responses={200: {"content": {"image/gif": {}}}, **READ, **R409})
-def get_replay(job_id: JobId, generation: Gen, index: Index, session: SessionDep, request: Request) -> Response:
+async def get_replay(job_id: JobId, generation: Gen, index: Index, request: Request) -> Response:
     """The rollout rendered by PyBullet's TinyRenderer (DIRECT mode) as a looping animated GIF that
     plays at real time (25 frames per simulated second; fewer for long trials). 404 when the problem
     has no rollout or the trajectory was not simulated. Computed on demand, then cached."""
-    subject, _job = _subject(session, job_id, generation, index)
-    session.close()
     try:
-        body, source = analysis_cache(request).replay(subject)
+        body, source = await _analyse(request, "replay", job_id, generation, index)
     except NoRollout as exc:
         raise HTTPException(status.HTTP_404_NOT_FOUND, detail=str(exc)) from None
     return Response(body, media_type="image/gif",

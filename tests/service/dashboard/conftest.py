@@ -39,7 +39,7 @@ FIXED_SPEC = {
     "pop_size": 6,
     "generations": 2,
     "seed": 5,
-    "trial_seconds": 1.0,
+    "trial_seconds": 3.0,
     "seed_with_reference": True,
 }
 

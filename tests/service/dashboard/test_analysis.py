@@ -3,9 +3,12 @@ real server, the in-process and on-disk caches with real rollouts, and the vendo
 
 from __future__ import annotations
 
+import asyncio
 import io
 import json
+import time
 
+import httpx
 import numpy as np
 import pytest
 from PIL import Image
@@ -45,11 +48,40 @@ def test_analysis_endpoint_reproduces_the_stored_evaluation_and_caches(server: S
     assert report["gait"]["duty"]["FL"]["planned"] == stored["genome"][VAR_NAMES.index("duty_FL")]
 
 
+def test_replay_requests_wait_outside_the_thread_pool_and_compute_once(server: Server) -> None:
+    """50 concurrent requests for an uncached replay: one rendering, 50 identical GIFs, and the
+    rest of the API (sync endpoints on the thread pool) keeps answering while it renders."""
+    g, i = _first_front_origin(server, server.fixed_job)
+    url = f"/api/jobs/{server.fixed_job}/individuals/{g}/{i}/replay.gif"
+
+    async def run() -> tuple[list[tuple[float, httpx.Response]], float]:
+        async with httpx.AsyncClient(base_url=server.url, timeout=120,
+                                     limits=httpx.Limits(max_connections=100)) as c:
+            async def timed(path: str) -> tuple[float, httpx.Response]:
+                r = await c.get(path)
+                return time.monotonic(), r
+
+            replays = [asyncio.create_task(timed(url)) for _ in range(50)]
+            await asyncio.sleep(0.3)  # let them all arrive and queue
+            health_done, health = await timed("/api/jobs")
+            assert health.status_code == 200
+            return list(await asyncio.gather(*replays)), health_done
+
+    results, health_done = asyncio.run(run())
+    assert all(r.status_code == 200 for _, r in results)
+    assert len({r.content for _, r in results}) == 1
+    sources = [r.headers["x-catgait-cache"] for _, r in results]
+    assert sources.count("computed") == 1 and sources.count("memory") == 49, sources
+    computed_at = next(t for t, r in results if r.headers["x-catgait-cache"] == "computed")
+    assert health_done < computed_at  # the job list answered while the replay was still rendering
+
+
 def test_replay_is_an_animated_gif_at_real_time(server: Server) -> None:
     g, i = _first_front_origin(server, server.fixed_job)
     with server.client() as c:
         resp = c.get(f"/api/jobs/{server.fixed_job}/individuals/{g}/{i}/replay.gif")
     assert resp.status_code == 200 and resp.headers["content-type"] == "image/gif"
+    assert resp.headers["x-catgait-cache"] == "memory"  # rendered by the previous test
     gif = Image.open(io.BytesIO(resp.content))
     assert gif.size == (320, 240)
     assert gif.n_frames == int(FIXED_SPEC["trial_seconds"] * 25)  # one frame per 40 ms of simulated time

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from service.cli.core_commands import load_genome_file
-from tests.service.dashboard.conftest import ZDT_SPEC, Server, screenshot
+from tests.service.dashboard.conftest import FIXED_SPEC, ZDT_SPEC, Server, screenshot
 from tests.service.helpers import REPO, catgait_cmd
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
@@ -141,8 +141,8 @@ def test_click_on_front_opens_individual_with_plots_replay_and_genome(page, serv
     kind, x = load_genome_file(str(path))
     assert kind == "fixed-speed"
     assert np.array_equal(x, np.asarray(front["genomes"][k], dtype=np.float64))  # full float64 precision
-    out = subprocess.run(catgait_cmd("evaluate", "--genome", str(path), "--seconds", "1", "--json"),
-                         capture_output=True, text=True, cwd=str(REPO), timeout=120)
+    cmd = catgait_cmd("evaluate", "--genome", str(path), "--seconds", str(FIXED_SPEC["trial_seconds"]), "--json")
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=str(REPO), timeout=120)
     assert out.returncode == 0, out.stderr
     assert list(json.loads(out.stdout)["objectives"].values()) == front["objectives"][k]
 
