@@ -134,11 +134,10 @@ def population_out(
 ) -> PopulationOut:
     d = job.problem_description or {}
     n_all = len(pop.F)
-    pos = np.arange(n_all) if positions is None else np.asarray(positions)
+    sel = np.arange(n_all) if positions is None else np.asarray(positions, dtype=np.int64)
     F = pop.F.reshape(n_all, -1)
     CV = pop.CV.reshape(-1)
-    hv = generation_hv(session, job, pop.gen, cache_ns, F=F, CV=CV)
-    sel = pos
+    hv = generation_hv(session, job, pop.gen, cache_ns, F=F, CV=CV)  # of the whole population
     n = len(sel)
     X = None if pop.X is None else pop.X.reshape(n_all, -1)[sel]
     origin = pop.origin.reshape(n_all, 2)[sel]

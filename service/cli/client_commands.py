@@ -182,7 +182,12 @@ def cmd_submit(args: argparse.Namespace) -> int:
         print(job["id"], flush=True)
         if not args.follow:
             return 0
-        return _finish(follow_job(client, job["id"], interval=args.interval))
+        try:
+            return _finish(follow_job(client, job["id"], interval=args.interval))
+        except KeyboardInterrupt:
+            sys.stderr.write(f"catgait: stopped following job {job['id']}; it keeps running "
+                             f"(`catgait status {job['id']}`)\n")
+            return 130
 
 
 def _status_line(j: dict[str, Any]) -> str:

@@ -136,6 +136,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if not args.no_runner:
             evaluator, closers = build_evaluator(args.evaluator, settings)
             runner = start_runner_thread(settings, evaluator)
+        if not settings.api_token and settings.host not in ("127.0.0.1", "localhost", "::1"):
+            log.warning("listening on %s without CATGAIT_API_TOKEN: anyone who can reach this port can submit, "
+                        "pause and cancel jobs", settings.host)
         port = sock.getsockname()[1]
         url = f"http://{_display_host(settings.host)}:{port}"
         print(f"catgait: serving {url}  (dashboard {url}/ · API {url}/api/jobs · docs {url}/docs)", flush=True)

@@ -74,16 +74,6 @@ def first_feasible_objectives(session: Session, *, job_id: int) -> tuple[int, np
     return None
 
 
-def generation_state(session: Session, *, job_id: int, gen: int) -> tuple[str, bool] | None:
-    """(state, genomes retained) of a generation row, or None if there is no such row."""
-    row = session.execute(
-        select(GenerationRow.state, GenerationRow.pop_x.is_not(None)).where(
-            GenerationRow.job_id == job_id, GenerationRow.gen == gen
-        )
-    ).one_or_none()
-    return None if row is None else (str(row[0]), bool(row[1]))
-
-
 def iter_populations(session: Session, *, job_id: int) -> Iterator[Population]:
     """Every committed generation of a job, oldest first, streamed (X is None where pruned)."""
     rows = session.execute(

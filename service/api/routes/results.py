@@ -19,7 +19,7 @@ from service.api.views import (
     population_out,
     retention_note,
 )
-from service.storage import api_reads, queries
+from service.storage import queries
 from service.storage import repository as repo
 
 router = APIRouter(prefix="/api/jobs/{job_id}", tags=["results"])
@@ -81,7 +81,4 @@ def get_individual(
 ) -> IndividualOut:
     """One evaluation (as referenced by a population's `origin`): genome, objectives, constraints,
     metrics, attempts, worker. The genome is null (with `genome_note`) if retention pruned it."""
-    state = api_reads.generation_state(session, job_id=job_id, gen=generation)
-    if state is None:
-        repo.get_job(session, job_id=job_id)
     return individual_out(session, job_id, generation, index)

@@ -19,6 +19,7 @@ from tests.service.api.conftest import Server, start_server, wait_for
 
 pytestmark = pytest.mark.timeout(400)
 TOKEN = "s3cret-token-for-tests"
+DASHBOARD_ORIGIN = "http://dashboard.example:9000"
 CHECKS = ",".join(
     [
         "not_a_server_error",
@@ -36,7 +37,7 @@ def server(module_db: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator
     """API only (jobs the fuzzer creates stay queued instead of occupying the CPUs), over a database in
     which a first server with a runner has completed one small job, so fuzzing reaches real results."""
     cwd = tmp_path_factory.mktemp("srv")
-    env = {"CATGAIT_API_TOKEN": TOKEN}
+    env = {"CATGAIT_API_TOKEN": TOKEN, "CATGAIT_CORS_ORIGINS": f'["{DASHBOARD_ORIGIN}"]'}
     first = start_server(["--db", module_db, "--evaluator", "serial"], cwd=cwd, env=env)
     try:
         auth = {"Authorization": f"Bearer {TOKEN}"}
@@ -109,6 +110,15 @@ values = [0, 3, 7]
 "query.generation" = { dictionary = "generations", probability = 0.5 }
 "path.index" = { dictionary = "indices", probability = 0.7 }
 """
+
+
+def test_cors_only_for_the_configured_origin(server: Server) -> None:
+    pre = {"Access-Control-Request-Method": "POST", "Access-Control-Request-Headers": "authorization,content-type"}
+    ok = httpx.options(f"{server.url}/api/jobs", headers={"Origin": DASHBOARD_ORIGIN, **pre})
+    assert ok.status_code == 200 and ok.headers["access-control-allow-origin"] == DASHBOARD_ORIGIN
+    assert "authorization" in ok.headers["access-control-allow-headers"].lower()
+    other = httpx.get(f"{server.url}/api/jobs", headers={"Origin": "http://evil.example"})
+    assert other.status_code == 200 and "access-control-allow-origin" not in other.headers
 
 
 def test_schemathesis_finds_no_errors(server: Server, tmp_path: Path) -> None:
