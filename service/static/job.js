@@ -140,8 +140,7 @@ async function control(action) {
   try {
     const job = await api(`/api/jobs/${jobId}/${action}`, { method: "POST" });
     showMessage("control-msg", "ok", `${action}: job is now ${job.status}`);
-    state.job = job;
-    renderJob(job);
+    await refresh();
   } catch (err) {
     showMessage("control-msg", "error", `${action} refused: ${err.message}`);
   }
@@ -211,7 +210,9 @@ async function refresh() {
   renderJob(job);
   if (job.generation < 1) {
     document.getElementById("gen-label").textContent = "no generation committed yet";
-    document.getElementById("front-note").textContent = `· waiting for generation 1 (${job.status})`;
+    const ended = ["cancelled", "completed", "failed"].includes(job.status);
+    document.getElementById("front-note").textContent = ended
+      ? `· no generation was committed (${job.status})` : `· waiting for generation 1 (${job.status})`;
     return;
   }
   slider.max = String(job.generation);

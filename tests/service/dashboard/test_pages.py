@@ -107,6 +107,36 @@ def test_front_slider_overlays_and_convergence(page, server: Server) -> None:
     screenshot(page, "job-front-overlay")
 
 
+def test_pause_resume_cancel_buttons(page, server: Server) -> None:
+    with server.client(auth=True) as c:
+        job_id = c.post("/api/jobs", json={"problem": "zdt1", "pop_size": 8, "generations": 2, "seed": 1}).json()["id"]
+
+    def status() -> str:
+        with server.client() as c:
+            return c.get(f"/api/jobs/{job_id}").json()["status"]
+
+    page.goto(f"/jobs/{job_id}")
+    page.wait_for_selector("#job-status .badge.queued")
+    assert page.is_disabled("#btn-resume") and page.is_enabled("#btn-pause")
+    page.click("#btn-pause")  # no token: refused by the API, and the page says so
+    page.wait_for_selector("#control-msg.error")
+    assert "token" in page.inner_text("#control-msg") and status() == "queued"
+    page.fill("#api-token", server.token)
+    page.locator("#api-token").blur()
+    page.click("#btn-pause")
+    page.wait_for_selector("#job-status .badge.paused")
+    assert status() == "paused" and page.is_enabled("#btn-resume") and page.is_disabled("#btn-pause")
+    page.click("#btn-resume")
+    page.wait_for_selector("#job-status .badge.queued")
+    assert status() == "queued"
+    page.once("dialog", lambda d: d.accept())  # "Cancel job? A cancelled job cannot be resumed."
+    page.click("#btn-cancel")
+    page.wait_for_selector("#job-status .badge.cancelled")
+    assert status() == "cancelled"
+    assert page.is_disabled("#btn-pause") and page.is_disabled("#btn-resume") and page.is_disabled("#btn-cancel")
+    screenshot(page, "job-cancelled")
+
+
 def test_click_on_front_opens_individual_with_plots_replay_and_genome(page, server: Server, tmp_path) -> None:
     jid = server.fixed_job
     with server.client() as c:
