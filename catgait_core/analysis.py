@@ -37,9 +37,10 @@ def speed_trace(trace: RolloutTrace, window_s: float = 0.1) -> tuple[np.ndarray,
     if x.size < 3:
         return np.zeros(0), np.zeros(0)
     v = np.gradient(x, dt_s)
-    w = max(1, int(round(window_s / dt_s)))
-    kernel = np.ones(w) / w
-    v_smooth = np.convolve(v, kernel, mode="same")
+    w = min(max(1, int(round(window_s / dt_s))), v.size)
+    # moving average over valid samples only: edge-padding keeps the ends from dipping towards zero
+    padded = np.pad(v, (w // 2, w - 1 - w // 2), mode="edge")
+    v_smooth = np.convolve(padded, np.ones(w) / w, mode="valid")
     return np.arange(x.size) * dt_s, v_smooth
 
 

@@ -29,4 +29,7 @@ class Settings(BaseSettings):
     cors_origins: list[str] = Field(
         default_factory=list, description="origins allowed by CORS (JSON list); empty: no CORS headers at all"
     )
+    cache_dir: str | None = Field(
+        None, description="directory for cached per-individual analyses and replays (None: memory only)"
+    )
     max_body_bytes: int = Field(1_048_576, ge=1024, description="request bodies above this size get 413")
