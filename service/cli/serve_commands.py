@@ -155,7 +155,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             pass
         finally:
             signal.signal(signal.SIGTERM, previous)
-        print("catgait: server stopped; stopping the runner (its job goes back to the queue)", flush=True)
+        print("catgait: server stopped; stopping the runner (a job in progress goes back to the queue)", flush=True)
     finally:
         if runner is not None:
             runner.stop()
