@@ -48,6 +48,24 @@ def plan_from_trajectory(p: genome.GaitParams, traj: JointTrajectory) -> Rollout
     )
 
 
+def sim_settings(overrides: dict[str, Any] | None) -> SimSettings:
+    """SimSettings with `overrides` applied; ValueError names an unknown or invalid setting."""
+    overrides = dict(overrides or {})
+    base = SimSettings()
+    known = set(base.to_dict())
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"unknown sim setting(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    for key, value in overrides.items():
+        default = getattr(base, key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+            raise ValueError(f"sim.{key} must be a positive finite number, got {value!r}")
+        if isinstance(default, int) and float(value) != int(value):
+            raise ValueError(f"sim.{key} must be a whole number, got {value!r}")
+        overrides[key] = type(default)(value)
+    return replace(base, **overrides)
+
+
 class FixedSpeedProblem(Problem):
     """One genome -> one PyBullet rollout of `seconds`, in a fresh world on a kept client."""
 
@@ -68,7 +86,7 @@ class FixedSpeedProblem(Problem):
             raise ValueError(f"unknown fixed-speed option(s): {', '.join(sorted(extra))}")
         if not (isinstance(seconds, (int, float)) and np.isfinite(seconds) and seconds > 0):
             raise ValueError(f"seconds must be a positive number, got {seconds!r}")
-        self.settings = replace(SimSettings(), **(sim or {}))
+        self.settings = sim_settings(sim)
         super().__init__(
             seconds=float(seconds), lateral_sequence=bool(lateral_sequence),
             max_lateral_drift=float(max_lateral_drift), max_saturated_fraction=float(max_saturated_fraction),

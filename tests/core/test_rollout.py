@@ -79,3 +79,19 @@ def test_falling_gait_stops_early_and_violates_fall():
         assert ev.constraints[0] > 0 and ev.metrics["fall_time"] < 3.0
     else:  # if this variant happens to stay up, it must at least be infeasible for another reason
         assert not ev.feasible
+
+
+@pytest.mark.parametrize(
+    "sim, message",
+    [({"kp": 1.0}, "unknown sim setting"), ({"force_limit": "x"}, "positive finite"),
+     ({"solver_iterations": 2.5}, "whole number"), ({"dt": -1e-3}, "positive finite")],
+)
+def test_invalid_sim_settings_are_rejected_when_the_problem_is_built(sim, message):
+    with pytest.raises(ValueError, match=message):
+        make_problem("fixed-speed", sim=sim)
+
+
+def test_sim_settings_are_recorded_in_the_problem_config():
+    problem = make_problem("fixed-speed", sim={"force_limit": 4})
+    assert problem.settings.force_limit == 4.0 and problem.config["sim"]["force_limit"] == 4.0
+    assert problem.describe()["config"]["sim"]["position_gain"] == 0.3
