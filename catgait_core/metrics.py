@@ -50,8 +50,8 @@ def gait_metrics(trace: RolloutTrace, *, warmup_s: float = 1.0, debounce_s: floa
     The first `warmup_s` seconds are skipped so the start-up transient does not bias the figures;
     contacts and gaps shorter than `debounce_s` are chatter. The stride period is the lag of the
     first strong peak of the FL contact signal's autocorrelation (robust to a toe that briefly loses
-    contact mid-stance, which would fool edge counting); the phase offset of leg k is the lag that
-    best aligns its contact signal with FL's, in cycles. NaN where the trial is too short to tell.
+    contact mid-stance, which would fool edge counting); the phase offset of leg k is the circular mean,
+    in cycles, of its touchdowns (ends of swing gaps) after FL's. NaN where the trial is too short.
     """
     dt_s = trace.dt * trace.sample_every
     start = int(round(warmup_s / dt_s))
@@ -82,12 +82,48 @@ def gait_metrics(trace: RolloutTrace, *, warmup_s: float = 1.0, debounce_s: floa
     lag = lo + int(peaks[0])
     period = lag * dt_s
     out["stride_frequency"] = 1.0 / period
+    whole = (raw.shape[0] // lag) * lag  # duty factors over whole strides only (no partial-cycle bias)
+    for k, leg in enumerate(LEG_NAMES):
+        out[f"duty_{leg}"] = float(raw[:whole, k].mean())
+    td_fl = swing_touchdowns(contacts[:, 0] > 0.5, lag)
     for k, leg in enumerate(LEG_NAMES[1:], start=1):
-        r = _xcorr(fl, contacts[:, k])[:lag]
-        if np.ptp(contacts[:, k]) == 0:
+        td = swing_touchdowns(contacts[:, k] > 0.5, lag)
+        if td_fl.size == 0 or td.size == 0:
             continue
-        out[f"phase_{leg}"] = float(np.argmax(r)) / lag
+        # phase of each touchdown of leg k after the nearest earlier FL touchdown, circular mean
+        prev = np.searchsorted(td_fl, td, side="right") - 1
+        ok = prev >= 0
+        if not ok.any():
+            prev, ok = np.zeros_like(td), np.ones(td.size, dtype=bool)  # before FL's first: wrap around
+        out[f"phase_{leg}"] = _circular_mean(np.mod((td[ok] - td_fl[prev[ok]]) / lag, 1.0))
     return out
+
+
+def swing_touchdowns(contact: np.ndarray, period_samples: int) -> np.ndarray:
+    """Touchdown samples: ends of the *swing* gaps, i.e. of contact gaps that are the longest within
+    half a stride around them. A toe that lifts briefly in stance (the front toes of the reference walk
+    do, right after touchdown) makes a shorter gap nearby, which is not a swing."""
+    starts, lengths, values = _runs(contact)
+    gaps = [(int(st), int(ln)) for st, ln, v in zip(starts, lengths, values, strict=True)
+            if not v and st > 0 and st + ln < contact.size]
+    if not gaps:
+        return np.empty(0, dtype=int)
+    mids = np.array([st + ln / 2 for st, ln in gaps])
+    lens = np.array([ln for _, ln in gaps])
+    half = period_samples / 2
+    interior = (mids - half >= 0) & (mids + half <= contact.size)  # the whole +-half stride is observed
+    swing = np.zeros(len(gaps), dtype=bool)
+    for i, mid in enumerate(mids):
+        swing[i] = interior[i] and lens[i] >= lens[np.abs(mids - mid) < half].max()
+    if swing.any():  # gaps near the ends: swings only if as long as the interior ones
+        typical = float(np.median(lens[swing]))
+        swing |= ~interior & (lens >= 0.9 * typical)
+    return np.array([st + ln for (st, ln), sw in zip(gaps, swing, strict=True) if sw], dtype=int)
+
+
+def _circular_mean(phases: np.ndarray) -> float:
+    ang = 2 * np.pi * phases
+    return float((np.arctan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)) % 1.0)
 
 
 def rollout_metrics(trace: RolloutTrace, planned_seconds: float, mass: float = ROVER.total_mass) -> dict[str, Any]:
