@@ -106,6 +106,8 @@ class RayEvaluator:
             raise ValueError(f"timeout_s must be positive or None, got {timeout_s}")
         if tasks_per_worker < 1:
             raise ValueError(f"tasks_per_worker must be at least 1, got {tasks_per_worker}")
+        if max_workers is not None and max_workers < 1:
+            raise ValueError(f"max_workers must be at least 1 or None, got {max_workers}")
         self.address, self.num_cpus, self.temp_dir = address, num_cpus, temp_dir
         self.max_attempts = max_attempts
         self.timeout_s = timeout_s

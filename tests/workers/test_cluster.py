@@ -23,7 +23,7 @@ from tests.workers.helpers import assert_identical, local_cluster, wait_until_de
 from workers.base import EvalTask, ProblemSpec
 from workers.cluster import ray_start_command
 from workers.local import SerialEvaluator
-from workers.ray_evaluator import RayEvaluator
+from workers.ray_evaluator import NoWorkersError, RayEvaluator
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -93,15 +93,17 @@ def _wait_for_cpus(n: int, timeout_s: float) -> None:
 
 def test_catgait_worker_joins_a_head_evaluates_and_stops_on_sigterm() -> None:
     catgait = Path(sys.executable).with_name("catgait")
+    spec = ProblemSpec("zdt1", {})
+    rng = np.random.default_rng(7)
+    tasks = [EvalTask(i, rng.uniform(0, 1, 30)) for i in range(6)]
     with local_cluster(worker_nodes=0) as cluster:
+        with RayEvaluator(startup_timeout_s=1.5) as ev, pytest.raises(NoWorkersError, match="cluster CPUs: 0"):
+            list(ev.evaluate(spec, tasks))  # a head without CPUs: a clear error, not a hang
         cmd = [str(catgait), "worker", "--address", cluster.cluster.address, "--cpus", "1"]
         proc = subprocess.Popen([*cmd, "--temp-dir", cluster.temp_dir], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         try:
             _wait_for_cpus(1, timeout_s=60)
-            spec = ProblemSpec("zdt1", {})
-            rng = np.random.default_rng(7)
-            tasks = [EvalTask(i, rng.uniform(0, 1, 30)) for i in range(6)]
             with RayEvaluator() as ev:
                 outcomes = list(ev.evaluate(spec, tasks))
                 (worker,) = ev.workers()

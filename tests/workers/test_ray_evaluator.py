@@ -106,7 +106,7 @@ def test_evaluation_past_its_timeout_kills_the_actor_retries_then_fails(cluster:
         spec = ProblemSpec("zdt1", {})
         tasks = zdt_tasks(6, seed=1)
         assert_identical(list(ev.evaluate(spec, tasks)), serial_by_index(spec, tasks))
-        after = {w["pid"] for w in ev.workers()}
+        after = {w["pid"] for w in ev.wait_for_workers()}  # the second replacement may still be starting
     assert len(after) == 2 and not (after & before)
     for pid in before:
         with pytest.raises(ProcessLookupError):
