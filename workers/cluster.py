@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -149,6 +150,21 @@ def connect_ray(
         raise
     gcs = context.address_info.get("gcs_address") or context.address_info.get("address", "")
     return RayConnection(address=gcs, started_local=True, temp_dir=tmp, owns_temp_dir=owned, _saved_env=saved)
+
+
+def check_head_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Raise ConnectionError naming the address unless a TCP connection to the head's GCS port opens.
+
+    `ray start --address` to a wrong address retries for a long time before it fails; this answers at once.
+    """
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"Ray head address must be HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise ConnectionError(f"cannot reach the Ray head at {address}: {exc.strerror or exc}") from None
 
 
 def ray_start_command(address: str, num_cpus: int | None = None, temp_dir: str | None = None) -> list[str]:

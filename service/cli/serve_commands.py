@@ -181,11 +181,15 @@ def _register_worker(subparsers: argparse._SubParsersAction) -> None:
 
 def _cmd_worker(args: argparse.Namespace) -> int:
     """`ray start --address ... --block` with this interpreter's Ray, so its workers import this catgait."""
-    from workers.cluster import start_worker_node
+    from workers.cluster import check_head_reachable, start_worker_node
 
     if args.cpus is not None and args.cpus < 1:
         raise CLIError(f"--cpus must be at least 1, got {args.cpus}")
     host, _, port = args.address.rpartition(":")
     if not host or not port.isdigit():
         raise CLIError(f"--address must be HEAD:PORT, got {args.address!r}")
+    try:
+        check_head_reachable(args.address)
+    except ConnectionError as exc:
+        raise CLIError(str(exc)) from None
     return start_worker_node(args.address, args.cpus, args.temp_dir)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -117,3 +118,16 @@ def test_catgait_worker_joins_a_head_evaluates_and_stops_on_sigterm() -> None:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
+
+
+def test_catgait_worker_with_an_unreachable_head_fails_at_once_with_one_line() -> None:
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    catgait = Path(sys.executable).with_name("catgait")
+    t0 = time.monotonic()
+    proc = subprocess.run([str(catgait), "worker", "--address", f"127.0.0.1:{port}"], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"catgait: error: cannot reach the Ray head at 127.0.0.1:{port}: Connection refused"
+    assert time.monotonic() - t0 < 30
