@@ -29,6 +29,8 @@ services:
       CATGAIT_DB_URL: postgresql://${POSTGRES_USER:-catgait}:${POSTGRES_PASSWORD:-catgait}@postgres:5432/${POSTGRES_DB:-catgait}
       CATGAIT_API_TOKEN: ${CATGAIT_API_TOKEN:-}
       CATGAIT_LEASE_SECONDS: ${CATGAIT_LEASE_SECONDS:-60}
+      # Ray token auth: set RAY_AUTH_MODE=token and RAY_AUTH_TOKEN (same value for every service)
+      RAY_AUTH_MODE: ${RAY_AUTH_MODE:-disabled}
       RAY_AUTH_TOKEN: ${RAY_AUTH_TOKEN:-}
     # The Ray head runs in this container (0 CPUs of its own by default: rollouts go to workers).
     entrypoint: ["sh", "-c"]
@@ -53,6 +55,7 @@ services:
       coordinator:
         condition: service_healthy
     environment:
+      RAY_AUTH_MODE: ${RAY_AUTH_MODE:-disabled}
       RAY_AUTH_TOKEN: ${RAY_AUTH_TOKEN:-}
     command: ["worker", "--address", "coordinator:6379", "--cpus", "${WORKER_CPUS:-2}"]
     shm_size: "2gb"

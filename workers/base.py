@@ -49,6 +49,11 @@ class EvalOutcome:
         return self.evaluation is None
 
 
+class EvaluatorUnavailable(RuntimeError):
+    """The evaluator cannot evaluate anything right now (e.g. no worker can start): the job is not at
+    fault, so the runner puts it back in the queue instead of failing it."""
+
+
 @runtime_checkable
 class Evaluator(Protocol):
     """Evaluate a batch; yield one outcome per task as each completes."""

@@ -31,14 +31,14 @@ import ray
 from ray.exceptions import RayError, RayTaskError
 
 from catgait_core.problems.base import Evaluation
-from workers.base import EvalOutcome, EvalTask, ProblemSpec
+from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec
 from workers.cluster import RayConnection, connect_ray
 from workers.local import run_task
 
 log = logging.getLogger(__name__)
 
 
-class NoWorkersError(RuntimeError):
+class NoWorkersError(EvaluatorUnavailable):
     """The cluster offers no CPU on which an evaluation actor can start."""
 
 

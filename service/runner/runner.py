@@ -29,7 +29,7 @@ from service.runner.algorithm import Nsga2Driver
 from service.runner.archive import Archive
 from service.runner.writer import ResultWriter
 from service.storage import repository as repo
-from workers.base import EvalOutcome, EvalTask, Evaluator, ProblemSpec, failed_evaluation
+from workers.base import EvalOutcome, EvalTask, Evaluator, EvaluatorUnavailable, ProblemSpec, failed_evaluation
 
 log = logging.getLogger("catgait.runner")
 
@@ -199,16 +199,31 @@ class JobRunner:
         except repo.LeaseLost as exc:
             log.warning("job %s: %s", job_id, exc)
             return RunResult(job_id, "lost", gens)
+        except OperationalError:  # the database went away: keep the job, its lease expires, resume later
+            log.warning("job %s: database unreachable; leaving the job to be resumed", job_id, exc_info=True)
+            return RunResult(job_id, "lost", gens)
+        except EvaluatorUnavailable as exc:  # no workers (yet): not the job's fault, back to the queue
+            log.warning("job %s: %s; back to the queue", job_id, exc)
+            self._release_quietly(job_id)
+            self._stop.wait(self.poll_seconds)
+            return RunResult(job_id, "stopped", gens, error=str(exc))
         except Exception as exc:  # noqa: BLE001 - a broken job must not take the runner down
             err = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}"
             log.error("job %s failed: %s", job_id, err)
-            with self.sessions() as s:
-                repo.release_job(s, job_id=job_id, owner=self.owner, status="failed", error=err)
+            self._release_quietly(job_id, status="failed", error=err)
             return RunResult(job_id, "failed", gens, error=err)
         finally:
             hb.stop()
 
     # ------------------------------------------------------------------------------------ internals
+
+    def _release_quietly(self, job_id: int, **kwargs: object) -> None:
+        """Release the lease (optionally with a final status); if even that fails, the lease expires."""
+        try:
+            with self.sessions() as s:
+                repo.release_job(s, job_id=job_id, owner=self.owner, **kwargs)
+        except Exception:  # noqa: BLE001 - never let cleanup kill the runner thread
+            log.warning("job %s: could not release the lease; it will expire", job_id, exc_info=True)
 
     def _reason(self, hb: _Heartbeat, status: str | None | bool = False) -> str | None:
         """Why the runner must stop now (checked between evaluations), or None. `status` is the

@@ -53,3 +53,11 @@ def test_hadolint_passes():
     r = subprocess.run([hadolint, "--config", str(ROOT / "docker" / ".hadolint.yaml"), str(DOCKERFILE)],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_ray_auth_settings_reach_every_ray_process():
+    """Token auth only works if the head, the coordinator's driver and the workers agree on it."""
+    services = yaml.safe_load(COMPOSE.read_text())["services"]
+    for name in ("coordinator", "worker"):
+        env = services[name]["environment"]
+        assert "RAY_AUTH_MODE" in env and "RAY_AUTH_TOKEN" in env, name

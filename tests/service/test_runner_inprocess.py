@@ -16,7 +16,7 @@ from service.storage import queries
 from service.storage import repository as repo
 from service.storage.models import EvaluationRow, JobRow
 from tests.service.helpers import reference_run
-from workers.base import EvalOutcome, EvalTask, ProblemSpec
+from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec
 from workers.local import ProcessPoolEvaluator, SerialEvaluator
 
 pytestmark = pytest.mark.timeout(120)
@@ -222,3 +222,32 @@ def test_background_runner_thread_runs_queued_jobs(db_url: str) -> None:
     with sessions() as s:
         job = repo.get_job(s, job_id=slow)
         assert job.status == "queued" and job.lease_owner is None  # handed back for the next start
+
+
+class _NoWorkers:
+    """An evaluator whose workers cannot start (as RayEvaluator raises when no actor comes up)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def evaluate(self, problem: ProblemSpec, tasks: Sequence[EvalTask]) -> Iterator[EvalOutcome]:
+        self.calls += 1
+        raise EvaluatorUnavailable("no evaluation worker could start")
+        yield  # pragma: no cover - makes this a generator like the real evaluators
+
+
+def test_unavailable_evaluator_requeues_the_job_instead_of_failing_it(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=_spec()).id
+    stand_in = _NoWorkers()
+    result = _runner(sessions, stand_in).run_forever(job_id=job_id, once=True)[0]
+    assert result.outcome == "stopped" and stand_in.calls == 1
+    with sessions() as s:
+        job = repo.get_job(s, job_id=job_id)
+        assert job.status == "queued" and job.lease_owner is None
+    # once workers are back, the same job runs to the uninterrupted result
+    assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
+    with sessions() as s:
+        final = repo.load_latest_generation(s, job_id=job_id)
+    expected = reference_run(_spec())[-1]
+    assert final.X.tobytes() == expected.X.tobytes() and final.F.tobytes() == expected.F.tobytes()
