@@ -124,12 +124,12 @@ def pattern_figure(out: Path) -> dict[str, float]:
     fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True, gridspec_kw={"height_ratios": [3, 1.2, 1]})
     for leg, name in enumerate(LEGS):
         offset = 1.2 * (3 - leg)
-        axes[0].plot(time, trace.pattern[0, :, 2 * leg] + offset, lw=0.8, color="tab:orange")
-        axes[0].plot(time, trace.pattern[0, :, 2 * leg + 1] + offset, lw=0.8, color="tab:blue")
+        axes[0].plot(time, 0.35 * trace.pattern[0, :, 2 * leg] + offset, lw=0.8, color="tab:orange")
+        axes[0].plot(time, 0.35 * trace.pattern[0, :, 2 * leg + 1] + offset, lw=0.8, color="tab:blue")
         axes[0].text(-0.25, offset + 0.2, name)
         stance = trace.x[0, :, 5 + 2 * leg] > trace.x[0, :, 4 + 2 * leg]
         axes[1].fill_between(time, 3 - leg, 3 - leg + 0.8, where=stance, color="k", step="mid", lw=0)
-    axes[0].set(title="PG-CPG outputs (orange swing, blue stance neurons)", yticks=[])
+    axes[0].set(title="PG-CPG pattern x(t): duty-generator states (orange swing, blue stance)", yticks=[])
     axes[1].set(title="stance (black) per leg, top to bottom FL, FR, HL, HR", yticks=[])
     axes[2].plot(time, speed, label="v(t)")
     axes[2].plot(time, trace.meta["sigma"][0] + 1.0, label="1 + σ(v − v_T)")

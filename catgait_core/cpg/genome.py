@@ -27,12 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from catgait_core.cpg.pgcpg import CPGParams
+from catgait_core.cpg.pgcpg import CPGParams, PeriodModel
 from catgait_core.cpg.ptrnn import N_PARAMETERS as N_PTRNN
 from catgait_core.problems.base import GenomeError
 
 LAYOUT_VERSION = 1
 KIND = "cpg-gru"
+GRU_BOUND = 5.0  # |PT-RNN weight| bound
 
 _SIZES: tuple[tuple[str, int, float, float], ...] = (
     ("gait1.phase", 12, 0.0, 4.0),
@@ -41,7 +42,7 @@ _SIZES: tuple[tuple[str, int, float, float], ...] = (
     ("gait2.duty", 8, 0.0, 5.0),
     ("v_transition", 1, 0.1, 3.0),
     ("blend_rate", 1, 1.0, 100.0),
-    ("ptrnn", N_PTRNN, -5.0, 5.0),
+    ("ptrnn", N_PTRNN, -GRU_BOUND, GRU_BOUND),
 )
 
 
@@ -156,12 +157,34 @@ def decode_batch(X: np.ndarray) -> tuple[CPGParams, np.ndarray]:
     return params, arr[:, SLICES["ptrnn"]].copy()
 
 
-def to_dict(x: np.ndarray) -> dict[str, Any]:
-    """JSON-able genome file content; floats keep full precision (json writes repr round-trips)."""
+def to_dict(x: np.ndarray, period_model: PeriodModel | None = None) -> dict[str, Any]:
+    """JSON-able genome file content; floats keep full precision (json writes repr round-trips).
+
+    The period model (speed -> cycle period, configuration rather than genes) can travel with the
+    genome so a file is evaluable on its own; see `period_model_of`.
+    """
     arr = check_shape(x)
     if arr.ndim != 1:
         raise GenomeError(f"to_dict takes one genome, got shape {arr.shape}")
-    return {"kind": KIND, "layout_version": LAYOUT_VERSION, "genes": [float(v) for v in arr]}
+    out: dict[str, Any] = {"kind": KIND, "layout_version": LAYOUT_VERSION, "genes": [float(v) for v in arr]}
+    if period_model is not None:
+        out["period_model"] = {
+            "speeds": [float(v) for v in period_model.speeds],
+            "periods": [float(v) for v in period_model.periods],
+        }
+    return out
+
+
+def period_model_of(data: Mapping[str, Any]) -> PeriodModel | None:
+    """The period model stored in a genome file by `to_dict`, or None; GenomeError if malformed."""
+    spec = data.get("period_model") if isinstance(data, Mapping) else None
+    if spec is None:
+        return None
+    try:
+        speeds, periods = spec["speeds"], spec["periods"]
+        return PeriodModel(speeds=(float(speeds[0]), float(speeds[1])), periods=(float(periods[0]), float(periods[1])))
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise GenomeError(f"bad period_model in genome file: {exc}") from None
 
 
 def from_dict(data: Mapping[str, Any]) -> np.ndarray:

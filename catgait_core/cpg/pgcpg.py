@@ -7,8 +7,10 @@ Twelve Matsuoka neurons (eqs. 2–4) in two layers, vectorised over a batch of g
 - neurons 4 + 2k (swing) and 5 + 2k (stance), the duty generator: a half-centre pair per leg whose
   skew (eq. 6) sets the duty factor. A fixed "pattern connection" inhibits the stance neuron of leg k
   by the phase neuron of the leg before k in the ordering, which couples the two layers.
-- the pattern x(t) is the 8 duty-generator outputs y = max(x, 0), ordered (swing FL, stance FL,
-  swing FR, stance FR, swing HL, stance HL, swing HR, stance HR).
+- the pattern x(t) is the state x of the 8 duty-generator neurons (the thesis's symbol, eq. 2),
+  ordered (swing FL, stance FL, swing FR, stance FR, swing HL, stance HL, swing HR, stance HR). Not
+  y = max(x, 0): y is flat 0 whenever a neuron is inhibited, and the PT-RNN fits 3.6x worse on it
+  (docs/cpg.md).
 
 Speed: all time constants are multiplied by one time scale c(t) (the period is proportional to T at a
 fixed τ/T, §2.2), chosen so the cycle period follows `PeriodModel.period(v(t))`. Gait blend: A(t) =
@@ -199,8 +201,13 @@ class PGCPGTrace:
 
     @property
     def pattern(self) -> np.ndarray:
-        """The PT-RNN input x(t): the 8 duty-generator outputs y = max(x, 0), (B, n_steps, 8)."""
-        return np.maximum(self.x[..., N_PHASE:], 0.0)
+        """The PT-RNN input x(t): states of the 8 duty-generator neurons, (B, n_steps, 8)."""
+        return self.x[..., N_PHASE:]
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """Neuron outputs y = max(x, 0) of all 12 neurons (eq. 4), (B, n_steps, 12)."""
+        return np.maximum(self.x, 0.0)
 
 
 def integrate(

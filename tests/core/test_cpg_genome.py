@@ -85,3 +85,16 @@ def test_validate_names_the_offending_gene() -> None:
         cg.validate(x)
     with pytest.raises(GenomeError, match="decode_batch"):
         cg.decode(np.zeros((2, 2407)))
+
+
+def test_period_model_travels_with_the_file() -> None:
+    from catgait_core.cpg.pgcpg import PeriodModel
+
+    x = random_genome(np.random.default_rng(3))
+    model = PeriodModel(speeds=(1.15, 1.87), periods=(0.36, 0.26))
+    data = json.loads(json.dumps(cg.to_dict(x, model)))
+    assert cg.period_model_of(data) == model
+    np.testing.assert_array_equal(cg.from_dict(data), x)
+    assert cg.period_model_of(cg.to_dict(x)) is None
+    with pytest.raises(GenomeError, match="period_model"):
+        cg.period_model_of({**data, "period_model": {"speeds": [1.0]}})

@@ -88,7 +88,9 @@ def test_pattern_reproduces_gait(gaits, which: str) -> None:
     phase, duty, speed, period = targets[which]
     model = PeriodModel(speeds=(1.15, 1.87), periods=(0.36, 0.26))
     trace = generate_pattern(params_for(slow, fast), np.full(6000, speed), model)
-    assert trace.pattern.shape == (1, 6000, 8) and np.all(trace.pattern >= 0.0)
+    assert trace.pattern.shape == (1, 6000, 8)
+    np.testing.assert_array_equal(trace.pattern, trace.x[..., 4:])  # states of the duty generator
+    assert np.all(trace.outputs >= 0.0) and np.any(trace.pattern < 0.0)
     gait = read_gait(trace.x, start=2000)
     assert gait.locked[0]
     np.testing.assert_allclose(gait.phase[0], phase, atol=PHASE_TOL)

@@ -1,0 +1,218 @@
+"""Initialisation of the CPG + GRU genome from two fixed-speed gaits (thesis §3.2.2, eq. 17, Fig. 14).
+
+1. The slower gait sets A1, the faster A2: their phase offsets and duty factors go through the
+   calibrated skew map (`calibration.calibrate_gait`); v_T is midway between the two speeds.
+2. The PG-CPG of that genome runs at each gait's constant speed; its pattern is the PT-RNN input.
+3. The PT-RNN is fitted by gradient descent (Adam, truncated back-propagation through time) on
+
+       ℓθ = (1/T) ∫ ‖θ1*(t) − θ1(t)‖² + ‖θ2*(t) − θ2(t)‖² dt                      (17)
+
+   where θk*(t) are the gaits' joint trajectories (`trajectory.joint_trajectory`, URDF angles) over
+   the trial. The thesis did this with a GA (10 000 evaluations, ≈ 10 min, ℓθ ≈ 0.5); gradients
+   through the GRU do it in seconds. The reported loss is re-evaluated on the full trial through
+   `ptrnn.batched_forward`, the path the variable-speed problem uses.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import torch
+
+from catgait_core import genome as fixed_genome
+from catgait_core.cpg import genome as cg
+from catgait_core.cpg.calibration import GaitCalibration, calibrate_gait
+from catgait_core.cpg.matsuoka import DT
+from catgait_core.cpg.pgcpg import CPGParams, PeriodModel, generate_pattern
+from catgait_core.cpg.ptrnn import PTRNN, batched_forward, torch_threads
+from catgait_core.trajectory import joint_trajectory
+
+
+@dataclass(frozen=True)
+class InitConfig:
+    seconds: float = 8.0  # trial length T of eq. 17 (the thesis's variable-speed trial is 8 s)
+    blend_rate: float = 20.0  # s of eq. 16, 1/(m/s)
+    time_budget: float = 60.0  # CPU seconds for the whole initialisation (one torch thread = one core)
+    max_epochs: int = 2000
+    target_loss: float = 0.0  # stop early once the epoch loss is below this
+    chunk_steps: int = 50  # segment length of the parallel truncated BPTT (sweep: 25 worse, 100 slower)
+    learning_rate: float = 3e-2  # Adam, cosine-decayed to 5 % over the budget
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class FixedSpeedGait:
+    """What the initialisation needs from a fixed-speed optimum."""
+
+    speed: float  # m/s
+    period: float  # s, stride / speed
+    phase: np.ndarray  # (4,) touchdown phases, FL = 0
+    duty: np.ndarray  # (4,)
+    joints: np.ndarray  # (n, 12) θ*(t), URDF joint angles
+
+
+def fixed_speed_gait(genome43: np.ndarray, seconds: float) -> FixedSpeedGait:
+    p = fixed_genome.decode(np.asarray(genome43, dtype=np.float64))
+    trajectory = joint_trajectory(p, seconds)
+    return FixedSpeedGait(p.speed, p.cycle_period, np.asarray(p.phase), np.asarray(p.duty), trajectory.q)
+
+
+def trajectory_loss(theta: np.ndarray, target: np.ndarray) -> float:
+    """ℓθ of eq. 17 for (K, n, 12) arrays: sum over gaits and joints, mean over time."""
+    return float(np.mean(np.sum((np.asarray(theta) - np.asarray(target)) ** 2, axis=(0, 2))))
+
+
+@dataclass
+class InitResult:
+    genome: np.ndarray  # (2407,)
+    period_model: PeriodModel
+    gaits: tuple[FixedSpeedGait, FixedSpeedGait]
+    calibrations: tuple[GaitCalibration, GaitCalibration]
+    loss: float  # ℓθ of the returned genome over the full trial (batched evaluator, float32)
+    history: list[tuple[float, int, float]] = field(default_factory=list)  # (CPU s, epoch, ℓθ)
+    patterns: np.ndarray | None = None  # (2, n, 8)
+    reproduced: np.ndarray | None = None  # (2, n, 12)
+    fit_seconds: float = 0.0  # CPU seconds
+
+
+def cpg_genes(
+    slow: FixedSpeedGait, fast: FixedSpeedGait, config: InitConfig
+) -> tuple[np.ndarray, tuple[GaitCalibration, GaitCalibration]]:
+    """The 42 PG-CPG genes: A1/A2 from the calibrated skew map, v_T midway, the configured rate."""
+    cal1 = calibrate_gait(slow.phase, slow.duty, slow.period)
+    cal2 = calibrate_gait(fast.phase, fast.duty, fast.period)
+    genes = np.concatenate(
+        [cal1.phase12, cal1.duty8, cal2.phase12, cal2.duty8, [0.5 * (slow.speed + fast.speed)], [config.blend_rate]]
+    )
+    return genes, (cal1, cal2)
+
+
+def _fold_output_scaling(model: PTRNN, mean: torch.Tensor, std: torch.Tensor) -> None:
+    """Make the last layer produce mean + std * (its current output): exact, done in place."""
+    with torch.no_grad():
+        model.out.weight.mul_(std[:, None])
+        model.out.bias.mul_(std).add_(mean)
+
+
+def fit_ptrnn(
+    patterns: np.ndarray, targets: np.ndarray, config: InitConfig
+) -> tuple[PTRNN, list[tuple[float, int, float]], float]:
+    """Adam on eq. 17 over the whole trial; returns (model, history, seconds).
+
+    The trial of each gait is cut into segments of `chunk_steps` that are trained side by side as one
+    batch (one update per epoch covers both whole trials). A segment starts from the hidden state
+    the previous segment ended with in the epoch before (segment 0 from rest, as in the real run):
+    truncated back-propagation whose boundary states converge along with the weights, so an update
+    costs one short batched sequence instead of 8000 sequential steps. The learning rate decays on a
+    cosine over the time budget (CPU seconds).
+    """
+    torch.manual_seed(config.seed)
+    K, n_steps, _ = patterns.shape
+    seg = config.chunk_steps
+    n_seg = -(-n_steps // seg)
+    pad = n_seg * seg - n_steps
+    x = torch.as_tensor(np.pad(patterns, ((0, 0), (0, pad), (0, 0)), mode="edge"), dtype=torch.float32)
+    y = torch.as_tensor(np.pad(targets, ((0, 0), (0, pad), (0, 0)), mode="edge"), dtype=torch.float32)
+    weight = torch.ones(K, n_seg * seg, 1)
+    weight[:, n_steps:] = 0.0  # padding does not count
+    x, y, weight = (t.reshape(K * n_seg, seg, -1) for t in (x, y, weight))
+    model = PTRNN()
+    # conditioning: train on standardised inputs and start the output at each joint's mean and
+    # spread; both are affine maps folded exactly into the first and last layers at the end
+    x_mean, x_std = x.mean(dim=(0, 1)), x.std(dim=(0, 1)).clamp(min=1e-3)
+    x = (x - x_mean) / x_std
+    _fold_output_scaling(model, y.mean(dim=(0, 1)), y.std(dim=(0, 1)))
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    h1 = torch.zeros(1, K * n_seg, 12)
+    h2 = torch.zeros(1, K * n_seg, 12)
+    first = torch.arange(K * n_seg) % n_seg == 0
+    history: list[tuple[float, int, float]] = []
+    start = time.process_time()  # CPU time: a busy machine must not shrink the budget
+    for epoch in range(1, config.max_epochs + 1):
+        out1, end1 = model.gru1(x, h1)
+        out2, end2 = model.gru2(out1, h2)
+        theta = model.out(torch.tanh(model.dense(out2)))
+        loss = (((theta - y) ** 2) * weight).sum() / n_steps
+        optimiser.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        optimiser.step()
+        with torch.no_grad():
+            _clamp_to_genome_bounds(model, x_mean, x_std)
+            # next epoch: each segment starts where its predecessor ended; the first from rest
+            h1 = torch.roll(end1.detach(), 1, dims=1)
+            h2 = torch.roll(end2.detach(), 1, dims=1)
+            h1[:, first] = 0.0
+            h2[:, first] = 0.0
+        elapsed = time.process_time() - start
+        history.append((elapsed, epoch, float(loss.detach())))
+        if history[-1][2] <= config.target_loss or elapsed >= config.time_budget:
+            break
+        fraction = min(1.0, elapsed / config.time_budget)
+        for group in optimiser.param_groups:
+            group["lr"] = config.learning_rate * (0.05 + 0.95 * 0.5 * (1.0 + np.cos(np.pi * fraction)))
+    _fold_input_scaling(model, x_mean, x_std)
+    return model, history, time.process_time() - start
+
+
+def _clamp_to_genome_bounds(model: PTRNN, mean: torch.Tensor, std: torch.Tensor) -> None:
+    """Project onto the genome box, measured on the weights *after* folding the input scaling."""
+    bound = cg.GRU_BOUND
+    w = model.gru1.weight_ih_l0  # acts on (x − mean) / std; folded: w / std, b − (w / std) mean
+    w.copy_(torch.maximum(torch.minimum(w, bound * std[None, :]), -bound * std[None, :]))
+    shift = (w / std[None, :]) @ mean
+    b = model.gru1.bias_ih_l0
+    b.copy_(torch.maximum(torch.minimum(b, shift + bound), shift - bound))
+    for name, p in model.named_parameters():
+        if name not in ("gru1.weight_ih_l0", "gru1.bias_ih_l0"):
+            p.clamp_(-bound, bound)
+
+
+def _fold_input_scaling(model: PTRNN, mean: torch.Tensor, std: torch.Tensor) -> None:
+    """A model trained on (x − mean) / std becomes one that takes x: W' = W / std, b' = b − W' mean."""
+    with torch.no_grad():
+        w = model.gru1.weight_ih_l0
+        w.div_(std[None, :])
+        model.gru1.bias_ih_l0.sub_(w @ mean)
+
+
+def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = InitConfig()) -> InitResult:
+    """A 2407-gene genome reproducing two fixed-speed gaits (43-vectors) at their speeds.
+
+    `config.time_budget` covers everything: calibration and patterns first, the rest is for the fit.
+    """
+    started = time.process_time()
+    gaits = sorted((fixed_speed_gait(g, config.seconds) for g in (genome_a, genome_b)), key=lambda g: g.speed)
+    slow, fast = gaits
+    if not fast.speed > slow.speed:
+        raise ValueError(f"the two gaits need different speeds, got {slow.speed} and {fast.speed} m/s")
+    genes, calibrations = cpg_genes(slow, fast, config)
+    model = PeriodModel(speeds=(slow.speed, fast.speed), periods=(slow.period, fast.period))
+    n_steps = slow.joints.shape[0]
+    params = cg.decode_batch(np.concatenate([genes, np.zeros(cg.N_GENES - cg.N_CPG)])[None])[0]
+    both = CPGParams(*(np.repeat(np.asarray(a), 2, axis=0) for a in vars(params).values()))
+    speeds = np.stack([np.full(n_steps, slow.speed), np.full(n_steps, fast.speed)])
+    patterns = generate_pattern(both, speeds, model).pattern
+    targets = np.stack([slow.joints, fast.joints])
+    remaining = max(1.0, config.time_budget - (time.process_time() - started))
+    with torch_threads(1):
+        net, history, seconds = fit_ptrnn(patterns, targets, replace(config, time_budget=remaining))
+    weights = np.clip(net.double().get_flat(), -cg.GRU_BOUND, cg.GRU_BOUND)
+    genome = np.concatenate([genes, weights])
+    reproduced = batched_forward(np.repeat(weights[None], 2, axis=0), patterns).double().numpy()
+    return InitResult(
+        genome=genome,
+        period_model=model,
+        gaits=(slow, fast),
+        calibrations=calibrations,
+        loss=trajectory_loss(reproduced, targets),
+        history=history,
+        patterns=patterns,
+        reproduced=reproduced,
+        fit_seconds=seconds,
+    )
+
+
+__all__ = ["DT", "FixedSpeedGait", "InitConfig", "InitResult", "fixed_speed_gait", "initialise", "trajectory_loss"]

@@ -1,0 +1,76 @@
+"""PT-RNN initialisation from two fixed-speed gaits (thesis §3.2.2, eq. 17)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from catgait_core import genome as fixed_genome
+from catgait_core.cpg import genome as cg
+from catgait_core.cpg import init
+from catgait_core.cpg.pgcpg import generate_pattern
+from catgait_core.cpg.ptrnn import PTRNN, batched_forward
+from catgait_core.reference import reference_params
+
+
+def test_trajectory_loss_is_eq17() -> None:
+    theta = np.zeros((2, 4, 12))
+    target = np.zeros((2, 4, 12))
+    target[0, :, 0] = 0.1  # gait 1, one joint, off by 0.1 all the time
+    target[1, 2, :] = 1.0  # gait 2, every joint off by 1 at one of four instants
+    assert init.trajectory_loss(theta, target) == pytest.approx(0.01 + 12 / 4)
+
+
+def test_input_and_output_folding_is_exact() -> None:
+    torch.manual_seed(0)
+    model = PTRNN().double()
+    x = torch.rand(2, 50, 8, dtype=torch.float64) - 0.5
+    mean, std = torch.tensor([0.1] * 8, dtype=torch.float64), torch.linspace(0.2, 2.0, 8, dtype=torch.float64)
+    y_mean, y_std = torch.linspace(-1, 1, 12, dtype=torch.float64), torch.full((12,), 0.3, dtype=torch.float64)
+    with torch.no_grad():
+        expected = y_mean + y_std * model((x - mean) / std)
+        init._fold_input_scaling(model, mean, std)
+        init._fold_output_scaling(model, y_mean, y_std)
+        torch.testing.assert_close(model(x), expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def small_init():
+    slow = replace(reference_params(), speed=0.6)  # 0.5 s cycle: a short trial holds several cycles
+    fast = replace(slow, speed=0.9, stride_length=0.4, duty=np.full(4, 0.7))
+    config = init.InitConfig(seconds=3.0, time_budget=12.0)
+    return init.initialise(fixed_genome.encode(fast), fixed_genome.encode(slow), config), config
+
+
+def test_initialisation_reaches_low_loss_on_small_budget(small_init) -> None:
+    result, config = small_init
+    first, last = result.history[0][2], result.history[-1][2]
+    assert first > 2.0  # a fresh network is far off
+    assert result.loss < 0.3 and result.loss < first / 10  # measured 0.08
+    assert result.fit_seconds <= config.time_budget
+    # the slower gait is gait 1 whatever the argument order; v_T is midway
+    assert result.period_model.speeds == (0.6, 0.9)
+    assert cg.decode(result.genome).v_transition == pytest.approx(0.75)
+    assert max(c.error for c in result.calibrations) < 0.005
+    assert last == pytest.approx(result.loss, rel=0.25)  # segment-wise training matches the full run
+
+
+def test_initialised_genome_is_valid_and_reproduces_its_loss(small_init) -> None:
+    result, _ = small_init
+    x = cg.validate(result.genome)  # inside the genome box, including the folded input weights
+    params, weights = cg.decode_batch(np.vstack([x, x]))
+    n = result.gaits[0].joints.shape[0]
+    speeds = np.stack([np.full(n, result.gaits[0].speed), np.full(n, result.gaits[1].speed)])
+    pattern = generate_pattern(params, speeds, result.period_model).pattern
+    theta = batched_forward(weights, pattern).double().numpy()
+    targets = np.stack([g.joints for g in result.gaits])
+    assert init.trajectory_loss(theta, targets) == pytest.approx(result.loss, rel=1e-9)
+
+
+def test_equal_speeds_are_rejected() -> None:
+    g = fixed_genome.encode(reference_params())
+    with pytest.raises(ValueError, match="different speeds"):
+        init.initialise(g, g, init.InitConfig(seconds=1.0, time_budget=1.0))
