@@ -12,6 +12,8 @@ evaluator gets one warm-up evaluation per process first. The population is the r
 small Gaussian perturbations of it, so most genomes walk the whole trial (uniform random genomes
 are mostly rejected by the IK in milliseconds and would measure dispatch only). The load average is
 printed with each figure: on a shared 2-core machine another busy process halves what 2 CPUs give.
+Ray's workers run at nice 0 here, like the serial evaluator and the pool (Ray's default, 15, lets
+any other process on the machine take their CPU and would measure the neighbours, not dispatch).
 
     .venv/bin/python benchmarks/scaling.py [--pop 100] [--seconds 5] [--repeats 1]
 """
@@ -78,7 +80,7 @@ def run_ray(spec: ProblemSpec, X: np.ndarray, cpus: int) -> tuple[float, dict[in
     from workers.ray_evaluator import RayEvaluator
 
     t0 = time.perf_counter()
-    conn = connect_ray(num_cpus=cpus)
+    conn = connect_ray(num_cpus=cpus, worker_niceness=0)  # as serial and the pool: Ray's default is 15
     try:
         with RayEvaluator() as ev:
             workers = ev.wait_for_workers()

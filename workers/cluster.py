@@ -110,20 +110,23 @@ def connect_ray(
     object_store_memory: int | None = None,
     log_to_driver: bool = False,
     include_dashboard: bool = False,
+    worker_niceness: int | None = None,
 ) -> RayConnection:
     """Start a private local Ray (address None) or join the cluster at `address` ("host:port" or "auto").
 
     A local Ray gets `num_cpus` CPUs (None: all of this machine's) and keeps all its files in
     `temp_dir` (None: a new short dir under /tmp, removed again by `close()`). Worker output is not
     forwarded to this process by default (PyBullet is chatty); it stays in the session logs.
+    Ray runs its workers at nice 15 (so raylet, GCS and this process keep priority); on a machine
+    shared with other CPU-bound work that starves the rollouts, and `worker_niceness=0` evens it out.
     """
     if ray.is_initialized():
         raise RuntimeError("Ray is already initialised in this process; use the existing connection")
     if num_cpus is not None and num_cpus < 1:
         raise ValueError(f"num_cpus must be at least 1, got {num_cpus}")
     if address is not None:
-        if num_cpus is not None:
-            raise ValueError("num_cpus applies to a local Ray only; an existing cluster has its own CPUs")
+        if num_cpus is not None or worker_niceness is not None:
+            raise ValueError("num_cpus and worker_niceness apply to a local Ray only; a cluster has its own")
         ray.init(address=address, log_to_driver=log_to_driver, _temp_dir=temp_dir)
         return RayConnection(address=address, started_local=False, temp_dir=temp_dir)
 
@@ -143,6 +146,7 @@ def connect_ray(
             include_dashboard=include_dashboard,
             log_to_driver=log_to_driver,
             _temp_dir=tmp,
+            _system_config={"worker_niceness": int(worker_niceness)} if worker_niceness is not None else None,
         )
     except BaseException:
         conn = RayConnection(address="", started_local=True, temp_dir=tmp, owns_temp_dir=owned, _saved_env=saved)

@@ -36,12 +36,13 @@ LOCAL_RAY_SCRIPT = textwrap.dedent(
     import ray
     from workers.cluster import connect_ray
 
-    conn = connect_ray(num_cpus=1)
+    conn = connect_ray(num_cpus=1, worker_niceness=0)
 
     @ray.remote
     def probe():
         import catgait_core, workers  # the remote worker imports the project
-        return {"auth": os.environ.get("RAY_AUTH_MODE"), "tmp": os.environ.get("RAY_TMPDIR")}
+        return {"auth": os.environ.get("RAY_AUTH_MODE"), "tmp": os.environ.get("RAY_TMPDIR"),
+                "nice": os.getpriority(os.PRIO_PROCESS, 0)}
 
     token = os.path.join(conn.temp_dir, "auth_token")
     report = {
@@ -69,7 +70,7 @@ def test_local_ray_uses_token_auth_and_keeps_every_file_in_its_private_temp_dir(
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("REPORT "))[7:])
     assert report["cpus"] == 1
-    assert report["remote"] == {"auth": "token", "tmp": report["temp_dir"]}
+    assert report["remote"] == {"auth": "token", "tmp": report["temp_dir"], "nice": 0}  # Ray's default is 15
     assert "auth_token" in report["files"] and report["token_mode"] == "0o600"
     assert any(f.startswith("session_") for f in report["files"])
     assert list(home.iterdir()) == []  # no ~/.ray, no ~/.cache
