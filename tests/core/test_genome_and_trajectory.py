@@ -39,8 +39,11 @@ def test_mapping_rejects_unknown_and_missing_names():
 def test_problem_rejects_bad_genomes():
     problem = make_problem("fixed-speed", seconds=0.1)
     x = reference_genome()
-    for bad, msg in [(x[:-1], "43 values"), (np.r_[x[:-1], np.nan], "not finite"),
-                     (np.r_[x[:-1], 99.0], "outside its bounds")]:
+    for bad, msg in [
+        (x[:-1], "43 values"),
+        (np.r_[x[:-1], np.nan], "not finite"),
+        (np.r_[x[:-1], 99.0], "outside its bounds"),
+    ]:
         with pytest.raises(GenomeError, match=msg):
             problem.check_genome(bad)
 

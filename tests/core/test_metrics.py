@@ -19,10 +19,23 @@ def synthetic_trace(duty, phase, period=0.8, seconds=6.0, relift=False, chatter=
     if chatter:  # 1-sample dropouts inside stance
         contacts[::37, :] = False
     return RolloutTrace(
-        steps=n * every, planned_steps=n * every, dt=dt, torque_sq_sum=0.0, power_abs_sum=0.0, peak_torque=0.0,
-        saturated_fraction=0.0, peak_joint_speed=0.0, start_position=np.zeros(3), end_position=np.zeros(3),
-        max_abs_y=0.0, fall_time=None, fall_reason=None, fall_margin=-1.0, contacts=contacts,
-        base_x=np.zeros(n), sample_every=every,
+        steps=n * every,
+        planned_steps=n * every,
+        dt=dt,
+        torque_sq_sum=0.0,
+        power_abs_sum=0.0,
+        peak_torque=0.0,
+        saturated_fraction=0.0,
+        peak_joint_speed=0.0,
+        start_position=np.zeros(3),
+        end_position=np.zeros(3),
+        max_abs_y=0.0,
+        fall_time=None,
+        fall_reason=None,
+        fall_margin=-1.0,
+        contacts=contacts,
+        base_x=np.zeros(n),
+        sample_every=every,
     )
 
 

@@ -52,8 +52,10 @@ def test_rollouts_in_two_processes_are_bit_identical():
         "import numpy as np; ev = make_problem('fixed-speed', seconds=1.0).evaluate(reference_genome());"
         "print(np.concatenate([ev.objectives, ev.constraints]).tobytes().hex())"
     )
-    outs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
-            for _ in range(2)]
+    outs = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+        for _ in range(2)
+    ]
     here = _digest(make_problem("fixed-speed", seconds=1.0).evaluate(reference_genome()))
     assert outs[0] == outs[1] == here
 
@@ -71,8 +73,17 @@ def test_unreachable_genome_is_infeasible_with_finite_objectives():
 def test_falling_gait_stops_early_and_violates_fall():
     problem = make_problem("fixed-speed", seconds=3.0)
     bad = genome.to_mapping(reference_genome())
-    bad.update(phase_FR=0.4, phase_HL=0.85, phase_HR=0.15, duty_FL=0.6, duty_FR=0.6, duty_HL=0.6, duty_HR=0.6,
-               speed=1.5, stride_length=0.6)
+    bad.update(
+        phase_FR=0.4,
+        phase_HL=0.85,
+        phase_HR=0.15,
+        duty_FL=0.6,
+        duty_FR=0.6,
+        duty_HL=0.6,
+        duty_HR=0.6,
+        speed=1.5,
+        stride_length=0.6,
+    )
     ev = problem.evaluate(genome.from_mapping(bad))
     assert np.all(np.isfinite(ev.objectives))
     if ev.metrics.get("fell"):
@@ -83,8 +94,12 @@ def test_falling_gait_stops_early_and_violates_fall():
 
 @pytest.mark.parametrize(
     "sim, message",
-    [({"kp": 1.0}, "unknown sim setting"), ({"force_limit": "x"}, "positive finite"),
-     ({"solver_iterations": 2.5}, "whole number"), ({"dt": -1e-3}, "positive finite")],
+    [
+        ({"kp": 1.0}, "unknown sim setting"),
+        ({"force_limit": "x"}, "positive finite"),
+        ({"solver_iterations": 2.5}, "whole number"),
+        ({"dt": -1e-3}, "positive finite"),
+    ],
 )
 def test_invalid_sim_settings_are_rejected_when_the_problem_is_built(sim, message):
     with pytest.raises(ValueError, match=message):
