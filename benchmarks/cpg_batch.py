@@ -1,8 +1,10 @@
 """Open-loop controller cost per genome: PG-CPG pattern + PT-RNN joint targets for a batch.
 
 SPEC §4: one whole-sequence GRU call for 8000 steps ≈ 0.14 s; batched over 100 genomes with their own
-weights ≈ 13 ms per genome. This measures our batched evaluator against nn.GRU on the same machine in
-the same run (interleaved, medians), on one core, plus the PG-CPG for the same batch.
+weights ≈ 13 ms per genome; the physics of the same trial ≈ 0.6 s. Issue 7 asks the controller of a
+batch to cost ≤ 5 % of a rollout's physics per genome. This measures, in one run on one core
+(interleaved, medians): our batched PT-RNN, nn.GRU on a single genome, the PG-CPG for the batch,
+and the physics of one 8 s walking rollout (the reference walk's targets through `cpg-gru`).
 
     .venv/bin/python benchmarks/cpg_batch.py [--genomes 100] [--steps 8000] [--repeats 3]
 """
@@ -16,9 +18,12 @@ import time
 import numpy as np
 import torch
 
+from catgait_core import make_problem
 from catgait_core.cpg.calibration import calibrate_gait
 from catgait_core.cpg.pgcpg import CPGParams, PeriodModel, generate_pattern
 from catgait_core.cpg.ptrnn import N_PARAMETERS, PTRNN, WeightInit, batched_forward, torch_threads
+from catgait_core.reference import reference_params
+from catgait_core.trajectory import joint_trajectory
 
 
 def cpg_params(n: int, rng: np.random.Generator) -> CPGParams:
@@ -48,7 +53,21 @@ def main() -> None:
     speed = np.linspace(1.0, 2.0, L)
     weights = WeightInit(0).sample()[None] + 0.05 * rng.standard_normal((G, N_PARAMETERS))
     reference = PTRNN()
-    timings: dict[str, list[float]] = {"pgcpg": [], "ptrnn_f32": [], "ptrnn_f64": [], "nn_gru_single": []}
+    timings: dict[str, list[float]] = {
+        "pgcpg": [],
+        "ptrnn_f32": [],
+        "ptrnn_f64": [],
+        "nn_gru_single": [],
+        "physics_8s": [],
+    }
+    problem = make_problem(
+        "cpg-gru",
+        speed_start=0.3,
+        speed_end=0.3,
+        seconds=L * 1e-3,
+        period_model={"speeds": [0.3, 0.5], "periods": [1.0, 0.8]},
+    )
+    walk = joint_trajectory(reference_params(), L * 1e-3).q
     with torch_threads(1):
         for _ in range(args.repeats):
             t = time.perf_counter()
@@ -63,11 +82,18 @@ def main() -> None:
             with torch.no_grad():
                 reference(torch.as_tensor(pattern[:1], dtype=torch.float32))
             timings["nn_gru_single"].append(time.perf_counter() - t)
+            t = time.perf_counter()
+            problem.rollout_targets(walk)
+            timings["physics_8s"].append(time.perf_counter() - t)
     print(f"batch {G} genomes x {L} steps, 1 thread, median of {args.repeats}")
-    for key, values in timings.items():
-        total = statistics.median(values)
-        per = total if key == "nn_gru_single" else total / G
+    median = {key: statistics.median(values) for key, values in timings.items()}
+    for key, total in median.items():
+        per = total if key in ("nn_gru_single", "physics_8s") else total / G
         print(f"  {key:15s} total {total:7.3f} s   per genome {1000 * per:8.2f} ms")
+    controller = (median["pgcpg"] + median["ptrnn_f32"]) / G
+    print(
+        f"  controller (PG-CPG + PT-RNN f32) per genome: {100 * controller / median['physics_8s']:.1f} % of physics"
+    )
 
 
 if __name__ == "__main__":

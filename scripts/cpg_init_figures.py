@@ -3,9 +3,10 @@
     .venv/bin/python scripts/cpg_init_figures.py [--genomes A.json B.json] [--budget 60] [--out DIR]
 
 Without --genomes it uses the reference walk (0.3 m/s, β = 0.8) and a faster variant of it (0.5 m/s,
-λ = 0.4 m, β = 0.7). A genome file holds the 43 fixed-speed values as a list, as {name: value}, or as
-{"genes": [...]}. Writes fig14_init_loss.png (ℓθ vs epoch), fig15_trajectories.png (fixed-speed vs
-reproduced joint angles), cpg_gru_init.json (the 2407-gene genome) and init_summary.json.
+λ = 0.4 m, β = 0.7). A genome file holds the 43 fixed-speed values as {"x": [...]} or
+{"variables": {name: value}} (the `catgait evaluate` formats), or as a bare list. Writes
+fig14_init_loss.png (ℓθ vs epoch), fig15_trajectories.png (fixed-speed vs reproduced joint angles),
+cpg_gru_init.json (the 2407-gene genome with its period model) and init_summary.json.
 """
 
 from __future__ import annotations
@@ -33,10 +34,10 @@ THESIS_GA_LOSS = 0.5  # Fig. 14: ≈ 0.5 after 10 000 GA generations (≈ 10 min
 
 def load_fixed_genome(path: Path) -> np.ndarray:
     data = json.loads(path.read_text())
-    if isinstance(data, dict) and "genes" in data:
-        data = data["genes"]
+    if isinstance(data, dict) and "variables" in data:
+        return fixed_genome.from_mapping(data["variables"])
     if isinstance(data, dict):
-        return fixed_genome.from_mapping(data)
+        data = data.get("x")
     x = np.asarray(data, dtype=np.float64)
     if x.shape != (fixed_genome.N_VAR,):
         raise ValueError(f"{path}: a fixed-speed genome has {fixed_genome.N_VAR} values, got shape {x.shape}")

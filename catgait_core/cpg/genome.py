@@ -58,6 +58,7 @@ def _slices() -> dict[str, slice]:
 SLICES: dict[str, slice] = _slices()
 N_CPG = SLICES["ptrnn"].start  # 42
 N_GENES = SLICES["ptrnn"].stop  # 2407
+N_PARAMS = N_GENES  # the thesis's name for it ("2407 parameters")
 
 
 def bounds() -> tuple[np.ndarray, np.ndarray]:
@@ -166,7 +167,7 @@ def to_dict(x: np.ndarray, period_model: PeriodModel | None = None) -> dict[str,
     arr = check_shape(x)
     if arr.ndim != 1:
         raise GenomeError(f"to_dict takes one genome, got shape {arr.shape}")
-    out: dict[str, Any] = {"kind": KIND, "layout_version": LAYOUT_VERSION, "genes": [float(v) for v in arr]}
+    out: dict[str, Any] = {"kind": KIND, "layout_version": LAYOUT_VERSION, "x": [float(v) for v in arr]}
     if period_model is not None:
         out["period_model"] = {
             "speeds": [float(v) for v in period_model.speeds],
@@ -188,7 +189,11 @@ def period_model_of(data: Mapping[str, Any]) -> PeriodModel | None:
 
 
 def from_dict(data: Mapping[str, Any]) -> np.ndarray:
-    """Inverse of `to_dict`; GenomeError names what is wrong with a bad file."""
+    """Inverse of `to_dict`; GenomeError names what is wrong with a bad file.
+
+    The file layout matches `catgait evaluate --genome` ({"x": [...]}), plus "kind" and
+    "layout_version" so a 2407-vector is never read with the wrong layout.
+    """
     if not isinstance(data, Mapping):
         raise GenomeError("a cpg-gru genome file must hold a JSON object")
     if data.get("kind") != KIND:
@@ -197,7 +202,7 @@ def from_dict(data: Mapping[str, Any]) -> np.ndarray:
         raise GenomeError(
             f"unsupported cpg-gru layout_version {data.get('layout_version')!r} (this code reads {LAYOUT_VERSION})"
         )
-    genes = data.get("genes")
-    if not isinstance(genes, list) or not all(isinstance(v, (int, float)) for v in genes):
-        raise GenomeError("'genes' must be a list of numbers")
+    genes = data.get("x")
+    if not isinstance(genes, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in genes):
+        raise GenomeError('"x" must be a list of numbers')
     return check_shape(np.asarray(genes, dtype=np.float64))

@@ -62,10 +62,11 @@ def test_json_round_trip_is_bit_exact() -> None:
     ("data", "message"),
     [
         ([1, 2], "JSON object"),
-        ({"kind": "fixed-speed", "layout_version": 1, "genes": []}, "not a cpg-gru"),
-        ({"kind": "cpg-gru", "layout_version": 2, "genes": []}, "layout_version"),
-        ({"kind": "cpg-gru", "layout_version": 1, "genes": "abc"}, "list of numbers"),
-        ({"kind": "cpg-gru", "layout_version": 1, "genes": [0.0] * 43}, "2407 genes"),
+        ({"kind": "fixed-speed", "layout_version": 1, "x": []}, "not a cpg-gru"),
+        ({"kind": "cpg-gru", "layout_version": 2, "x": []}, "layout_version"),
+        ({"kind": "cpg-gru", "layout_version": 1, "x": "abc"}, "list of numbers"),
+        ({"kind": "cpg-gru", "layout_version": 1, "x": [True] * 2407}, "list of numbers"),
+        ({"kind": "cpg-gru", "layout_version": 1, "x": [0.0] * 43}, "2407 genes"),
     ],
 )
 def test_bad_files_raise_one_line_errors(data, message: str) -> None:
