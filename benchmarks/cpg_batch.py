@@ -91,9 +91,7 @@ def main() -> None:
         per = total if key in ("nn_gru_single", "physics_8s") else total / G
         print(f"  {key:15s} total {total:7.3f} s   per genome {1000 * per:8.2f} ms")
     controller = (median["pgcpg"] + median["ptrnn_f32"]) / G
-    print(
-        f"  controller (PG-CPG + PT-RNN f32) per genome: {100 * controller / median['physics_8s']:.1f} % of physics"
-    )
+    print(f"  controller (PG-CPG + PT-RNN f32) per genome: {100 * controller / median['physics_8s']:.1f} % of physics")
 
 
 if __name__ == "__main__":

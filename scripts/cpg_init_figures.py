@@ -1,6 +1,6 @@
 """Initialise a CPG + GRU genome from two fixed-speed gaits and reproduce the thesis's Fig. 14 and 15.
 
-    .venv/bin/python scripts/cpg_init_figures.py [--genomes A.json B.json] [--budget 60] [--out DIR]
+    .venv/bin/python scripts/cpg_init_figures.py [--genomes A.json B.json] [--epochs 1000] [--budget 60] [--out DIR]
 
 Without --genomes it uses the reference walk (0.3 m/s, β = 0.8) and a faster variant of it (0.5 m/s,
 λ = 0.4 m, β = 0.7). A genome file holds the 43 fixed-speed values as {"x": [...]} or
@@ -95,12 +95,13 @@ def figure15(result: InitResult, out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--genomes", nargs=2, type=Path, metavar=("A.json", "B.json"))
-    parser.add_argument("--budget", type=float, default=60.0, help="CPU seconds for the whole initialisation")
+    parser.add_argument("--budget", type=float, default=60.0, help="CPU-second cap for the whole initialisation")
+    parser.add_argument("--epochs", type=int, default=InitConfig.max_epochs, help="epochs (the deterministic limit)")
     parser.add_argument("--seconds", type=float, default=8.0, help="trial length T of eq. 17")
     parser.add_argument("--out", type=Path, default=Path("artifacts/figures"))
     args = parser.parse_args(argv)
     genomes = tuple(load_fixed_genome(p) for p in args.genomes) if args.genomes else default_genomes()
-    result = initialise(*genomes, InitConfig(seconds=args.seconds, time_budget=args.budget))
+    result = initialise(*genomes, InitConfig(seconds=args.seconds, time_budget=args.budget, max_epochs=args.epochs))
     args.out.mkdir(parents=True, exist_ok=True)
     figure14(result, args.out)
     figure15(result, args.out)

@@ -34,8 +34,8 @@ from catgait_core.trajectory import joint_trajectory
 class InitConfig:
     seconds: float = 8.0  # trial length T of eq. 17 (the thesis's variable-speed trial is 8 s)
     blend_rate: float = 20.0  # s of eq. 16, 1/(m/s)
-    time_budget: float = 60.0  # CPU seconds for the whole initialisation (one torch thread = one core)
-    max_epochs: int = 2000
+    time_budget: float = 60.0  # CPU-second cap for the whole initialisation (one torch thread = one core)
+    max_epochs: int = 1000  # the deterministic limit: ≈ 45 CPU-s on the 2-core VM (docs/cpg.md)
     target_loss: float = 0.0  # stop early once the epoch loss is below this
     chunk_steps: int = 50  # segment length of the parallel truncated BPTT (sweep: 25 worse, 100 slower)
     learning_rate: float = 3e-2  # Adam, cosine-decayed to 5 % over the budget
@@ -106,9 +106,9 @@ def fit_ptrnn(
     the previous segment ended with in the epoch before (segment 0 from rest, as in the real run):
     truncated back-propagation whose boundary states converge along with the weights, so an update
     costs one short batched sequence instead of 8000 sequential steps. The learning rate decays on a
-    cosine over the time budget (CPU seconds).
+    cosine over `max_epochs`. The result is reproducible (one thread, seeded) as long as the epoch
+    limit, not the CPU-time cap, ends the fit.
     """
-    torch.manual_seed(config.seed)
     K, n_steps, _ = patterns.shape
     seg = config.chunk_steps
     n_seg = -(-n_steps // seg)
@@ -118,7 +118,9 @@ def fit_ptrnn(
     weight = torch.ones(K, n_seg * seg, 1)
     weight[:, n_steps:] = 0.0  # padding does not count
     x, y, weight = (t.reshape(K * n_seg, seg, -1) for t in (x, y, weight))
-    model = PTRNN()
+    with torch.random.fork_rng():  # a seeded initialisation without touching the caller's RNG
+        torch.manual_seed(config.seed)
+        model = PTRNN()
     # conditioning: train on standardised inputs and start the output at each joint's mean and
     # spread; both are affine maps folded exactly into the first and last layers at the end
     x_mean, x_std = x.mean(dim=(0, 1)), x.std(dim=(0, 1)).clamp(min=1e-3)
@@ -150,7 +152,8 @@ def fit_ptrnn(
         history.append((elapsed, epoch, float(loss.detach())))
         if history[-1][2] <= config.target_loss or elapsed >= config.time_budget:
             break
-        fraction = min(1.0, elapsed / config.time_budget)
+        # schedule position: the epoch count, unless the CPU-time cap comes first (then load-dependent)
+        fraction = min(1.0, max(epoch / config.max_epochs, elapsed / config.time_budget))
         for group in optimiser.param_groups:
             group["lr"] = config.learning_rate * (0.05 + 0.95 * 0.5 * (1.0 + np.cos(np.pi * fraction)))
     _fold_input_scaling(model, x_mean, x_std)

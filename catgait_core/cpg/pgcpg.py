@@ -297,8 +297,8 @@ def unit_periods(
     A_phase: np.ndarray,
     target_period: np.ndarray,
     design: PGCPGDesign = DEFAULT_DESIGN,
-    settle_cycles: float = 4.0,
-    measure_cycles: float = 8.0,
+    settle_cycles: float = 3.0,
+    measure_cycles: float = 5.0,
     dt: float = DT,
 ) -> np.ndarray:
     """Period per unit time scale of each phase layer (B, 4, 4), measured near `target_period` (B,).

@@ -41,7 +41,7 @@ def test_input_and_output_folding_is_exact() -> None:
 def small_init():
     slow = replace(reference_params(), speed=0.6)  # 0.5 s cycle: a short trial holds several cycles
     fast = replace(slow, speed=0.9, stride_length=0.4, duty=np.full(4, 0.7))
-    config = init.InitConfig(seconds=3.0, time_budget=12.0)
+    config = init.InitConfig(seconds=2.5, max_epochs=250, time_budget=60.0)  # epoch-limited: deterministic
     return init.initialise(fixed_genome.encode(fast), fixed_genome.encode(slow), config), config
 
 
@@ -49,8 +49,8 @@ def test_initialisation_reaches_low_loss_on_small_budget(small_init) -> None:
     result, config = small_init
     first, last = result.history[0][2], result.history[-1][2]
     assert first > 2.0  # a fresh network is far off
-    assert result.loss < 0.3 and result.loss < first / 10  # measured 0.08
-    assert result.fit_seconds <= config.time_budget
+    assert result.loss < 0.3 and result.loss < first / 10  # measured 0.13
+    assert len(result.history) == config.max_epochs
     # the slower gait is gait 1 whatever the argument order; v_T is midway
     assert result.period_model.speeds == (0.6, 0.9)
     assert cg.decode(result.genome).v_transition == pytest.approx(0.75)
