@@ -35,7 +35,7 @@ class InitConfig:
     seconds: float = 8.0  # trial length T of eq. 17 (the thesis's variable-speed trial is 8 s)
     blend_rate: float = 20.0  # s of eq. 16, 1/(m/s)
     time_budget: float = 60.0  # CPU-second cap for the whole initialisation (one torch thread = one core)
-    max_epochs: int = 1000  # the deterministic limit: ≈ 45 CPU-s on the 2-core VM (docs/cpg.md)
+    max_epochs: int = 1000  # the deterministic limit: ≈ 50 CPU-s on the 2-core VM (docs/cpg.md)
     target_loss: float = 0.0  # stop early once the epoch loss is below this
     chunk_steps: int = 50  # segment length of the parallel truncated BPTT (sweep: 25 worse, 100 slower)
     learning_rate: float = 3e-2  # Adam, cosine-decayed to 5 % over the budget
