@@ -56,7 +56,10 @@ class EvaluatorUnavailable(RuntimeError):
 
 @runtime_checkable
 class Evaluator(Protocol):
-    """Evaluate a batch; yield one outcome per task as each completes."""
+    """Evaluate a batch; yield one outcome per task as each completes.
+
+    An evaluator may also have `release()` (give idle workers back; the runner calls it when it has no
+    job) and `close()` (for good); both are optional, so the seam stays one method."""
 
     def evaluate(self, problem: ProblemSpec, tasks: Sequence[EvalTask]) -> Iterator[EvalOutcome]: ...
 

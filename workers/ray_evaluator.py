@@ -313,6 +313,12 @@ class RayEvaluator:
             waits += [w.head_started + self.timeout_s - now for w in self._workers if w.inflight]
         return max(0.01, min(waits))
 
+    def release(self) -> None:
+        """Kill the actors but stay connected: an idle coordinator must not hold the cluster's CPUs
+        (another coordinator on the same cluster would starve). The next `evaluate` starts them again."""
+        for w in list(self._workers):
+            self._drop(w)
+
     def close(self) -> None:
         """Kill the actors; disconnect from Ray if this evaluator connected."""
         for w in list(self._workers):

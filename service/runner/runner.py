@@ -125,6 +125,7 @@ class JobRunner:
         """Claim and run jobs until stopped. With `once`, return after one job (or none claimable);
         with `job_id`, work only on that job and return when it is finished (completed/cancelled/failed)."""
         results: list[RunResult] = []
+        released = True  # nothing held before the first job
         while not self._stop.is_set():
             try:
                 with self.sessions() as s:
@@ -138,11 +139,17 @@ class JobRunner:
                 continue
             if job is not None:
                 results.append(self.run_claimed(job.id))
+                released = False
                 if once:
                     break
                 continue
             if once or terminal:
                 break
+            if not released:  # idle now: give the workers back (e.g. Ray actors holding cluster CPUs)
+                release = getattr(self.evaluator, "release", None)
+                if release is not None:
+                    release()
+                released = True
             self._stop.wait(self.poll_seconds)
         return results
 

@@ -251,3 +251,30 @@ def test_unavailable_evaluator_requeues_the_job_instead_of_failing_it(sessions) 
         final = repo.load_latest_generation(s, job_id=job_id)
     expected = reference_run(_spec())[-1]
     assert final.X.tobytes() == expected.X.tobytes() and final.F.tobytes() == expected.F.tobytes()
+
+
+class _CountingReleases(SerialEvaluator):
+    def __init__(self) -> None:
+        super().__init__()
+        self.releases = 0
+
+    def release(self) -> None:
+        self.releases += 1
+
+
+def test_idle_runner_releases_its_workers_once_after_a_job(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=_spec(generations=2)).id
+    ev = _CountingReleases()
+    runner = _runner(sessions, ev)
+    t = threading.Thread(target=runner.run_forever)
+    t.start()
+    try:
+        _wait_for(lambda: ev.releases >= 1)
+        with sessions() as s:
+            assert repo.get_job(s, job_id=job_id).status == "completed"
+        time.sleep(0.3)  # many idle polls later: still released only once
+        assert ev.releases == 1
+    finally:
+        runner.stop()
+        t.join(timeout=10)

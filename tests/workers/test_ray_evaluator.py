@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -136,3 +137,20 @@ def test_consumer_stopping_early_leaves_the_evaluator_usable(cluster: LocalClust
         assert len(ev.workers()) == 2
     assert_identical(outcomes, serial_by_index(spec, tasks))
     assert ray.cluster_resources().get("CPU") == 2
+
+
+def test_release_gives_the_cluster_cpus_back_and_evaluation_restarts(cluster: LocalCluster) -> None:
+    """An idle coordinator must not hold every CPU (a second coordinator on the cluster would starve)."""
+    spec = ProblemSpec("zdt1", {})
+    tasks = zdt_tasks(6)
+    with RayEvaluator() as ev:
+        first = {o.index: o.evaluation.objectives.tobytes() for o in ev.evaluate(spec, tasks)}
+        assert len(ev.workers()) == 2
+        ev.release()
+        assert ev.workers() == []
+        deadline = time.monotonic() + 30
+        while ray.available_resources().get("CPU", 0) < 2 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert ray.available_resources().get("CPU", 0) == 2  # the actors' CPUs are free again
+        again = {o.index: o.evaluation.objectives.tobytes() for o in ev.evaluate(spec, tasks)}
+    assert again == first
