@@ -45,6 +45,16 @@ def _finite(value: Any, what: str) -> float:
 
 def load_genome_file(path: str) -> tuple[str, np.ndarray]:
     """Read a genome file; returns (kind, vector) with kind 'fixed-speed' or 'cpg-gru'."""
+    kind, x, _ = load_genome_file_config(path)
+    return kind, x
+
+
+def load_genome_file_config(path: str) -> tuple[str, np.ndarray, dict[str, Any]]:
+    """`load_genome_file` plus the problem config the file carries (a cpg-gru file's period model).
+
+    A file with "kind": "cpg-gru" (what `catgait init-cpg` writes) must have the layout version this
+    code reads; its optional "period_model" becomes the problem's `period_model`.
+    """
     from catgait_core import genome
 
     try:
@@ -64,21 +74,34 @@ def load_genome_file(path: str) -> tuple[str, np.ndarray]:
         for name, v in values.items():
             _finite(v, f"variable {name}")
         try:
-            return "fixed-speed", genome.from_mapping(values)
+            return "fixed-speed", genome.from_mapping(values), {}
         except ValueError as exc:
             raise CLIError(str(exc)) from None
     x = data["x"]
     if not isinstance(x, list):
         raise CLIError('"x" must be a list of numbers')
     vec = np.array([_finite(v, f"x[{i}]") for i, v in enumerate(x)], dtype=np.float64)
+    if data.get("kind", "cpg-gru") == "cpg-gru" and ("kind" in data or "layout_version" in data):
+        from catgait_core.cpg import genome as cg
+        from catgait_core.problems.base import GenomeError
+
+        try:
+            vec = cg.from_dict(data)
+            model = cg.period_model_of(data)
+        except GenomeError as exc:
+            raise CLIError(f"genome file {path}: {str(exc).splitlines()[0]}") from None
+        config: dict[str, Any] = {}
+        if model is not None:
+            config["period_model"] = {"speeds": list(model.speeds), "periods": list(model.periods)}
+        return "cpg-gru", vec, config
     if vec.size == genome.N_VAR:
-        return "fixed-speed", vec
+        return "fixed-speed", vec, {}
     try:
         from catgait_core.cpg.genome import N_PARAMS as CPG_N
     except ImportError:  # pragma: no cover - before the CPG problem lands
         CPG_N = 2407
     if vec.size == CPG_N:
-        return "cpg-gru", vec
+        return "cpg-gru", vec, {}
     raise CLIError(f'"x" has {vec.size} values; a fixed-speed genome has {genome.N_VAR}, a CPG+GRU genome {CPG_N}')
 
 
@@ -101,15 +124,20 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         raise CLIError(f"--seconds must be a positive number, got {args.seconds}")
-    kind, x = ("fixed-speed", reference_genome()) if args.reference else load_genome_file(args.genome)
-    config: dict[str, Any] = {}
+    kind, x, file_config = (
+        ("fixed-speed", reference_genome(), {}) if args.reference else load_genome_file_config(args.genome)
+    )
+    config: dict[str, Any] = dict(file_config)
     if kind == "cpg-gru":
         config.update(_profile_config(args.profile))
     elif args.profile is not None:
         raise CLIError("--profile applies to a 2407-parameter CPG+GRU genome only")
     if args.seconds is not None and kind == "fixed-speed":
         config["seconds"] = args.seconds
-    problem = make_problem(kind, **config)
+    try:
+        problem = make_problem(kind, **config)
+    except ValueError as exc:  # e.g. a period model a cpg-gru problem cannot use
+        raise CLIError(f"{args.genome or 'genome'}: {str(exc).splitlines()[0]}") from None
     try:
         ev = problem.evaluate(x)
     except GenomeError as exc:

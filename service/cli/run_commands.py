@@ -11,7 +11,7 @@ from service.cli import CLIError
 from service.settings import Settings
 
 
-def _evaluator(kind: str, workers: int | None):  # type: ignore[no-untyped-def]
+def _evaluator(kind: str, workers: int | None, ray_address: str | None = None):  # type: ignore[no-untyped-def]
     from workers.local import ProcessPoolEvaluator, SerialEvaluator
 
     if kind == "serial":
@@ -23,7 +23,7 @@ def _evaluator(kind: str, workers: int | None):  # type: ignore[no-untyped-def]
             from workers.ray_evaluator import RayEvaluator  # type: ignore[import-not-found]
         except ImportError as exc:
             raise CLIError(f"the ray evaluator is not available: {exc}") from None
-        return RayEvaluator()
+        return RayEvaluator(address=ray_address)
     raise CLIError(f"unknown evaluator {kind!r}")
 
 
@@ -64,7 +64,9 @@ def _run(args: argparse.Namespace) -> int:
                 repo.get_job(s, job_id=args.job)
             except repo.JobNotFound as exc:
                 raise CLIError(str(exc)) from None
-    evaluator = _evaluator(args.evaluator, args.workers)
+    if args.ray_address is not None and args.evaluator != "ray":
+        raise CLIError("--ray-address applies to --evaluator ray only")
+    evaluator = _evaluator(args.evaluator, args.workers, args.ray_address)
     runner = JobRunner(
         sessions=sessions,
         evaluator=evaluator,
@@ -99,6 +101,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--job", type=int, help="work only on this job; exit when it is finished")
     p.add_argument("--evaluator", choices=("serial", "pool", "ray"), default="serial")
     p.add_argument("--workers", type=int, help="processes for the pool evaluator")
+    p.add_argument("--ray-address", metavar="HOST:PORT",
+                   help="with --evaluator ray: join this Ray cluster (default: start a private local Ray)")
     p.add_argument("--lease-seconds", type=float)
     p.add_argument("--heartbeat-seconds", type=float)
     p.add_argument("--poll-seconds", type=float)
