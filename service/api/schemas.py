@@ -23,6 +23,7 @@ INT32_MAX = 2**31 - 1  # ids and generation numbers are 32-bit integers in Postg
 # (ZDT's `eval_log` makes the evaluating process append to a file path of the caller's choosing)
 SERVER_ONLY_CONFIG = {"eval_log": "it makes the server write to a file of the caller's choosing"}
 MAX_CONFIG_N_VAR = 10_000  # a larger ZDT allocates gigabytes before any check could refuse it
+MAX_CONFIG_EVAL_DELAY = 10.0  # s per evaluation: a test/demo knob, not a way to park a runner for hours
 
 
 class _Out(BaseModel):
@@ -67,6 +68,9 @@ class JobCreate(JobSpec):
         n_var = self.problem_config.get("n_var")
         if isinstance(n_var, (int, float)) and not isinstance(n_var, bool) and abs(n_var) > MAX_CONFIG_N_VAR:
             raise ValueError(f"problem_config.n_var: at most {MAX_CONFIG_N_VAR} through the API, got {n_var}")
+        delay = self.problem_config.get("eval_delay")
+        if isinstance(delay, (int, float)) and not isinstance(delay, bool) and delay > MAX_CONFIG_EVAL_DELAY:
+            raise ValueError(f"problem_config.eval_delay: at most {MAX_CONFIG_EVAL_DELAY} s via the API, got {delay}")
         return self
 
     def to_spec(self) -> JobSpec:

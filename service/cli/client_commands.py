@@ -258,7 +258,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser("submit", help="submit an optimisation job; prints its id (--follow: live progress)")
     p.add_argument("--problem", required=True, help="fixed-speed, cpg-gru, zdt1, zdt2 or zdt3")
-    p.add_argument("--pop", type=int, help="population size (default 100)")
+    p.add_argument("--pop", type=int, help="population size (default 100; cpg-gru 1000)")
     p.add_argument("--generations", type=int, help="generations incl. the initial one (default 2000)")
     p.add_argument("--seed", type=int, help="RNG seed (default: random, stored with the job)")
     p.add_argument("--seconds", type=float, help="trial length of a rollout problem (s)")

@@ -15,6 +15,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from catgait_core.problems.registry import PROBLEM_NAMES, make_problem
 
+DEFAULT_POP_SIZE: dict[str, int] = {"cpg-gru": 1000}  # per-problem default population (else 100)
+
 # problems whose evaluation is a timed rollout: `trial_seconds` becomes their `seconds` config key
 ROLLOUT_PROBLEMS = ("fixed-speed", "cpg-gru")
 
@@ -25,7 +27,7 @@ class JobSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     problem: str = Field(description="registered problem name")
-    pop_size: int = Field(100, ge=4, le=100_000, description="NSGA-II population size")
+    pop_size: int = Field(100, ge=4, le=100_000, description="NSGA-II population size (cpg-gru: 1000)")
     generations: int = Field(2000, ge=1, le=1_000_000, description="generations incl. the initial one")
     seed: int = Field(default_factory=lambda: secrets.randbelow(2**31), ge=0, le=2**63 - 1, description="RNG seed")
     crossover_prob: float = Field(0.3, ge=0.0, le=1.0, description="SBX probability per mating")
@@ -35,6 +37,14 @@ class JobSpec(BaseModel):
     problem_config: dict[str, Any] = Field(default_factory=dict, description="extra problem config")
     keep_every_k: int = Field(50, ge=1, le=1_000_000, description="keep genomes of every K-th gen")
     archive_size: int | None = Field(None, ge=1, le=100_000, description="Pareto archive cap")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _problem_default_population(cls, data: Any) -> Any:
+        """Population defaults to the thesis's 100, but 1000 for the 2407-parameter cpg-gru genome."""
+        if isinstance(data, dict) and "pop_size" not in data:
+            data = {**data, "pop_size": DEFAULT_POP_SIZE.get(data.get("problem"), 100)}
+        return data
 
     @field_validator("problem")
     @classmethod

@@ -49,3 +49,9 @@ def test_fixed_speed_trial_seconds_becomes_problem_seconds() -> None:
     pytest.importorskip("catgait_core.problems.fixed_speed")
     spec = parse_spec({"problem": "fixed-speed", "trial_seconds": 2.0, "seed_with_reference": True})
     assert spec.problem_kwargs()["seconds"] == 2.0
+
+
+def test_population_defaults_per_problem():
+    assert parse_spec({"problem": "fixed-speed"}).pop_size == 100
+    assert parse_spec({"problem": "cpg-gru"}).pop_size == 1000  # issue 7: the 2407-parameter run
+    assert parse_spec({"problem": "cpg-gru", "pop_size": 8}).pop_size == 8
