@@ -91,6 +91,7 @@ def test_health_and_openapi_document(client: httpx.Client) -> None:
         ({"problem": "zdt1", "problem_config": {"n_var": 1}}, "problem_config"),
         ({"problem": "zdt1", "problem_config": {"eval_log": "/tmp/x"}}, "eval_log"),
         ({"problem": "zdt1", "problem_config": {"n_var": 10**9}}, "n_var"),
+        ({"problem": "zdt1", "problem_config": {"eval_delay": 3600}}, "eval_delay"),
         ({"problem": "zdt1", "problem_config": {"bogus": 1}}, "bogus"),
         ({"problem": "zdt1", "trial_seconds": 2}, "trial_seconds"),
         ({"pop_size": 10}, "problem"),
