@@ -199,10 +199,9 @@ class Simulator:
                 fall_reason = "body touched the ground" if body_hit else (
                     "body too low" if pos[2] < min_h else "body tilted over")
                 break
-        state_arr = np.array([[(st[0], st[1], st[3]) for st in row] for row in raw]).reshape(steps, 12, 3)
-        torques = state_arr[:, :, 2]
-        speeds = state_arr[:, :, 1]
-        joint_q = state_arr[:, :, 0] if record else None
+        torques = _field(raw, 3, steps)
+        speeds = _field(raw, 1, steps)
+        joint_q = _field(raw, 0, steps) if record else None
         n_samples = (steps - 1) // every + 1
         contacts = contacts[:n_samples]
         base_x = base_x[:n_samples]
@@ -231,6 +230,11 @@ class Simulator:
         _, _, rgba, _, _ = pb.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER,
                                              physicsClientId=c)
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+
+def _field(raw: list, k: int, steps: int) -> np.ndarray:
+    """Field k of every joint state of every step, as a (steps, 12) array (one pass, no temporaries)."""
+    return np.fromiter((st[k] for row in raw for st in row), dtype=np.float64, count=12 * steps).reshape(steps, 12)
 
 
 def _urdf_file(model: RoverModel) -> str:
