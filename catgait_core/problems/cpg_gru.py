@@ -27,9 +27,9 @@ from catgait_core.cpg import genome as cg
 from catgait_core.cpg.pgcpg import PeriodModel, generate_pattern
 from catgait_core.cpg.ptrnn import batched_forward
 from catgait_core.metrics import rollout_metrics
-from catgait_core.problems.base import Evaluation, GenomeError, Problem
-from catgait_core.problems.fixed_speed import sim_settings
-from catgait_core.rollout import RolloutPlan, RolloutTrace, Simulator
+from catgait_core.problems.base import Evaluation, GenomeError
+from catgait_core.problems.simulated import SimulatedProblem, sim_settings
+from catgait_core.rollout import RolloutPlan, RolloutTrace
 from catgait_core.rover import ROVER
 
 # Used when a job gives no period model: the thesis's anchor speeds with stride lengths 0.40 / 0.49 m
@@ -97,7 +97,7 @@ def body_speed(trace: RolloutTrace, window_s: float) -> np.ndarray:
     return np.convolve(padded, np.ones(w) / w, mode="valid")
 
 
-class CpgGruProblem(Problem):
+class CpgGruProblem(SimulatedProblem):
     """One 2407-gene genome -> its open-loop joint targets for v(t) -> one PyBullet rollout."""
 
     name = "cpg-gru"
@@ -164,18 +164,6 @@ class CpgGruProblem(Problem):
         if joint_speed_limit is not None:
             names.append("joint_speed")
         self.constraint_names = tuple(names)
-        self._sim: Simulator | None = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_sim"] = None  # the PyBullet client stays in its process
-        return state
-
-    @property
-    def simulator(self) -> Simulator:
-        if self._sim is None:
-            self._sim = Simulator(self.settings)
-        return self._sim
 
     def seed_genomes(self) -> np.ndarray:
         """The initialised genome, then `seed_count − 1` copies perturbed by `seed_spread` × bound width

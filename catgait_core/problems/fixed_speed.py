@@ -13,16 +13,16 @@ An unreachable trajectory is not simulated: it returns finite objectives and its
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from catgait_core import genome
 from catgait_core.metrics import rollout_metrics
-from catgait_core.problems.base import Evaluation, Problem
+from catgait_core.problems.base import Evaluation
+from catgait_core.problems.simulated import SimulatedProblem, sim_settings
 from catgait_core.reference import reference_genome
-from catgait_core.rollout import RolloutPlan, RolloutTrace, SimSettings, Simulator
+from catgait_core.rollout import RolloutPlan, RolloutTrace
 from catgait_core.rover import ROVER
 from catgait_core.trajectory import JointTrajectory, joint_trajectory
 
@@ -48,25 +48,7 @@ def plan_from_trajectory(p: genome.GaitParams, traj: JointTrajectory) -> Rollout
     )
 
 
-def sim_settings(overrides: dict[str, Any] | None) -> SimSettings:
-    """SimSettings with `overrides` applied; ValueError names an unknown or invalid setting."""
-    overrides = dict(overrides or {})
-    base = SimSettings()
-    known = set(base.to_dict())
-    unknown = sorted(set(overrides) - known)
-    if unknown:
-        raise ValueError(f"unknown sim setting(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-    for key, value in overrides.items():
-        default = getattr(base, key)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-            raise ValueError(f"sim.{key} must be a positive finite number, got {value!r}")
-        if isinstance(default, int) and float(value) != int(value):
-            raise ValueError(f"sim.{key} must be a whole number, got {value!r}")
-        overrides[key] = type(default)(value)
-    return replace(base, **overrides)
-
-
-class FixedSpeedProblem(Problem):
+class FixedSpeedProblem(SimulatedProblem):
     """One genome -> one PyBullet rollout of `seconds`, in a fresh world on a kept client."""
 
     name = "fixed-speed"
@@ -99,18 +81,6 @@ class FixedSpeedProblem(Problem):
         if joint_speed_limit is not None:
             names.append("joint_speed")
         self.constraint_names = tuple(names)
-        self._sim: Simulator | None = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_sim"] = None  # the PyBullet client stays in its process
-        return state
-
-    @property
-    def simulator(self) -> Simulator:
-        if self._sim is None:
-            self._sim = Simulator(self.settings)
-        return self._sim
 
     def seed_genomes(self) -> np.ndarray:
         return reference_genome()[None, :]
