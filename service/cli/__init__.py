@@ -19,6 +19,7 @@ COMMAND_MODULES: dict[str, tuple[str, ...]] = {
     "service.cli.client_commands": ("submit", "status", "pause", "resume", "cancel", "export"),
     "service.cli.serve_commands": ("serve", "worker"),
     "service.cli.cpg_commands": ("init-cpg",),
+    "service.cli.replay_commands": ("replay",),
 }
 
 
