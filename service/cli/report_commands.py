@@ -1,0 +1,117 @@
+"""`catgait report`: thesis-style figures of a fixed-speed job's final population.
+
+Fig. 12: time spent in stance and swing per cycle against attained speed, absolute (s) and as a
+fraction of the cycle; Fig. 13: stride length against attained speed. Each feasible survivor of the
+latest committed generation is one point, from the metrics its rollout stored (realised duty factors
+from toe contacts, stride frequency, mean speed), so nothing is re-simulated. Also writes the points
+as CSV. Reads the database directly (`--db`, default: the embedded SQLite file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+from service.cli import CLIError
+
+LEGS = ("FL", "FR", "HL", "HR")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="thesis Fig. 12/13 plots (phase durations, stride length vs speed) of a job")
+    p.add_argument("job", type=int, metavar="ID")
+    p.add_argument("--db", default=None, help="database URL (default $CATGAIT_DB_URL or sqlite:///catgait.sqlite)")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory for phases.png, stride.png, points.csv")
+    p.set_defaults(func=cmd_report)
+
+
+def job_points(db_url: str | None, job_id: int) -> list[dict[str, Any]]:
+    """One row per feasible survivor of the job's latest generation: speed, stride, phase durations."""
+    from service.settings import Settings
+    from service.storage import queries
+    from service.storage import repository as repo
+    from service.storage.engine import get_engine, session_factory
+
+    settings = Settings(**({"db_url": db_url} if db_url else {}))
+    try:
+        with session_factory(get_engine(settings.db_url))() as s:
+            problem = repo.job_spec(repo.get_job(s, job_id=job_id)).problem
+            if problem != "fixed-speed":
+                raise CLIError(f"job {job_id} is a {problem!r} job; the report is for fixed-speed jobs")
+            pop = queries.get_population(s, job_id=job_id)
+            members = [queries.get_individual(s, job_id=job_id, gen=int(g), index=int(i)) for g, i in pop.origin]
+    except repo.JobNotFound as exc:
+        raise CLIError(str(exc)) from None
+    except LookupError as exc:  # no committed generation yet
+        raise CLIError(f"job {job_id} has no committed generation yet ({exc})") from None
+    except CLIError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a bad URL or an unmigrated database: one line
+        raise CLIError(f"cannot read job {job_id}: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
+    rows = []
+    for cv, ind in zip(pop.CV, members, strict=True):
+        m = ind.metrics or {}
+        freq = m.get("stride_frequency")
+        if cv > 0 or not freq or not math.isfinite(freq) or freq <= 0:
+            continue  # infeasible, or too short a trial to see a stride
+        period = 1.0 / freq
+        row = {"gen": ind.gen, "index": ind.index, "speed": m["mean_speed"], "stride_length": m["stride_length"],
+               "period": period}
+        for leg in LEGS:
+            duty = m[f"duty_{leg}"]
+            row[f"stance_{leg}"], row[f"swing_{leg}"], row[f"duty_{leg}"] = duty * period, (1 - duty) * period, duty
+        rows.append(row)
+    return sorted(rows, key=lambda r: r["speed"])
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    rows = job_points(args.db, args.job)
+    if not rows:
+        raise CLIError(f"job {args.job}: no feasible member with a measurable stride in its latest generation")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CLIError(f"cannot create {out}: {exc.strerror or exc}") from None
+    with open(out / "points.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    _plot(rows, out, args.job)
+    print(f"job {args.job}: {len(rows)} feasible gait(s), {rows[0]['speed']:.3f}–{rows[-1]['speed']:.3f} m/s")
+    for name in ("phases.png", "stride.png", "points.csv"):
+        print(f"wrote {out / name}")
+    return 0
+
+
+def _plot(rows: list[dict[str, Any]], out: Path, job_id: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    v = [r["speed"] for r in rows]
+    fig, (abs_ax, rel_ax) = plt.subplots(1, 2, figsize=(11, 4))
+    for k, leg in enumerate(LEGS):
+        abs_ax.plot(v, [r[f"stance_{leg}"] for r in rows], "o", color=f"C{k}", label=f"{leg} stance")
+        abs_ax.plot(v, [r[f"swing_{leg}"] for r in rows], "x", color=f"C{k}", label=f"{leg} swing")
+        rel_ax.plot(v, [r[f"duty_{leg}"] for r in rows], "o", color=f"C{k}", label=f"{leg} stance")
+        rel_ax.plot(v, [1 - r[f"duty_{leg}"] for r in rows], "x", color=f"C{k}", label=f"{leg} swing")
+    abs_ax.set(xlabel="attained speed (m/s)", ylabel="duration per cycle (s)", title="(a) absolute duration")
+    rel_ax.set(xlabel="attained speed (m/s)", ylabel="fraction of the cycle (-)", title="(b) relative fraction")
+    rel_ax.legend(fontsize=7, ncol=2)
+    fig.suptitle(f"job {job_id}: time in each phase vs speed (thesis Fig. 12)")
+    fig.tight_layout()
+    fig.savefig(out / "phases.png", dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(v, [r["stride_length"] for r in rows], "o")
+    ax.set(xlabel="attained speed (m/s)", ylabel="stride length (m)", title=f"job {job_id}: stride length vs speed "
+           "(thesis Fig. 13)")
+    fig.tight_layout()
+    fig.savefig(out / "stride.png", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,53 @@
+"""`catgait report`: thesis Fig. 12/13 from a real (short) fixed-speed job's stored metrics."""
+
+import csv
+import subprocess
+import sys
+
+import pytest
+from PIL import Image
+
+from service.runner.runner import JobRunner
+from service.storage import repository as repo
+from service.storage.engine import get_engine, session_factory
+from service.storage.migrate import upgrade
+from workers.local import SerialEvaluator
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def finished_job(tmp_path_factory):
+    url = f"sqlite:///{tmp_path_factory.mktemp('report') / 'jobs.sqlite'}"
+    upgrade(url)
+    sessions = session_factory(get_engine(url))
+    with sessions() as s:
+        job_id = repo.create_job(s, spec={"problem": "fixed-speed", "pop_size": 4, "generations": 2, "seed": 3,
+                                          "trial_seconds": 3.0, "seed_with_reference": True}).id
+        zdt_id = repo.create_job(s, spec={"problem": "zdt1", "pop_size": 4, "generations": 1, "seed": 1}).id
+    runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=30, heartbeat_seconds=5)
+    for jid in (job_id, zdt_id):
+        assert runner.run_forever(job_id=jid)[0].outcome == "completed"
+    return url, job_id, zdt_id
+
+
+def test_report_plots_the_feasible_gaits(finished_job, tmp_path):
+    url, job_id, _ = finished_job
+    r = run_cli("report", str(job_id), "--db", url, "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(open(tmp_path / "points.csv")))
+    assert rows  # at least the seeded reference walk
+    walk = min(rows, key=lambda row: abs(float(row["speed"]) - 0.3))
+    assert float(walk["period"]) == pytest.approx(1.0, abs=0.05)  # the reference walk: one stride per second
+    assert float(walk["stance_FL"]) + float(walk["swing_FL"]) == pytest.approx(float(walk["period"]))
+    for name in ("phases.png", "stride.png"):
+        assert Image.open(tmp_path / name).size[0] > 400
+
+
+def test_report_refuses_other_problems_and_unknown_jobs(finished_job, tmp_path):
+    url, _, zdt_id = finished_job
+    for job, message in ((zdt_id, "fixed-speed"), (999, "999")):
+        r = run_cli("report", str(job), "--db", url, "--out", str(tmp_path))
+        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
