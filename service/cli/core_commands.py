@@ -117,7 +117,10 @@ def _print_human(result: dict[str, Any]) -> None:
         print(f"  {k:<20} {v:.6g}" if isinstance(v, float) else f"  {k:<20} {v}")
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
+def problem_and_genome(args: argparse.Namespace) -> tuple[Any, np.ndarray]:
+    """The problem and validated genome named by --reference/--genome, --seconds and --profile.
+
+    Shared by `evaluate` and `replay`; every bad input is a CLIError (one line, exit 2)."""
     from catgait_core import make_problem
     from catgait_core.problems.base import GenomeError
     from catgait_core.reference import reference_genome
@@ -139,9 +142,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     except ValueError as exc:  # e.g. a period model a cpg-gru problem cannot use
         raise CLIError(f"{args.genome or 'genome'}: {str(exc).splitlines()[0]}") from None
     try:
-        ev = problem.evaluate(x)
+        return problem, problem.check_genome(x)
     except GenomeError as exc:
         raise CLIError(str(exc)) from None
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    problem, x = problem_and_genome(args)
+    kind = problem.name
+    ev = problem.evaluate(x)
     d = ev.to_dict()
     result = {
         "problem": kind,

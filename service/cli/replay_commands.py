@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from service.cli import CLIError
+from service.cli.core_commands import problem_and_genome
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,30 +31,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_replay)
 
 
-def _problem_and_genome(args: argparse.Namespace):  # type: ignore[no-untyped-def]
-    from catgait_core import make_problem
-    from catgait_core.reference import reference_genome
-    from service.cli.core_commands import _profile_config, load_genome_file_config
-
-    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
-        raise CLIError(f"--seconds must be a positive number, got {args.seconds}")
-    if args.reference:
-        kind, x, config = "fixed-speed", reference_genome(), {}
-    else:
-        kind, x, config = load_genome_file_config(args.genome)
-    if kind == "cpg-gru":
-        config.update(_profile_config(args.profile))
-    elif args.profile is not None:
-        raise CLIError("--profile applies to a 2407-parameter CPG+GRU genome only")
-    if args.seconds is not None and kind == "fixed-speed":
-        config["seconds"] = args.seconds
-    try:
-        problem = make_problem(kind, **config)
-        return problem, problem.check_genome(x)
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
-
-
 def cmd_replay(args: argparse.Namespace) -> int:
     from catgait_core.analysis import individual_report
 
@@ -63,7 +39,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CLIError(f"cannot create {out}: {exc.strerror or exc}") from None
-    problem, x = _problem_and_genome(args)
+    problem, x = problem_and_genome(args)
     seconds = float(problem.config["seconds"])
     render_every = 0
     if not args.no_gif:
