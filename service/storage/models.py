@@ -146,3 +146,24 @@ class ArchiveRow(Base):
     f: Mapped[bytes] = mapped_column(LargeBinary)
     g: Mapped[bytes] = mapped_column(LargeBinary)
     added_in_gen: Mapped[int] = mapped_column(Integer)
+
+
+# Survivor arrays of a committed generation: attribute name (AlgorithmState / Population) -> column.
+POPULATION_COLUMNS: dict[str, str] = {
+    "X": "pop_x", "F": "pop_f", "G": "pop_g", "CV": "pop_cv",
+    "rank": "pop_rank", "crowding": "pop_crowding", "origin": "pop_origin",
+}
+
+
+def population_values(state: Any) -> dict[str, bytes | None]:
+    """Column values for the survivor arrays of `state` (one place for the array <-> column map)."""
+    from service.storage.arrays import pack
+
+    return {column: pack(getattr(state, attr)) for attr, column in POPULATION_COLUMNS.items()}
+
+
+def population_arrays(row: GenerationRow) -> dict[str, Any]:
+    """The survivor arrays of a generation row, keyed by attribute name (None where pruned)."""
+    from service.storage.arrays import unpack
+
+    return {attr: unpack(getattr(row, column)) for attr, column in POPULATION_COLUMNS.items()}

@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from service.storage.arrays import unpack
-from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow, JobRow
+from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow, JobRow, population_arrays
 from service.storage.repository import JobNotFound, db_now, get_job, job_spec
 
 
@@ -108,13 +108,7 @@ def job_progress(session: Session, *, job_id: int) -> JobProgress:
 def _population(row: GenerationRow) -> Population:
     return Population(
         gen=row.gen,
-        X=unpack(row.pop_x),
-        F=unpack(row.pop_f),
-        G=unpack(row.pop_g),
-        CV=unpack(row.pop_cv),
-        rank=unpack(row.pop_rank),
-        crowding=unpack(row.pop_crowding),
-        origin=unpack(row.pop_origin),
+        **population_arrays(row),
         n_eval=int(row.n_eval or 0),
         committed_at=float(row.committed_at or 0.0),
         wall_s=row.wall_s,

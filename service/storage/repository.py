@@ -26,7 +26,15 @@ from catgait_core.problems.registry import make_problem
 from service.runner.algorithm import AlgorithmState
 from service.runner.spec import JobSpec, parse_spec
 from service.storage.arrays import pack, rng_state_from_json, rng_state_to_json, unpack
-from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow, JobRow, db_epoch
+from service.storage.models import (
+    ArchiveRow,
+    EvaluationRow,
+    GenerationRow,
+    JobRow,
+    db_epoch,
+    population_arrays,
+    population_values,
+)
 
 JOB_STATUSES = ("queued", "running", "paused", "cancelled", "completed", "failed")
 TERMINAL_STATUSES = ("cancelled", "completed", "failed")
@@ -415,13 +423,7 @@ def commit_generation(
         .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.state == "pending")
         .values(
             state="committed",
-            pop_x=pack(state.X),
-            pop_f=pack(state.F),
-            pop_g=pack(state.G),
-            pop_cv=pack(state.CV),
-            pop_rank=pack(state.rank),
-            pop_crowding=pack(state.crowding),
-            pop_origin=pack(state.origin),
+            **population_values(state),
             rng_state=rng_state_to_json(state.rng_state),
             n_iter=state.n_iter,
             n_eval=state.n_eval,
@@ -480,13 +482,7 @@ def commit_generation(
 def _state_from_row(row: GenerationRow) -> AlgorithmState:
     return AlgorithmState(
         gen=row.gen,
-        X=unpack(row.pop_x),
-        F=unpack(row.pop_f),
-        G=unpack(row.pop_g),
-        CV=unpack(row.pop_cv),
-        rank=unpack(row.pop_rank),
-        crowding=unpack(row.pop_crowding),
-        origin=unpack(row.pop_origin),
+        **population_arrays(row),
         rng_state=rng_state_from_json(row.rng_state or "{}"),
         n_iter=int(row.n_iter or 0),
         n_eval=int(row.n_eval or 0),
