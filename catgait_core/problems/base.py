@@ -31,7 +31,7 @@ class Evaluation:
         return {
             "objectives": [float(v) for v in self.objectives],
             "constraints": [float(v) for v in self.constraints],
-            "metrics": _jsonable(self.metrics),
+            "metrics": jsonable(self.metrics),
         }
 
     @classmethod
@@ -43,14 +43,14 @@ class Evaluation:
         )
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
     """Turn numpy scalars/arrays into plain Python; non-finite floats into None (JSON has no NaN)."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return [_jsonable(v) for v in value.tolist()]
+        return [jsonable(v) for v in value.tolist()]
     if isinstance(value, (np.floating, float)):
         f = float(value)
         return f if math.isfinite(f) else None
@@ -129,7 +129,7 @@ class Problem:
         """A JSON-able description (for the API and the job's recorded configuration)."""
         return {
             "name": self.name,
-            "config": _jsonable(self.config),
+            "config": jsonable(self.config),
             "var_names": list(self.var_names),
             "xl": self.xl.tolist(),
             "xu": self.xu.tolist(),

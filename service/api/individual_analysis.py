@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from catgait_core.analysis import individual_report
-from catgait_core.problems.base import Problem
+from catgait_core.problems.base import Problem, jsonable
 from catgait_core.problems.registry import make_problem
 from catgait_core.rover import LEG_NAMES
 
@@ -188,7 +188,7 @@ class AnalysisCache:
         if subject.stored_f is not None:
             # bit-identical re-run: the plots show exactly what the optimiser evaluated
             report["reproduced"] = bool(np.array_equal(subject.stored_f, evaluation.objectives))
-        return json.dumps(_finite(report), separators=(",", ":")).encode()
+        return json.dumps(jsonable(report), separators=(",", ":")).encode()
 
     @staticmethod
     def _compute_replay(problem: Problem, subject: Subject) -> bytes:
@@ -240,19 +240,3 @@ def realised_gait(metrics: dict[str, Any], var_names: tuple[str, ...], x: np.nda
     return out
 
 
-def _finite(value: Any) -> Any:
-    """JSON has no NaN or inf: non-finite floats become null; tuples become lists."""
-    if isinstance(value, dict):
-        return {str(k): _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _finite(value.tolist())
-    if isinstance(value, (float, np.floating)):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from catgait_core.problems.base import jsonable
 from service.cli import CLIError
 from service.cli.core_commands import problem_and_genome
 
@@ -68,7 +69,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> Path:
-    path.write_text(json.dumps(data, allow_nan=False, default=lambda v: None))
+    path.write_text(json.dumps(jsonable(data), allow_nan=False))
     return path
 
 
