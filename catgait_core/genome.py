@@ -58,12 +58,12 @@ VARIABLES: tuple[Variable, ...] = tuple(
         Variable("body_pitch", "rad", -0.15, 0.15, "body pitch psi_B (nose up positive)"),
         Variable("lateral_velocity", "m/s", -0.10, 0.10, "initial out-of-sagittal body velocity"),
     ]
-    + _per_leg("duty", "-", _same(0.60, 0.95), "duty factor beta")
+    + _per_leg("duty", "-", _same(0.35, 0.95), "duty factor beta")
     + [
         Variable("phase_FR", "cycle", 0.0, 1.0, "touchdown phase of FR relative to FL"),
         Variable("phase_HL", "cycle", 0.0, 1.0, "touchdown phase of HL relative to FL"),
         Variable("phase_HR", "cycle", 0.0, 1.0, "touchdown phase of HR relative to FL"),
-        Variable("speed", "m/s", 0.10, 2.00, "target forward speed V"),
+        Variable("speed", "m/s", 0.10, 3.50, "target forward speed V"),
     ]
 )
 VAR_NAMES: tuple[str, ...] = tuple(v.name for v in VARIABLES)

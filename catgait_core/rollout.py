@@ -32,9 +32,13 @@ class SimSettings:
 
     dt: float = 1e-3  # s (1 kHz)
     solver_iterations: int = 50
-    position_gain: float = 0.3  # PyBullet motor positionGain (Kp of its implicit PD)
+    # Chosen on measurements (docs/science.md): 10 N m is the torque the thesis's fast gaits use (its
+    # Fig. 11: front hip 7-12 N m at 2.55 m/s); at 3 N m no gait above ~1 m/s can swing its legs in
+    # time. A softer position gain (0.05) rings less at touchdown and lets hand-scaled walks run at
+    # 2 m/s where 0.3 tips them over.
+    position_gain: float = 0.05  # PyBullet motor positionGain (Kp of its implicit PD)
     velocity_gain: float = 1.0  # PyBullet motor velocityGain (Kd); above 1 overshoots
-    force_limit: float = 3.0  # Nm: motor torque limit; 1.5 Nm and below cannot carry the body
+    force_limit: float = 10.0  # Nm: motor torque limit; 1.5 Nm and below cannot carry the body
     ground_friction: float = 1.0
     toe_friction: float = 1.0
     # fall limits

@@ -125,6 +125,14 @@ class Problem:
         """Genomes to put into the initial population when a job asks for seeding (may be empty)."""
         return np.empty((0, self.n_var))
 
+    def repair(self, X: np.ndarray) -> np.ndarray:
+        """Map offspring (n, n_var) into the part of the box worth simulating; identity by default.
+
+        Must be a pure function of X: the optimiser applies it before storing offspring, and a
+        resumed run must repair exactly as the interrupted one did.
+        """
+        return np.asarray(X, dtype=np.float64)
+
     def describe(self) -> dict[str, Any]:
         """A JSON-able description (for the API and the job's recorded configuration)."""
         return {

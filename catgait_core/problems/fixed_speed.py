@@ -4,7 +4,8 @@ Objectives (minimised): torque = (1/T) sum_t ||tau||^2 dt over the 12 joints (eq
 speed = -(1/T) integral of body x-velocity = -distance / T (eq. 12).
 Constraints (feasible when <= 0, pymoo's convention):
   fall           > 0 when the body fell (fraction of the trial lost), else its worst normalised margin
-  lateral_drift  max |y| of the body minus the allowed drift
+  lateral_drift  max |y| of the body minus the allowed drift (max_lateral_drift + drift_per_metre * distance:
+                 a heading error costs a fast gait more metres of drift than a slow one in the same trial)
   reachability   max over the trial of |cos(knee)| - 1 from the IK (> 0: some target unreachable)
   torque_limit   fraction of joint samples pinned at the motor limit minus the tolerated fraction
   joint_speed    peak joint speed minus the limit (only when `joint_speed_limit` is configured)
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from catgait_core import genome
+from catgait_core.gaits import gait_library, speed_ladder
 from catgait_core.metrics import rollout_metrics
 from catgait_core.problems.base import Evaluation
 from catgait_core.problems.simulated import SimulatedProblem, sim_settings
@@ -26,7 +28,26 @@ from catgait_core.rollout import RolloutPlan, RolloutTrace
 from catgait_core.rover import ROVER
 from catgait_core.trajectory import JointTrajectory, joint_trajectory
 
+SEED_SOURCES = ("reference", "ladder", "library")
 UNREACHABLE_TORQUE = 1e6  # objective value for a genome whose trajectory is not simulated
+REPAIR_BISECTIONS = 10  # resolution of the repair's motion factor: 2**-10
+_I_STRIDE = genome.VAR_NAMES.index("stride_length")
+_MOTION = np.array([genome.VAR_NAMES.index(f"{stem}_{leg}") for stem in ("psidot_aep", "psidot_pep", "psi_net", "z_net")
+                    for leg in ("FL", "FR", "HL", "HR")])
+
+
+def _scaled_motion(x: np.ndarray, factor: float, xl: np.ndarray) -> np.ndarray:
+    """x with its stride excess over the lower bound and its stance motion scaled by `factor`."""
+    y = x.copy()
+    y[_I_STRIDE] = xl[_I_STRIDE] + factor * (x[_I_STRIDE] - xl[_I_STRIDE])
+    y[_MOTION] = factor * x[_MOTION]
+    return y
+
+
+def _cycle_reach(x: np.ndarray) -> float:
+    """Reach violation of one gait cycle (the trajectory is periodic, so one cycle decides)."""
+    p = genome.decode(x)
+    return joint_trajectory(p, p.cycle_period + 2e-3, 1e-3).reach_violation
 
 
 def plan_from_trajectory(p: genome.GaitParams, traj: JointTrajectory) -> RolloutPlan:
@@ -59,8 +80,13 @@ class FixedSpeedProblem(SimulatedProblem):
         seconds: float = 5.0,
         lateral_sequence: bool = True,
         max_lateral_drift: float = 0.10,
+        drift_per_metre: float = 0.05,
         max_saturated_fraction: float = 0.05,
         joint_speed_limit: float | None = None,
+        repair_stride: bool = True,
+        speed_min: float | None = None,
+        speed_max: float | None = None,
+        seeds: str = "reference",
         sim: dict[str, Any] | None = None,
         **extra: Any,
     ) -> None:
@@ -68,14 +94,34 @@ class FixedSpeedProblem(SimulatedProblem):
             raise ValueError(f"unknown fixed-speed option(s): {', '.join(sorted(extra))}")
         if not (isinstance(seconds, (int, float)) and np.isfinite(seconds) and seconds > 0):
             raise ValueError(f"seconds must be a positive number, got {seconds!r}")
+        if seeds not in SEED_SOURCES:
+            raise ValueError(f"seeds must be one of {', '.join(SEED_SOURCES)}, got {seeds!r}")
         self.settings = sim_settings(sim)
+        xl, xu = genome.bounds(lateral_sequence)
+        i_speed = genome.VAR_NAMES.index("speed")
+        for key, value in (("speed_min", speed_min), ("speed_max", speed_max)):
+            if value is not None and not (
+                isinstance(value, (int, float)) and not isinstance(value, bool)
+                and xl[i_speed] <= value <= xu[i_speed]
+            ):
+                raise ValueError(f"{key} must be a number in [{xl[i_speed]}, {xu[i_speed]}] m/s, got {value!r}")
+        if speed_min is not None:
+            xl[i_speed] = float(speed_min)
+        if speed_max is not None:
+            xu[i_speed] = float(speed_max)
+        if xl[i_speed] > xu[i_speed]:
+            raise ValueError(f"speed_min ({speed_min}) must not exceed speed_max ({speed_max})")
         super().__init__(
             seconds=float(seconds), lateral_sequence=bool(lateral_sequence),
-            max_lateral_drift=float(max_lateral_drift), max_saturated_fraction=float(max_saturated_fraction),
-            joint_speed_limit=joint_speed_limit, sim=self.settings.to_dict(),
+            max_lateral_drift=float(max_lateral_drift), drift_per_metre=float(drift_per_metre),
+            max_saturated_fraction=float(max_saturated_fraction),
+            joint_speed_limit=joint_speed_limit, repair_stride=bool(repair_stride),
+            speed_min=None if speed_min is None else float(speed_min),
+            speed_max=None if speed_max is None else float(speed_max),
+            seeds=seeds, sim=self.settings.to_dict(),
         )
         self.seconds = float(seconds)
-        self.xl, self.xu = genome.bounds(lateral_sequence)
+        self.xl, self.xu = xl, xu
         self.var_names = genome.VAR_NAMES
         names = ["fall", "lateral_drift", "reachability", "torque_limit"]
         if joint_speed_limit is not None:
@@ -83,10 +129,73 @@ class FixedSpeedProblem(SimulatedProblem):
         self.constraint_names = tuple(names)
 
     def seed_genomes(self) -> np.ndarray:
-        return reference_genome()[None, :]
+        """Seeds for generation 1 (`seeds`): the reference walk, the speed ladder, or the gait library;
+        only those whose speed lies in the job's speed window (clipped into it when none does)."""
+        source = self.config["seeds"]
+        if source == "reference":
+            X = reference_genome()[None, :]
+        elif source == "ladder":
+            X = np.vstack([reference_genome()[None, :], speed_ladder()])
+        else:
+            X = np.vstack([g.x for g in gait_library()] or [reference_genome()])
+        i_speed = self.var_names.index("speed")
+        inside = (X[:, i_speed] >= self.xl[i_speed]) & (X[:, i_speed] <= self.xu[i_speed])
+        if inside.any():
+            X = X[inside]
+        else:  # nearest seeds, moved into the window
+            gap = np.minimum(np.abs(X[:, i_speed] - self.xl[i_speed]), np.abs(X[:, i_speed] - self.xu[i_speed]))
+            X = X[np.argsort(gap, kind="stable")[:2]]
+            X[:, i_speed] = np.clip(X[:, i_speed], self.xl[i_speed], self.xu[i_speed])
+        return X
 
     def _evaluate(self, x: np.ndarray) -> Evaluation:
         return self.rollout(x)[0]
+
+    def repair(self, X: np.ndarray) -> np.ndarray:
+        """Shrink the leg motion of genomes whose trajectory leaves the legs' workspace.
+
+        Most uniform samples of the box are unreachable, stride length above all (docs/science.md).
+        An unreachable offspring keeps its touchdown pose, gait and speed; its stride excess over the
+        lower bound, hip rise, foot rotation and foot rates are scaled by the largest factor in [0, 1]
+        that keeps one gait cycle reachable (bisection). At factor 0 the toe barely moves from its
+        touchdown pose, which forward kinematics makes reachable, so most genomes can be repaired.
+        """
+        X = np.array(X, dtype=np.float64, copy=True).reshape(-1, self.n_var)
+        if not self.config["repair_stride"]:
+            return X
+        for i, row in enumerate(X):
+            if _cycle_reach(row) <= 0:
+                continue
+            if _cycle_reach(_scaled_motion(row, 0.0, self.xl)) > 0:
+                continue  # not a motion problem: leave it to the reachability constraint
+            ok, bad = 0.0, 1.0
+            for _ in range(REPAIR_BISECTIONS):
+                mid = 0.5 * (ok + bad)
+                if _cycle_reach(_scaled_motion(row, mid, self.xl)) <= 0:
+                    ok = mid
+                else:
+                    bad = mid
+            X[i] = _scaled_motion(row, ok, self.xl)
+        return X
+        i_stride = self.var_names.index("stride_length")
+        lo = float(self.xl[i_stride])
+        for row in X:
+            if _cycle_reach(row) <= 0:
+                continue
+            ok, bad = lo, float(row[i_stride])
+            probe = row.copy()
+            probe[i_stride] = ok
+            if _cycle_reach(probe) > 0:
+                continue  # not a stride problem: leave it to the reachability constraint
+            for _ in range(REPAIR_BISECTIONS):
+                mid = 0.5 * (ok + bad)
+                probe[i_stride] = mid
+                if _cycle_reach(probe) <= 0:
+                    ok = mid
+                else:
+                    bad = mid
+            row[i_stride] = ok
+        return X
 
     def rollout(self, x: np.ndarray, *, record: bool = False, render_every: int = 0,
                 seconds: float | None = None) -> tuple[Evaluation, RolloutTrace | None]:
@@ -112,7 +221,7 @@ class FixedSpeedProblem(SimulatedProblem):
             fall = max(fall, 1e-6)
         g = [
             fall,
-            trace.max_abs_y - self.config["max_lateral_drift"],
+            trace.max_abs_y - self.config["max_lateral_drift"] - self.config["drift_per_metre"] * max(distance, 0.0),
             reach,
             trace.saturated_fraction - self.config["max_saturated_fraction"],
         ]

@@ -20,6 +20,7 @@ COMMAND_MODULES: dict[str, tuple[str, ...]] = {
     "service.cli.serve_commands": ("serve", "worker"),
     "service.cli.cpg_commands": ("init-cpg",),
     "service.cli.replay_commands": ("replay",),
+    "service.cli.gaits_commands": ("gaits",),
     "service.cli.report_commands": ("report",),
 }
 

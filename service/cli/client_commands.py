@@ -170,7 +170,9 @@ def _config_items(items: list[str]) -> dict[str, Any]:
 def cmd_submit(args: argparse.Namespace) -> int:
     spec: dict[str, Any] = {"problem": args.problem}
     for key, value in (("pop_size", args.pop), ("generations", args.generations), ("seed", args.seed),
-                       ("trial_seconds", args.seconds), ("name", args.name), ("keep_every_k", args.keep_every)):
+                       ("trial_seconds", args.seconds), ("name", args.name), ("keep_every_k", args.keep_every),
+                       ("crossover_prob", args.crossover_prob), ("mutation_prob", args.mutation_prob),
+                       ("seed_spread", args.seed_spread)):
         if value is not None:
             spec[key] = value
     if args.seed_reference:
@@ -264,6 +266,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, help="trial length of a rollout problem (s)")
     p.add_argument("--seed-reference", action="store_true", help="put the problem's reference genome(s) in gen 1")
     p.add_argument("--keep-every", type=int, help="keep the genomes of every K-th generation (retention)")
+    p.add_argument("--crossover-prob", type=float, help="SBX probability per mating (default 0.3, the thesis's)")
+    p.add_argument("--mutation-prob", type=float, help="PM probability per offspring (default 0.1, the thesis's)")
+    p.add_argument("--seed-spread", type=float,
+                   help="with --seed-reference: fill gen 1 with noisy copies of the seeds (fraction of each range)")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE", help="problem config entry")
     p.add_argument("--name", help="display name")
     p.add_argument("--follow", action="store_true", help="show a live progress bar until the job ends")

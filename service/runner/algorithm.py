@@ -95,7 +95,16 @@ class Nsga2Driver:
             seeds = np.asarray(self.problem.seed_genomes(), dtype=np.float64).reshape(-1, self.problem.n_var)
             seeds = np.clip(seeds, self.problem.xl, self.problem.xu)
             X[: len(seeds)] = seeds[: len(X)]
-            off.set("X", X)
+            if self.spec.seed_spread > 0 and len(X) > len(seeds):
+                # the rest of the first population: noisy copies of the seeds, drawn from the job's own
+                # generator so the initial population is as reproducible as any later one
+                rest = len(X) - len(seeds)
+                base = seeds[np.arange(rest) % len(seeds)]
+                span = self.problem.xu - self.problem.xl
+                noise = self.algorithm.random_state.normal(0.0, self.spec.seed_spread, size=base.shape) * span
+                X[len(seeds):] = np.clip(base + noise, self.problem.xl, self.problem.xu)
+        X = np.clip(self.problem.repair(X), self.problem.xl, self.problem.xu)
+        off.set("X", X)
         off.set("origin", np.column_stack([np.full(len(off), gen, dtype=np.int64), np.arange(len(off))]))
         self._off = off
         return X.copy()

@@ -168,13 +168,16 @@ class JobRunner:
             with self.sessions() as s:
                 job = repo.get_job(s, job_id=job_id)
                 spec = repo.job_spec(job)
-                problem = make_problem(spec.problem, **spec.problem_kwargs())
+                # the config recorded at submission (simulation settings included) rebuilds the problem,
+                # so a job keeps its settings when the code's defaults change between runs
+                config = (job.problem_description or {}).get("config") or spec.problem_kwargs()
+                problem = make_problem(spec.problem, **config)
                 state = repo.load_latest_generation(s, job_id=job_id)
                 keys, aF, aG = repo.load_archive_objectives(s, job_id=job_id)
                 s.rollback()
             driver = Nsga2Driver.restore(spec, problem, state) if state else Nsga2Driver(spec, problem)
             archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
-            pspec = ProblemSpec(name=spec.problem, config=spec.problem_kwargs())
+            pspec = ProblemSpec(name=spec.problem, config=dict(config))
             with self.sessions() as s, closing(ResultWriter(self.sessions.kw["bind"])) as rs:
                 while True:
                     gen = driver.next_gen

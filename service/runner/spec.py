@@ -34,6 +34,10 @@ class JobSpec(BaseModel):
     mutation_prob: float = Field(0.1, ge=0.0, le=1.0, description="PM probability per offspring")
     trial_seconds: float | None = Field(None, gt=0.0, le=3600.0, description="rollout length (s)")
     seed_with_reference: bool = Field(False, description="put the problem's seed genomes in gen 1")
+    seed_spread: float = Field(
+        0.0, ge=0.0, le=1.0,
+        description="fill the rest of gen 1 with the seeds plus Gaussian noise of this fraction of each range",
+    )
     problem_config: dict[str, Any] = Field(default_factory=dict, description="extra problem config")
     keep_every_k: int = Field(50, ge=1, le=1_000_000, description="keep genomes of every K-th gen")
     archive_size: int | None = Field(None, ge=1, le=100_000, description="Pareto archive cap")
@@ -64,6 +68,8 @@ class JobSpec(BaseModel):
     def _problem_builds(self) -> JobSpec:
         if self.trial_seconds is not None and self.problem not in ROLLOUT_PROBLEMS:
             raise ValueError(f"trial_seconds: not used by problem {self.problem!r} (no rollout)")
+        if self.seed_spread > 0 and not self.seed_with_reference:
+            raise ValueError("seed_spread: needs seed_with_reference")
         if self.trial_seconds is not None and "seconds" in self.problem_config:
             raise ValueError("trial_seconds: give it either here or as problem_config.seconds, not both")
         return self

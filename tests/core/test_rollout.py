@@ -9,6 +9,7 @@ import pytest
 
 from catgait_core import genome, make_problem
 from catgait_core.reference import reference_genome
+from catgait_core.rollout import SimSettings
 
 
 @pytest.fixture(scope="module")
@@ -109,4 +110,4 @@ def test_invalid_sim_settings_are_rejected_when_the_problem_is_built(sim, messag
 def test_sim_settings_are_recorded_in_the_problem_config():
     problem = make_problem("fixed-speed", sim={"force_limit": 4})
     assert problem.settings.force_limit == 4.0 and problem.config["sim"]["force_limit"] == 4.0
-    assert problem.describe()["config"]["sim"]["position_gain"] == 0.3
+    assert problem.describe()["config"]["sim"]["position_gain"] == SimSettings().position_gain

@@ -1,0 +1,107 @@
+"""Build the shipped gait library from the NPZ exports of fixed-speed jobs (`catgait export --format npz`).
+
+For each speed bin (centres 0.25, 0.50, ... m/s, half-width 0.125 m/s) the feasible members of every
+committed generation and of the Pareto archive whose genome was kept are ranked by torque, and the
+cheapest that is still feasible when re-evaluated under the library's settings (the fixed-speed
+defaults: 5 s trial, default simulation settings — what `catgait evaluate --genome` uses) enters the
+library. Re-evaluation is what makes the library trustworthy: a gait found with shorter trials or in a
+noisy neighbourhood must walk the full trial.
+
+    python scripts/build_gait_library.py job1.npz job2.npz ... --out catgait_core/data/gaits/library.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from catgait_core.problems.fixed_speed import FixedSpeedProblem
+
+BIN_WIDTH = 0.25
+TRIES_PER_BIN = 6  # cheapest candidates re-evaluated per bin before giving up on it
+
+_PROBLEM: FixedSpeedProblem | None = None
+
+
+def _evaluate(x: np.ndarray) -> dict:
+    global _PROBLEM
+    if _PROBLEM is None:
+        _PROBLEM = FixedSpeedProblem()
+    ev = _PROBLEM.evaluate(x)
+    return {"feasible": ev.feasible, "torque": float(ev.objectives[0]), "speed": float(-ev.objectives[1]),
+            "constraints": [float(v) for v in ev.constraints], "metrics": ev.metrics}
+
+
+def candidates(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
+    """Feasible genomes of one export (rows with a kept genome, and the archive), with (torque, speed)."""
+    data = np.load(path, allow_pickle=False)
+    job = json.loads(str(data["job_json"]))
+    feasible = (data["G"] <= 0).all(axis=1)
+    rows = data["X_row"]
+    keep = feasible[rows]
+    X = [data["X"][keep]]
+    F = [data["F"][rows[keep]]]
+    if len(data["archive_X"]):
+        a_ok = (data["archive_G"] <= 0).all(axis=1)
+        X.append(data["archive_X"][a_ok])
+        F.append(data["archive_F"][a_ok])
+    spec = job["spec"]
+    source = (f"job {job['id']} ({job.get('name') or 'unnamed'}): pop {spec['pop_size']}, seed {spec['seed']}, "
+              f"{job['generations_done']} generations, pc {spec['crossover_prob']}, pm {spec['mutation_prob']}, "
+              f"config {json.dumps({k: v for k, v in spec['problem_config'].items()})}")
+    return np.vstack(X), np.vstack(F), source
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("exports", nargs="+", type=Path)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--max-speed", type=float, default=3.5)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    pool_X, pool_F, pool_src = [], [], []
+    for path in args.exports:
+        X, F, src = candidates(path)
+        pool_X.append(X)
+        pool_F.append(F)
+        pool_src += [src] * len(X)
+    X, F = np.vstack(pool_X), np.vstack(pool_F)
+    _, first = np.unique(X, axis=0, return_index=True)  # the same genome appears in many generations
+    first = np.sort(first)
+    X, F, src = X[first], F[first], [pool_src[i] for i in first]
+    speed = -F[:, 1]
+    print(f"{len(X)} distinct feasible genomes, speeds {speed.min():.2f}-{speed.max():.2f} m/s", file=sys.stderr)
+    gaits = []
+    centres = np.arange(BIN_WIDTH, args.max_speed + 1e-9, BIN_WIDTH)
+    with ProcessPoolExecutor(args.workers) as pool:
+        for c in centres:
+            idx = np.flatnonzero(np.abs(speed - c) <= BIN_WIDTH / 2)
+            idx = idx[np.argsort(F[idx, 0], kind="stable")][:TRIES_PER_BIN]
+            if not len(idx):
+                continue
+            for i, res in zip(idx, pool.map(_evaluate, X[idx]), strict=True):
+                if res["feasible"] and abs(res["speed"] - c) <= BIN_WIDTH / 2:
+                    m = res["metrics"]
+                    duty = [m.get(f"duty_{leg}") for leg in ("FL", "FR", "HL", "HR")]
+                    m["duty_mean"] = float(np.mean(duty)) if all(d is not None for d in duty) else None
+                    gaits.append({"name": f"v{c:.2f}", "speed": res["speed"], "torque": res["torque"],
+                                  "x": [float(v) for v in X[i]], "problem_config": FixedSpeedProblem().config,
+                                  "source": src[i], "constraints": res["constraints"], "metrics": m})
+                    print(f"bin {c:.2f}: {res['speed']:.3f} m/s, torque {res['torque']:.2f}", file=sys.stderr)
+                    break
+            else:
+                print(f"bin {c:.2f}: no candidate stayed feasible over the full trial", file=sys.stderr)
+    from catgait_core.problems.base import jsonable
+
+    args.out.write_text(json.dumps(jsonable({"gaits": gaits}), indent=1) + "\n")
+    print(f"{len(gaits)} gaits -> {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
