@@ -41,8 +41,11 @@ def ladder_stride(speed: float) -> float:
 
 
 def ladder_duty(speed: float) -> float:
-    """Hand-set duty law: 0.8 at 0.3 m/s falling 0.18 per m/s, within [0.40, 0.80]."""
-    return float(np.clip(0.8 - 0.18 * (speed - 0.3), 0.40, 0.80))
+    """Hand-set duty law: 0.8 at 0.3 m/s falling 0.18 per m/s; from 1.15 m/s 0.6 at 1.5 m/s falling
+    0.3 per m/s, within [0.40, 0.80] (the shape of the thesis's Fig. 12d, fitted to hand trials)."""
+    if speed < 1.15:
+        return float(np.clip(0.8 - 0.18 * (speed - 0.3), 0.40, 0.80))
+    return float(np.clip(0.6 - 0.3 * (speed - 1.5), 0.40, 0.60))
 
 
 def scaled_reference(speed: float, stride: float | None = None, duty: float | None = None) -> np.ndarray:

@@ -278,3 +278,36 @@ def test_idle_runner_releases_its_workers_once_after_a_job(sessions) -> None:  #
     finally:
         runner.stop()
         t.join(timeout=10)
+
+
+@pytest.mark.timeout(600)
+def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Ladder seeds in a speed window, noisy copies filling gen 1, repaired offspring: still bit-identical
+    after a stop and a resume, and gen 1 holds the seeds first, then distinct noisy copies of them."""
+    from catgait_core.problems.registry import make_problem
+    from service.storage.engine import get_engine, session_factory
+    from service.storage.migrate import upgrade
+
+    url = f"sqlite:///{tmp_path / 'spread.sqlite'}"
+    upgrade(url)
+    sessions = session_factory(get_engine(url))
+    config = {"seeds": "ladder", "speed_min": 0.4, "speed_max": 1.1}
+    spec = {"problem": "fixed-speed", "pop_size": 6, "generations": 2, "seed": 11, "trial_seconds": 0.2,
+            "seed_with_reference": True, "seed_spread": 0.05, "crossover_prob": 0.9, "mutation_prob": 1.0,
+            "problem_config": config}
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=spec).id
+    runner = _runner(sessions, on_generation=lambda j, g: runner.stop())
+    assert runner.run_forever(job_id=job_id, once=True)[0].outcome == "stopped"
+    assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
+    ref = reference_run(spec)
+    problem = make_problem("fixed-speed", seconds=0.3, **config)
+    seeds = problem.seed_genomes()
+    with sessions() as s:
+        final = repo.load_latest_generation(s, job_id=job_id)
+        gen1 = np.stack([queries.get_individual(s, job_id=job_id, gen=1, index=i).x for i in range(6)])
+    assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
+    assert gen1[: len(seeds)].tobytes() == seeds.tobytes()
+    assert len(np.unique(gen1, axis=0)) == 6
+    speed = gen1[:, problem.var_names.index("speed")]
+    assert np.all((speed >= 0.4) & (speed <= 1.1))

@@ -1,0 +1,75 @@
+"""What the fixed-speed problem gives the search: repair of unreachable offspring, speed windows, seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from catgait_core import genome
+from catgait_core.gaits import LADDER_SPEEDS, ladder_duty, scaled_reference, speed_ladder
+from catgait_core.problems.fixed_speed import FixedSpeedProblem, _cycle_reach
+from catgait_core.reference import reference_genome
+
+
+def _uniform(problem: FixedSpeedProblem, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return problem.xl + rng.random((n, problem.n_var)) * (problem.xu - problem.xl)
+
+
+def test_repair_makes_most_unreachable_genomes_reachable_and_leaves_reachable_ones_alone() -> None:
+    problem = FixedSpeedProblem(seconds=1.0)
+    X = _uniform(problem, 24, seed=5)
+    before = np.array([_cycle_reach(x) > 0 for x in X])
+    R = problem.repair(X)
+    after = np.array([_cycle_reach(x) > 0 for x in R])
+    assert before.sum() >= 6  # the box is mostly unreachable: the repair has work to do
+    assert after.sum() < before.sum()
+    assert not (after & ~before).any()  # never breaks a reachable genome
+    assert R[~before].tobytes() == X[~before].tobytes()  # ...and never touches one
+    assert np.all(R >= problem.xl) and np.all(R <= problem.xu)
+    assert problem.repair(X).tobytes() == R.tobytes()  # a pure function: resume repairs identically
+
+
+def test_repair_can_be_switched_off() -> None:
+    problem = FixedSpeedProblem(seconds=1.0, repair_stride=False)
+    X = _uniform(problem, 5, seed=1)
+    assert problem.repair(X).tobytes() == X.tobytes()
+
+
+def test_speed_window_narrows_the_speed_bounds_and_keeps_seeds_inside() -> None:
+    problem = FixedSpeedProblem(speed_min=1.4, speed_max=1.6, seeds="ladder")
+    i = genome.VAR_NAMES.index("speed")
+    assert (problem.xl[i], problem.xu[i]) == (1.4, 1.6)
+    seeds = problem.seed_genomes()
+    assert len(seeds) >= 1 and np.all((seeds[:, i] >= 1.4) & (seeds[:, i] <= 1.6))
+    # a window with no seed in it gets the nearest seeds moved into it
+    empty = FixedSpeedProblem(speed_min=0.11, speed_max=0.12).seed_genomes()
+    assert len(empty) == 1 and 0.11 <= empty[0, i] <= 0.12
+
+
+@pytest.mark.parametrize(
+    "config, message",
+    [({"speed_min": 9.0}, "speed_min"), ({"speed_min": 1.5, "speed_max": 1.0}, "must not exceed"),
+     ({"seeds": "best"}, "seeds must be one of"), ({"speed_max": True}, "speed_max")],
+)
+def test_bad_search_options_are_rejected_with_their_name(config: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        FixedSpeedProblem(**config)
+
+
+def test_bounds_contain_the_thesis_results() -> None:
+    lo, hi = genome.bounds()
+    assert hi[genome.VAR_NAMES.index("speed")] >= 3.0
+    assert all(lo[genome.VAR_NAMES.index(f"duty_{leg}")] <= 0.40 for leg in ("FL", "FR", "HL", "HR"))
+
+
+def test_speed_ladder_spans_the_range_inside_the_bounds_and_starts_from_the_reference() -> None:
+    ladder = speed_ladder()
+    lo, hi = genome.bounds()
+    assert ladder.shape == (len(LADDER_SPEEDS), genome.N_VAR)
+    assert np.all(ladder >= lo) and np.all(ladder <= hi)
+    assert list(ladder[:, genome.VAR_NAMES.index("speed")]) == list(LADDER_SPEEDS)
+    ref = genome.decode(reference_genome())
+    at_ref = genome.decode(scaled_reference(ref.speed, stride=ref.stride_length, duty=float(ref.duty[0])))
+    assert np.allclose(at_ref.theta_aep, ref.theta_aep)
+    assert ladder_duty(3.0) < ladder_duty(0.3)
