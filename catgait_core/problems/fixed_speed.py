@@ -31,6 +31,9 @@ from catgait_core.trajectory import JointTrajectory, joint_trajectory
 SEED_SOURCES = ("reference", "ladder", "library")
 UNREACHABLE_TORQUE = 1e6  # objective value for a genome whose trajectory is not simulated
 REPAIR_BISECTIONS = 10  # resolution of the repair's motion factor: 2**-10
+# the repair aims this far inside the workspace (in |cos(knee)|): one cycle sampled at 1 ms decides, and
+# later cycles are sampled at other phases, so a genome repaired onto the boundary fails by a hair
+REPAIR_MARGIN = 0.02
 _I_STRIDE = genome.VAR_NAMES.index("stride_length")
 _MOTION = np.array([genome.VAR_NAMES.index(f"{stem}_{leg}") for stem in ("psidot_aep", "psidot_pep", "psi_net", "z_net")
                     for leg in ("FL", "FR", "HL", "HR")])
@@ -164,14 +167,14 @@ class FixedSpeedProblem(SimulatedProblem):
         if not self.config["repair_stride"]:
             return X
         for i, row in enumerate(X):
-            if _cycle_reach(row) <= 0:
+            if _cycle_reach(row) <= -REPAIR_MARGIN:
                 continue
-            if _cycle_reach(_scaled_motion(row, 0.0, self.xl)) > 0:
+            if _cycle_reach(_scaled_motion(row, 0.0, self.xl)) > -REPAIR_MARGIN:
                 continue  # not a motion problem: leave it to the reachability constraint
             ok, bad = 0.0, 1.0
             for _ in range(REPAIR_BISECTIONS):
                 mid = 0.5 * (ok + bad)
-                if _cycle_reach(_scaled_motion(row, mid, self.xl)) <= 0:
+                if _cycle_reach(_scaled_motion(row, mid, self.xl)) <= -REPAIR_MARGIN:
                     ok = mid
                 else:
                     bad = mid

@@ -7,7 +7,8 @@ import pytest
 
 from catgait_core import genome
 from catgait_core.gaits import LADDER_SPEEDS, ladder_duty, scaled_reference, speed_ladder
-from catgait_core.problems.fixed_speed import FixedSpeedProblem, _cycle_reach
+from catgait_core.problems.fixed_speed import REPAIR_MARGIN, FixedSpeedProblem, _cycle_reach
+from catgait_core.trajectory import joint_trajectory
 from catgait_core.reference import reference_genome
 
 
@@ -17,15 +18,16 @@ def _uniform(problem: FixedSpeedProblem, n: int, seed: int) -> np.ndarray:
 
 
 def test_repair_makes_most_unreachable_genomes_reachable_and_leaves_reachable_ones_alone() -> None:
-    problem = FixedSpeedProblem(seconds=1.0)
+    problem = FixedSpeedProblem(seconds=2.0)
     X = _uniform(problem, 24, seed=5)
-    before = np.array([_cycle_reach(x) > 0 for x in X])
+    before = np.array([joint_trajectory(genome.decode(x), 2.0).reach_violation > 0 for x in X])
     R = problem.repair(X)
-    after = np.array([_cycle_reach(x) > 0 for x in R])
+    after = np.array([joint_trajectory(genome.decode(x), 2.0).reach_violation > 0 for x in R])
     assert before.sum() >= 6  # the box is mostly unreachable: the repair has work to do
-    assert after.sum() < before.sum()
+    assert after.sum() <= before.sum() // 2  # the whole trial, not just the cycle the repair looked at
     assert not (after & ~before).any()  # never breaks a reachable genome
-    assert R[~before].tobytes() == X[~before].tobytes()  # ...and never touches one
+    inside = np.array([_cycle_reach(x) <= -REPAIR_MARGIN for x in X])
+    assert R[inside].tobytes() == X[inside].tobytes()  # ...and leaves well-reachable ones untouched
     assert np.all(R >= problem.xl) and np.all(R <= problem.xu)
     assert problem.repair(X).tobytes() == R.tobytes()  # a pure function: resume repairs identically
 
