@@ -1,8 +1,8 @@
 """Open-loop controller cost per genome: PG-CPG pattern + PT-RNN joint targets for a batch.
 
-SPEC §4: one whole-sequence GRU call for 8000 steps ≈ 0.14 s; batched over 100 genomes with their own
-weights ≈ 13 ms per genome; the physics of the same trial ≈ 0.6 s. Issue 7 asks the controller of a
-batch to cost ≤ 5 % of a rollout's physics per genome. This measures, in one run on one core
+Measured before this benchmark existed: one whole-sequence GRU call for 8000 steps ≈ 0.14 s; batched over
+100 genomes with their own weights ≈ 13 ms per genome; the physics of the same trial ≈ 0.6 s. The goal:
+the controller of a batch costs ≤ 5 % of a rollout's physics per genome. This measures, in one run on one core
 (interleaved, medians): our batched PT-RNN, nn.GRU on a single genome, the PG-CPG for the batch,
 and the physics of one 8 s walking rollout (the reference walk's targets through `cpg-gru`).
 

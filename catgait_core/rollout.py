@@ -1,6 +1,6 @@
 """PyBullet rollout of joint-target sequences on the rover: 1 kHz, PGS solver, explicit PD control.
 
-Determinism (SPEC §1): under PGS, `restoreState` does not reproduce a fresh world bit for bit, so each
+Determinism: under PGS, `restoreState` does not reproduce a fresh world bit for bit, so each
 rollout starts from a *fresh world*: resetSimulation, re-apply every engine parameter (resetSimulation
 falls back to the SI solver), reload plane and robot. The client itself is kept between rollouts.
 

@@ -8,8 +8,8 @@ import pytest
 from catgait_core import genome
 from catgait_core.gaits import LADDER_SPEEDS, ladder_duty, scaled_reference, speed_ladder
 from catgait_core.problems.fixed_speed import REPAIR_MARGIN, FixedSpeedProblem, _cycle_reach
-from catgait_core.trajectory import joint_trajectory
 from catgait_core.reference import reference_genome
+from catgait_core.trajectory import joint_trajectory
 
 
 def _uniform(problem: FixedSpeedProblem, n: int, seed: int) -> np.ndarray:
