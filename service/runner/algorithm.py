@@ -2,8 +2,8 @@
 
 Resume must be bit-identical. Measured on pymoo 0.6.2 (32/32 cuts over 8 seeds): restoring X, F, G, CV,
 rank, crowding, the PCG64 bit-generator state of `algorithm.random_state`, n_iter and n_eval reproduces
-every later generation exactly; recomputing rank/crowding or re-seeding does not. `capture()` returns exactly that set and
-`restore()` rebuilds an algorithm from it, so the database never holds a pickle.
+every later generation exactly; recomputing rank/crowding or re-seeding does not. `capture()` returns
+exactly that set and `restore()` rebuilds an algorithm from it, so the database never holds a pickle.
 """
 
 from __future__ import annotations
