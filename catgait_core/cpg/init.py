@@ -33,6 +33,8 @@ from catgait_core.trajectory import joint_trajectory
 @dataclass(frozen=True)
 class InitConfig:
     seconds: float = 8.0  # trial length T of eq. 17 (the thesis's variable-speed trial is 8 s)
+    warmup: float = 1.0  # s the controller runs before the trial (cpg-gru `warmup`); fitted as well
+    align_phase: bool = True  # shift θ*(t) so its touchdowns fall on the pattern's (docs/cpg.md)
     blend_rate: float = 20.0  # s of eq. 16, 1/(m/s)
     time_budget: float = 60.0  # CPU-second cap for the whole initialisation (one torch thread = one core)
     max_epochs: int = 1000  # the deterministic limit: ≈ 50 CPU-s on the 2-core VM (docs/cpg.md)
@@ -40,6 +42,7 @@ class InitConfig:
     chunk_steps: int = 50  # segment length of the parallel truncated BPTT (sweep: 25 worse, 100 slower)
     learning_rate: float = 3e-2  # Adam, cosine-decayed to 5 % over the budget
     seed: int = 0
+    velocity_weight: float = 0.0  # s²: weight of the joint-velocity error in the fitted loss (see fit_ptrnn)
 
 
 @dataclass(frozen=True)
@@ -50,13 +53,42 @@ class FixedSpeedGait:
     period: float  # s, stride / speed
     phase: np.ndarray  # (4,) touchdown phases, FL = 0
     duty: np.ndarray  # (4,)
-    joints: np.ndarray  # (n, 12) θ*(t), URDF joint angles
+    joints: np.ndarray  # (n, 12) θ*(t + time_shift), URDF joint angles
+    time_shift: float = 0.0  # s: joints[i] is the gait's pose at i dt + time_shift
 
 
-def fixed_speed_gait(genome43: np.ndarray, seconds: float) -> FixedSpeedGait:
+def fixed_speed_gait(genome43: np.ndarray, seconds: float, lag: float = 0.0) -> FixedSpeedGait:
+    """The gait's joint trajectory over `seconds`, delayed by `lag` cycles (θ*(t − lag T_c)).
+
+    Periodic, so the delay is taken as an advance of (1 − lag) cycles of a trajectory one cycle longer.
+    """
     p = fixed_genome.decode(np.asarray(genome43, dtype=np.float64))
-    trajectory = joint_trajectory(p, seconds)
-    return FixedSpeedGait(p.speed, p.cycle_period, np.asarray(p.phase), np.asarray(p.duty), trajectory.q)
+    n = int(round(seconds / DT))
+    start = int(round(np.mod(-lag, 1.0) * p.cycle_period / DT))
+    trajectory = joint_trajectory(p, (n + start + 1) * DT)
+    return FixedSpeedGait(
+        p.speed, p.cycle_period, np.asarray(p.phase), np.asarray(p.duty), trajectory.q[start : start + n], start * DT
+    )
+
+
+def pattern_lag(pattern: np.ndarray, gait: FixedSpeedGait, settle: float) -> float:
+    """How far (cycles, in [0, 1)) the pattern's touchdowns lag the gait's, circular mean over all legs.
+
+    The gait's touchdowns are where its `joints` put them (its `time_shift` included), so the lag of a
+    pattern behind the gait aligned to it is 0.
+
+    The PG-CPG's stance onsets come ≈ 0.28 cycles after the touchdown times of the gait it was
+    calibrated to (the network's own phase origin; measured); unaligned, the PT-RNN would have to
+    predict each touchdown that far ahead of its input.
+    """
+    start = int(round(settle / DT))
+    angles = []
+    for leg in range(4):
+        stance = pattern[start:, 2 * leg + 1] > pattern[start:, 2 * leg]
+        onsets = (np.flatnonzero(~stance[:-1] & stance[1:]) + 1 + start) * DT
+        angles.append(2 * np.pi * ((onsets + gait.time_shift) / gait.period - gait.phase[leg]))
+    mean = np.exp(1j * np.concatenate(angles)).mean()
+    return float(np.mod(np.angle(mean) / (2 * np.pi), 1.0)) if abs(mean) > 0.5 else 0.0
 
 
 def trajectory_loss(theta: np.ndarray, target: np.ndarray) -> float:
@@ -70,11 +102,12 @@ class InitResult:
     period_model: PeriodModel
     gaits: tuple[FixedSpeedGait, FixedSpeedGait]
     calibrations: tuple[GaitCalibration, GaitCalibration]
-    loss: float  # ℓθ of the returned genome over the full trial (batched evaluator, float32)
+    loss: float  # ℓθ of the returned genome over the trial after the warm-up (batched evaluator, float32)
     history: list[tuple[float, int, float]] = field(default_factory=list)  # (CPU s, epoch, ℓθ)
     patterns: np.ndarray | None = None  # (2, n, 8)
     reproduced: np.ndarray | None = None  # (2, n, 12)
     fit_seconds: float = 0.0  # CPU seconds
+    warmup_steps: int = 0  # patterns, targets and reproduced start this many steps before the trial
 
 
 def cpg_genes(
@@ -118,6 +151,7 @@ def fit_ptrnn(
     weight = torch.ones(K, n_seg * seg, 1)
     weight[:, n_steps:] = 0.0  # padding does not count
     x, y, weight = (t.reshape(K * n_seg, seg, -1) for t in (x, y, weight))
+    dy = y[:, 1:] - y[:, :-1]
     with torch.random.fork_rng():  # a seeded initialisation without touching the caller's RNG
         torch.manual_seed(config.seed)
         model = PTRNN()
@@ -136,7 +170,11 @@ def fit_ptrnn(
         out1, end1 = model.gru1(x, h1)
         out2, end2 = model.gru2(out1, h2)
         theta = model.out(torch.tanh(model.dense(out2)))
-        loss = (((theta - y) ** 2) * weight).sum() / n_steps
+        position_loss = (((theta - y) ** 2) * weight).sum() / n_steps  # eq. 17
+        loss = position_loss
+        if config.velocity_weight > 0:  # the PD's velocity targets are this output's derivative
+            dv = (theta[:, 1:] - theta[:, :-1] - dy) / DT
+            loss = loss + config.velocity_weight * ((dv**2) * weight[:, 1:]).sum() / n_steps
         optimiser.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -149,7 +187,7 @@ def fit_ptrnn(
             h1[:, first] = 0.0
             h2[:, first] = 0.0
         elapsed = time.process_time() - start
-        history.append((elapsed, epoch, float(loss.detach())))
+        history.append((elapsed, epoch, float(position_loss.detach())))
         if history[-1][2] <= config.target_loss or elapsed >= config.time_budget:
             break
         # schedule position: the epoch count, unless the CPU-time cap comes first (then load-dependent)
@@ -187,8 +225,9 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     `config.time_budget` covers everything: calibration and patterns first, the rest is for the fit.
     """
     started = time.process_time()
-    gaits = sorted((fixed_speed_gait(g, config.seconds) for g in (genome_a, genome_b)), key=lambda g: g.speed)
-    slow, fast = gaits
+    horizon = config.warmup + config.seconds  # the controller runs the warm-up and the trial
+    pairs = sorted(((fixed_speed_gait(g, horizon), g) for g in (genome_a, genome_b)), key=lambda pg: pg[0].speed)
+    (slow, slow43), (fast, fast43) = pairs
     if not fast.speed > slow.speed:
         raise ValueError(f"the two gaits need different speeds, got {slow.speed} and {fast.speed} m/s")
     genes, calibrations = cpg_genes(slow, fast, config)
@@ -198,6 +237,11 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     both = CPGParams(*(np.repeat(np.asarray(a), 2, axis=0) for a in vars(params).values()))
     speeds = np.stack([np.full(n_steps, slow.speed), np.full(n_steps, fast.speed)])
     patterns = generate_pattern(both, speeds, model).pattern
+    if config.align_phase:  # settle: the square-wave start-up lasts three cycles
+        slow, fast = (
+            fixed_speed_gait(g43, horizon, pattern_lag(patterns[k], gait, min(horizon / 2, 4 * gait.period)))
+            for k, (gait, g43) in enumerate(((slow, slow43), (fast, fast43)))
+        )
     targets = np.stack([slow.joints, fast.joints])
     remaining = max(1.0, config.time_budget - (time.process_time() - started))
     with torch_threads(1):
@@ -205,16 +249,18 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     weights = np.clip(net.double().get_flat(), -cg.GRU_BOUND, cg.GRU_BOUND)
     genome = np.concatenate([genes, weights])
     reproduced = batched_forward(np.repeat(weights[None], 2, axis=0), patterns).double().numpy()
+    trial = int(round(config.warmup / DT))
     return InitResult(
         genome=genome,
         period_model=model,
         gaits=(slow, fast),
         calibrations=calibrations,
-        loss=trajectory_loss(reproduced, targets),
+        loss=trajectory_loss(reproduced[:, trial:], targets[:, trial:]),
         history=history,
         patterns=patterns,
         reproduced=reproduced,
         fit_seconds=seconds,
+        warmup_steps=trial,
     )
 
 

@@ -55,6 +55,12 @@ def _positive(value: Any, what: str) -> float:
     return float(value)
 
 
+def _non_negative(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+        raise ValueError(f"{what} must be a number >= 0, got {value!r}")
+    return float(value)
+
+
 def initial_plan(q: np.ndarray, qd: np.ndarray, speed: float) -> RolloutPlan:
     """Start in the first target pose, level, the lowest toe on the ground, moving at v(0)."""
     toe_z = []
@@ -114,6 +120,7 @@ class CpgGruProblem(SimulatedProblem):
         seed_spread: float = 0.002,
         speed_window: float = 0.25,
         velocity_window: float = 0.011,
+        warmup: float = 1.0,
         max_lateral_drift: float = 0.25,
         max_saturated_fraction: float = 0.05,
         joint_speed_limit: float | None = None,
@@ -151,6 +158,7 @@ class CpgGruProblem(SimulatedProblem):
             seed_spread=float(seed_spread),
             speed_window=_positive(speed_window, "speed_window"),
             velocity_window=_positive(velocity_window, "velocity_window"),
+            warmup=_non_negative(warmup, "warmup"),
             max_lateral_drift=float(max_lateral_drift),
             max_saturated_fraction=float(max_saturated_fraction),
             joint_speed_limit=joint_speed_limit,
@@ -180,11 +188,19 @@ class CpgGruProblem(SimulatedProblem):
         return self.profile.sample(self.settings.dt)
 
     def joint_targets(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Joint targets (B, n, 12) for a batch of validated genomes, and which ones have a rhythm."""
+        """Joint targets (B, n, 12) for a batch of validated genomes, and which ones have a rhythm.
+
+        The controller first runs `warmup` s at v(0) with the rover not yet in the world, so the trial
+        starts from a settled PG-CPG and PT-RNN instead of hidden states at rest (whose first targets
+        are off by up to 0.25 rad and move at 100 rad/s; docs/cpg.md).
+        """
         params, weights = cg.decode_batch(np.atleast_2d(X))
-        trace = generate_pattern(params, self.speed_profile(), self.period_model, dt=self.settings.dt)
+        profile = self.speed_profile()
+        warm = int(round(self.config["warmup"] / self.settings.dt))
+        speeds = np.concatenate([np.full(warm, profile[0]), profile])
+        trace = generate_pattern(params, speeds, self.period_model, dt=self.settings.dt)
         q = batched_forward(weights, trace.pattern).double().numpy()
-        return q, trace.meta["rhythmic"]
+        return q[:, warm:], trace.meta["rhythmic"]
 
     def _evaluate(self, x: np.ndarray) -> Evaluation:
         return self.evaluate_batch(x[None])[0]

@@ -59,7 +59,7 @@ def test_initialisation_reaches_low_loss_on_small_budget(small_init) -> None:
 
 
 def test_initialised_genome_is_valid_and_reproduces_its_loss(small_init) -> None:
-    result, _ = small_init
+    result, config = small_init
     x = cg.validate(result.genome)  # inside the genome box, including the folded input weights
     params, weights = cg.decode_batch(np.vstack([x, x]))
     n = result.gaits[0].joints.shape[0]
@@ -67,10 +67,35 @@ def test_initialised_genome_is_valid_and_reproduces_its_loss(small_init) -> None
     pattern = generate_pattern(params, speeds, result.period_model).pattern
     theta = batched_forward(weights, pattern).double().numpy()
     targets = np.stack([g.joints for g in result.gaits])
-    assert init.trajectory_loss(theta, targets) == pytest.approx(result.loss, rel=1e-9)
+    trial = result.warmup_steps  # the loss is reported over the trial, after the controller's warm-up
+    assert trial == round(config.warmup / 1e-3) and n == round((config.warmup + config.seconds) / 1e-3)
+    assert init.trajectory_loss(theta[:, trial:], targets[:, trial:]) == pytest.approx(result.loss, rel=1e-9)
 
 
 def test_equal_speeds_are_rejected() -> None:
     g = fixed_genome.encode(reference_params())
     with pytest.raises(ValueError, match="different speeds"):
         init.initialise(g, g, init.InitConfig(seconds=1.0, time_budget=1.0))
+
+
+def test_lag_delays_the_trajectory_by_whole_steps() -> None:
+    g = fixed_genome.encode(reference_params())  # 1 s cycle
+    plain = init.fixed_speed_gait(g, 2.0)
+    delayed = init.fixed_speed_gait(g, 2.0, lag=0.25)
+    assert delayed.time_shift == pytest.approx(0.75) and plain.time_shift == 0.0
+    assert delayed.joints.shape == plain.joints.shape
+    np.testing.assert_allclose(delayed.joints[250:], plain.joints[:-250], atol=1e-9)  # θ*(t − 0.25 s)
+
+
+def test_targets_are_aligned_with_the_pattern(small_init) -> None:
+    """The PG-CPG's touchdowns lag the calibrated gait's by about a quarter cycle; the fitted targets are
+    shifted so that the pattern and the trajectory touch down together."""
+    result, config = small_init
+    for k, gait in enumerate(result.gaits):
+        unshifted = replace(gait, time_shift=0.0)
+        settle = min((config.warmup + config.seconds) / 2, 4 * gait.period)  # as initialise measures it
+        lag = init.pattern_lag(result.patterns[k], unshifted, settle)
+        assert 0.1 < lag < 0.5  # measured 0.28 for the reference walk
+        assert gait.time_shift == pytest.approx((1 - lag) * gait.period, abs=1e-3)
+        residual = init.pattern_lag(result.patterns[k], gait, settle)
+        assert min(residual, 1 - residual) < 1e-3 / gait.period + 1e-9

@@ -45,6 +45,7 @@ def test_defaults_follow_the_thesis() -> None:
         ({"period_model": {"speeds": [2.0, 1.0], "periods": [0.3, 0.3]}}, "period_model|v1 < v2"),
         ({"init_genome": [0.0] * 10}, "init_genome"),
         ({"seed_count": 0}, "seed_count"),
+        ({"warmup": -0.5}, "warmup"),
     ],
 )
 def test_bad_configuration_is_rejected(config, message: str) -> None:
@@ -61,6 +62,17 @@ def test_seed_population_around_the_initial_genome(genomes) -> None:
     spread = np.std(seeds[1:] - seeds[0], axis=0) / (p.xu - p.xl)
     assert 0.0005 < float(np.median(spread)) < 0.002
     np.testing.assert_array_equal(p.seed_genomes(), seeds)  # deterministic
+
+
+def test_trial_starts_after_the_controller_warm_up(genomes) -> None:
+    """With `warmup` W the trial's targets are the controller's targets from W on: the same as a run
+    without warm-up over W + T cut at W, since v(t) holds v(0) during the warm-up."""
+    warm = make_problem("cpg-gru", speed_start=0.4, speed_end=0.4, seconds=1.0, period_model=PERIODS, warmup=0.5)
+    cold = make_problem("cpg-gru", speed_start=0.4, speed_end=0.4, seconds=1.5, period_model=PERIODS, warmup=0.0)
+    q_warm, _ = warm.joint_targets(genomes)
+    q_cold, _ = cold.joint_targets(genomes)
+    assert q_warm.shape == (2, 1000, 12) and warm.config["warmup"] == 0.5
+    np.testing.assert_array_equal(q_warm, q_cold[:, 500:])
 
 
 def test_velocity_targets_remove_millisecond_spikes() -> None:
