@@ -42,7 +42,7 @@ class InitConfig:
     chunk_steps: int = 50  # segment length of the parallel truncated BPTT (sweep: 25 worse, 100 slower)
     learning_rate: float = 3e-2  # Adam, cosine-decayed to 5 % over the budget
     seed: int = 0
-    velocity_weight: float = 0.0  # s²: weight of the joint-velocity error in the fitted loss (see fit_ptrnn)
+    velocity_weight: float = 1e-3  # s²: weight of the joint-velocity error in the fitted loss (docs/cpg.md §7)
 
 
 @dataclass(frozen=True)

@@ -182,3 +182,41 @@ def test_init_cpg_from_job_reads_the_database(tmp_path: Path, capsys) -> None:
     one_line_error(capsys, ["init-cpg", "--from-job", "999", "--db", db, "--out", out], "999")
     assert not Path(out).exists()
     dispose_engines()
+
+
+def test_init_cpg_from_job_initialises_from_two_feasible_members(tmp_path: Path) -> None:
+    """--from-job end to end: a real fixed-speed job (serial `catgait run-job`, generation 1 seeded with
+    the reference walk and the speed ladder up to 0.8 m/s), then `catgait init-cpg --from-job`: the
+    genome file's anchors are two feasible members of the job's last population, the ones nearest the
+    requested speeds."""
+    from service.storage import queries
+    from service.storage import repository as repo
+    from service.storage.engine import dispose_engines, get_engine, session_factory
+    from service.storage.migrate import upgrade
+
+    db = f"sqlite:///{tmp_path / 'jobs.sqlite'}"
+    upgrade(db)
+    spec = {"problem": "fixed-speed", "pop_size": 4, "generations": 1, "seed": 11, "seed_with_reference": True,
+            "trial_seconds": 1.0, "problem_config": {"seeds": "ladder", "speed_max": 0.8}}
+    with session_factory(get_engine(db))() as s:
+        job_id = repo.create_job(s, spec=spec).id
+    proc = run("run-job", "--db", db, "--job", str(job_id))
+    assert proc.returncode == 0, proc.stderr
+    with session_factory(get_engine(db))() as s:
+        pop = queries.get_population(s, job_id=job_id)
+    dispose_engines()
+    feasible = np.flatnonzero(pop.CV <= 0)
+    assert feasible.size >= 2  # the seeds walk their 1 s trials
+    achieved = -pop.F[feasible, 1]
+    out = tmp_path / "cpg.json"
+    proc = run("init-cpg", "--from-job", str(job_id), "--db", db, "--speeds", "0.3", "0.75", "--epochs", "5",
+               "--trial-seconds", "1", "--out", str(out), "--json")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    x = cg.from_dict(data)
+    assert x.shape == (cg.N_PARAMS,) and json.loads(proc.stdout)["epochs"] == 5
+    i_speed = fixed_genome.VAR_NAMES.index("speed")
+    first = feasible[np.argmin(np.abs(achieved - 0.3))]
+    rest = feasible[feasible != first]
+    second = rest[np.argmin(np.abs(-pop.F[rest, 1] - 0.75))]
+    assert data["period_model"]["speeds"] == sorted([pop.X[first, i_speed], pop.X[second, i_speed]])

@@ -1,0 +1,34 @@
+"""The CPG+GRU anchors shipped with the package (`catgait_core/data/cpg_anchors/`).
+
+Two fixed-speed gaits (the reference walk at 0.3 m/s and a 0.5 m/s variant, λ 0.4 m, β 0.7; both
+feasible 8 s walks under the default simulation settings) and the 2407-gene genome initialised from
+them (`init_0.30_0.50.json`, its `init_config` says how). They let tests and users check the
+initialised controller without the minutes-long fit; docs/cpg.md §7 has what it does and does not do.
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+PACKAGE = "catgait_core.data.cpg_anchors"
+SLOW, FAST, INITIALISED = "walk_0.30.json", "walk_0.50.json", "init_0.30_0.50.json"
+
+
+def load(name: str) -> dict[str, Any]:
+    """One shipped file as its JSON object."""
+    return json.loads(resources.files(PACKAGE).joinpath(name).read_text())
+
+
+def anchor_gaits() -> tuple[np.ndarray, np.ndarray]:
+    """The two fixed-speed 43-vectors, slower first."""
+    return tuple(np.asarray(load(n)["x"], dtype=np.float64) for n in (SLOW, FAST))  # type: ignore[return-value]
+
+
+def initialised() -> tuple[np.ndarray, dict[str, list[float]]]:
+    """The initialised 2407-gene genome and its period model."""
+    data = load(INITIALISED)
+    return np.asarray(data["x"], dtype=np.float64), data["period_model"]

@@ -1,0 +1,61 @@
+"""The shipped CPG+GRU anchors: two feasible fixed-speed gaits and the genome initialised from them.
+
+What the initialised controller does under the default settings (docs/cpg.md §7): it walks the slow
+anchor's 8 s at that anchor's speed. Known not to hold yet, so not asserted: the fast anchor and the
+speed midway (it falls), and Γ_T within 25 % of the source (it is ≈ 4 times the source's).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from catgait_core import genome as fixed_genome
+from catgait_core import make_problem
+from catgait_core.cpg import anchors
+from catgait_core.cpg import genome as cg
+from catgait_core.cpg.init import InitConfig, cpg_genes, fixed_speed_gait
+
+pytestmark = pytest.mark.timeout(300)
+SECONDS = 8.0
+
+
+@pytest.fixture(scope="module")
+def sources() -> list[dict]:
+    """Each anchor as the fixed-speed problem evaluates it over the CPG trial length."""
+    problem = make_problem("fixed-speed", seconds=SECONDS)
+    out = []
+    for x in anchors.anchor_gaits():
+        ev = problem.evaluate(x)
+        out.append({"x": x, "speed": -ev.objectives[1], "torque": ev.objectives[0], "feasible": ev.feasible})
+    return out
+
+
+def test_anchors_are_feasible_fixed_speed_walks(sources) -> None:
+    assert [s["feasible"] for s in sources] == [True, True]
+    speeds = [fixed_genome.decode(s["x"]).speed for s in sources]
+    assert speeds == [0.3, 0.5]
+    for s, v in zip(sources, speeds, strict=True):
+        assert s["speed"] == pytest.approx(v, rel=0.02)
+
+
+def test_shipped_genome_is_the_anchors_calibration() -> None:
+    """Its 42 PG-CPG genes are what the initialisation computes from the shipped gaits, and its period
+    model their speeds and cycle periods."""
+    x, period_model = anchors.initialised()
+    cg.validate(x)
+    slow, fast = (fixed_speed_gait(g, 1.0) for g in anchors.anchor_gaits())
+    genes, _ = cpg_genes(slow, fast, InitConfig())
+    np.testing.assert_array_equal(x[: cg.N_CPG], genes)
+    assert period_model == {"speeds": [slow.speed, fast.speed], "periods": [slow.period, fast.period]}
+    assert anchors.load(anchors.INITIALISED)["init_config"]["anchors"] == [anchors.SLOW, anchors.FAST]
+
+
+def test_initialised_genome_walks_the_slow_anchor(sources) -> None:
+    x, period_model = anchors.initialised()
+    v = fixed_genome.decode(sources[0]["x"]).speed
+    problem = make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=SECONDS, period_model=period_model)
+    ev = problem.evaluate(x)
+    assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
+    assert ev.feasible
+    assert ev.metrics["mean_speed"] == pytest.approx(sources[0]["speed"], rel=0.10)  # measured −4 %
