@@ -1,0 +1,274 @@
+"""Cluster scale by simulation: the real runner, real PostgreSQL and the real Ray evaluator code, on
+64 / 256 / 1024 simulated workers whose evaluations take the time real rollouts take.
+
+What is real: `JobRunner` (lease, heartbeat, ask -> store offspring -> dispatch -> store every result
+-> tell -> commit), NSGA-II (pymoo) at the given population and genome size, PostgreSQL through the
+storage layer, and `RayEvaluator`'s dispatch/streaming loop on a local Ray. What is simulated: the
+rollout itself. `workers.simulated.SimulatedRayEvaluator` serves each simulated worker as a slot of a
+few async Ray actors; a slot sleeps for the duration of a real measured rollout
+(`benchmarks/data/rollouts_<problem>.json`, made by `benchmarks/measure_rollouts.py`) and returns
+that rollout's objectives, constraints and metrics. 43 genes run the fixed-speed problem, 2407 the
+cpg-gru problem, each with its own measured distribution.
+
+Figures (over all generations of the run):
+- busy: Σ simulated rollout seconds / (workers × Σ generation wall seconds);
+- coord_frac: Σ (generation wall − time waiting for results) / Σ wall, i.e. ask, offspring insert,
+  result hand-off, tell (survival), archive and commit, as a fraction of the wall time;
+- results_per_s: evaluations / Σ wall (what the coordinator sustained), and `capacity`: evaluations
+  per second of the coordinator process's CPU time (what it could sustain if CPU-bound);
+- bytes_per_gen: live bytes of this job's rows in PostgreSQL (pg_column_size) / generations.
+
+    .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import getpass
+import os
+import sys
+import tempfile
+import time
+import uuid
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import select, text
+
+DATA = Path(__file__).resolve().parent / "data"
+PROBLEM_BY_GENES = {43: "fixed-speed", 2407: "cpg-gru"}
+PHASES = {"early": ("early",), "mid": ("mid",), "late": ("late",), "all": ("early", "mid", "late")}
+
+
+@dataclass
+class Timers:
+    """Wall seconds spent in named coordinator steps (wrapping the real functions)."""
+
+    total: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+
+    def wrap(self, owner: Any, attr: str, name: str) -> Callable[[], None]:
+        original = getattr(owner, attr)
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.total[name] += time.perf_counter() - t
+
+        setattr(owner, attr, timed)
+        return lambda: setattr(owner, attr, original)
+
+
+@contextlib.contextmanager
+def postgres_db(keep: bool = False) -> Iterator[str]:
+    """A fresh database on the local PostgreSQL, migrated to head; dropped afterwards unless `keep`."""
+    import psycopg
+
+    from service.storage.engine import dispose_engines
+    from service.storage.migrate import upgrade
+
+    name = f"catgait_scale_{uuid.uuid4().hex[:8]}"
+    admin = dict(host="127.0.0.1", port=5432, user=getpass.getuser(), dbname="test", autocommit=True)
+    with psycopg.connect(**admin, connect_timeout=3) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    url = f"postgresql+psycopg://{getpass.getuser()}@127.0.0.1:5432/{name}"
+    try:
+        upgrade(url)
+        yield url
+    finally:
+        dispose_engines()
+        if not keep:
+            with psycopg.connect(**admin) as conn:
+                conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def job_spec(problem: str, pop: int, generations: int, seed: int, records: list[dict[str, Any]]) -> dict[str, Any]:
+    spec: dict[str, Any] = {"problem": problem, "pop_size": pop, "generations": generations, "seed": seed}
+    if problem == "cpg-gru":
+        spec["keep_every_k"] = 200  # the retention docs/storage.md recommends at this genome size
+    return spec
+
+
+def stored_bytes(sessions: Any, job_id: int) -> int:
+    """Live bytes of the job's rows (PostgreSQL's own size of each stored row, TOAST included)."""
+    total = 0
+    with sessions() as s:
+        for table in ("generations", "evaluations", "archive"):
+            total += int(
+                s.execute(
+                    text(f"SELECT coalesce(sum(pg_column_size(t.*)), 0) FROM {table} t WHERE job_id = :j"),
+                    {"j": job_id},
+                ).scalar_one()
+            )
+    return total
+
+
+@dataclass
+class ScaleResult:
+    workers: int
+    pop: int
+    genes: int
+    generations: int
+    busy: float
+    coord_frac: float
+    results_per_s: float
+    capacity_per_s: float
+    bytes_per_gen: float
+    steps: dict[str, float]
+    wall_s: float
+    n_results: int
+    job_id: int
+    mode: str = "generational"
+
+    def line(self) -> str:
+        return (
+            f"mode={self.mode} workers={self.workers} pop={self.pop} genes={self.genes} "
+            f"generations={self.generations} busy={self.busy:.3f} coord_frac={self.coord_frac:.4f} "
+            f"results_per_s={self.results_per_s:.1f} bytes_per_gen={self.bytes_per_gen:.0f}"
+        )
+
+
+def run_scale(
+    url: str,
+    *,
+    workers: int,
+    pop: int,
+    genes: int,
+    generations: int,
+    phase: str = "late",
+    time_scale: float = 1.0,
+    hosts: int | None = None,
+    seed: int = 1,
+    mode: str = "generational",
+) -> ScaleResult:
+    """One simulated run on an already connected Ray (see the module docstring for the figures)."""
+    import ray
+
+    from service.runner import algorithm, runner
+    from service.storage import repository as repo
+    from service.storage.engine import get_engine, session_factory
+    from service.storage.models import EvaluationRow, GenerationRow
+    from workers.simulated import SimulatedRayEvaluator, load_records
+
+    if genes not in PROBLEM_BY_GENES:
+        raise ValueError(f"--genes must be one of {sorted(PROBLEM_BY_GENES)} (fixed-speed or cpg-gru genome)")
+    problem = PROBLEM_BY_GENES[genes]
+    records = load_records(DATA / f"rollouts_{problem}.json", PHASES[phase])
+    assert ray.is_initialized()
+    sessions = session_factory(get_engine(url))
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=job_spec(problem, pop, generations, seed, records)).id
+    evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None)
+    evaluator.wait_for_workers(timeout_s=120)
+    timers = Timers()
+    undo = [
+        timers.wrap(algorithm.Nsga2Driver, "ask", "ask"),
+        timers.wrap(algorithm.Nsga2Driver, "tell", "tell"),
+        timers.wrap(runner.Archive, "update", "archive"),
+        timers.wrap(repo, "store_offspring", "store_offspring"),
+        timers.wrap(repo, "mark_dispatched", "mark_dispatched"),
+        timers.wrap(repo, "commit_generation", "commit"),
+    ]
+    if mode == "async":
+        from service.runner.steady import SteadyStateRunner as RunnerCls
+    else:
+        RunnerCls = runner.JobRunner  # noqa: N806
+    try:
+        job_runner = RunnerCls(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)
+        cpu0, t0 = time.process_time(), time.perf_counter()
+        res = job_runner.run_forever(job_id=job_id, once=True)
+        cpu, wall_total = time.process_time() - cpu0, time.perf_counter() - t0
+    finally:
+        for u in undo:
+            u()
+        evaluator.release()
+    if not res or res[0].outcome != "completed":
+        why = f"{res[0].outcome}: {res[0].error}" if res else "not claimed"
+        raise RuntimeError(f"benchmark job ended {why}")
+    with sessions() as s:
+        gens = s.execute(
+            select(GenerationRow.wall_s, GenerationRow.eval_s).where(GenerationRow.job_id == job_id)
+        ).all()
+        durations = s.scalars(select(EvaluationRow.duration_s).where(EvaluationRow.job_id == job_id)).all()
+    wall = sum(g.wall_s for g in gens) if mode == "generational" else wall_total
+    coord = sum(g.wall_s - g.eval_s for g in gens) if mode == "generational" else sum(timers.total.values())
+    busy = sum(durations) / (workers * wall)
+    return ScaleResult(
+        workers=workers,
+        pop=pop,
+        genes=genes,
+        generations=generations,
+        busy=busy,
+        coord_frac=coord / wall,
+        results_per_s=len(durations) / wall,
+        capacity_per_s=len(durations) / cpu if cpu > 0 else float("inf"),
+        bytes_per_gen=stored_bytes(sessions, job_id) / generations,
+        steps={k: v / wall for k, v in timers.total.items()},
+        wall_s=wall,
+        n_results=len(durations),
+        job_id=job_id,
+        mode=mode,
+    )
+
+
+@contextlib.contextmanager
+def local_ray(hosts: int) -> Iterator[None]:
+    """A private local Ray (its own temp dir; the slot hosts need no CPU)."""
+    from workers.cluster import connect_ray
+
+    tmp = tempfile.mkdtemp(prefix="cs_", dir="/tmp")
+    conn = connect_ray(None, 2, tmp, worker_niceness=0)
+    try:
+        yield
+    finally:
+        conn.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=64)
+    ap.add_argument("--pop", type=int, default=100)
+    ap.add_argument("--genes", type=int, default=43, help="43 (fixed-speed) or 2407 (cpg-gru)")
+    ap.add_argument("--generations", type=int, default=5)
+    ap.add_argument("--phase", default="late", choices=sorted(PHASES), help="which measured rollouts to draw")
+    ap.add_argument("--mode", default="generational", choices=["generational", "async"])
+    ap.add_argument("--hosts", type=int, default=None, help="async actors serving the slots (default: workers/128)")
+    ap.add_argument("--time-scale", type=float, default=1.0, help="multiply every rollout duration")
+    ap.add_argument("--db", default=None, help="PostgreSQL URL (default: a fresh database, dropped after)")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    for name in ("workers", "pop", "generations"):
+        if getattr(args, name) < 1:
+            print(f"cluster_scale: --{name} must be at least 1", file=sys.stderr)
+            return 2
+    if args.genes not in PROBLEM_BY_GENES:
+        print(f"cluster_scale: --genes must be one of {sorted(PROBLEM_BY_GENES)}", file=sys.stderr)
+        return 2
+    db = contextlib.nullcontext(args.db) if args.db else postgres_db()
+    with db as url, local_ray(args.hosts or 1):
+        r = run_scale(
+            url,
+            workers=args.workers,
+            pop=args.pop,
+            genes=args.genes,
+            generations=args.generations,
+            phase=args.phase,
+            time_scale=args.time_scale,
+            hosts=args.hosts,
+            seed=args.seed,
+            mode=args.mode,
+        )
+    steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
+    print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} results={r.n_results} "
+          f"capacity_per_cpu_s={r.capacity_per_s:.0f} step_fracs: {steps}")
+    print(r.line())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

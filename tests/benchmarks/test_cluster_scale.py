@@ -1,0 +1,100 @@
+"""The cluster-scale benchmark's machinery at toy size, on a real local Ray and a real PostgreSQL:
+the simulated workers are separate workers, the job completes through the real runner, and its
+populations are exactly those of an in-memory NSGA-II run evaluating the same measured records."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sqlalchemy import select
+
+from catgait_core.problems.registry import make_problem
+from service.runner.algorithm import Nsga2Driver
+from service.runner.spec import parse_spec
+from service.storage import repository as repo
+from service.storage.arrays import unpack
+from service.storage.engine import get_engine, session_factory
+from service.storage.models import EvaluationRow, GenerationRow
+from workers.cluster import connect_ray
+from workers.simulated import load_records, pick
+
+pytestmark = [pytest.mark.postgres, pytest.mark.timeout(240)]
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _module():  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location("cluster_scale", REPO / "benchmarks" / "cluster_scale.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["cluster_scale"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def ray_local() -> Iterator[None]:
+    conn = connect_ray(None, 2, tempfile.mkdtemp(prefix="cs_", dir="/tmp"))
+    try:
+        yield
+    finally:
+        conn.close()
+
+
+def _in_memory(spec_data: dict, records: list[dict]) -> list:  # type: ignore[type-arg]
+    """NSGA-II with no database, no Ray: each genome gets its record by `pick`."""
+    spec = parse_spec(spec_data)
+    driver = Nsga2Driver(spec, make_problem(spec.problem, **spec.problem_kwargs()))
+    states = []
+    for _ in range(spec.generations):
+        X = driver.ask()
+        recs = [pick(records, x) for x in X]
+        driver.tell(np.array([r["objectives"] for r in recs]), np.array([r["constraints"] for r in recs]))
+        states.append(driver.capture())
+    return states
+
+
+def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -> None:
+    cs = _module()
+    r = cs.run_scale(pg_db_url, workers=6, pop=8, genes=43, generations=3, time_scale=0.02, hosts=2, seed=5)
+    assert re.fullmatch(
+        r"mode=generational workers=6 pop=8 genes=43 generations=3 busy=[0-9.]+ coord_frac=[0-9.]+ "
+        r"results_per_s=[0-9.]+ bytes_per_gen=[0-9]+",
+        r.line(),
+    ), r.line()
+    assert 0.0 < r.busy <= 1.0 and 0.0 < r.coord_frac < 1.0 and r.bytes_per_gen > 0
+    records = load_records(cs.DATA / "rollouts_fixed-speed.json", cs.PHASES["late"])
+    ref = _in_memory(cs.job_spec("fixed-speed", 8, 3, 5, records), records)
+    assert r.n_results == ref[-1].n_eval
+    sessions = session_factory(get_engine(pg_db_url))
+    with sessions() as s:
+        rows = s.execute(
+            select(GenerationRow.gen, GenerationRow.pop_f)
+            .where(GenerationRow.job_id == r.job_id)
+            .order_by(GenerationRow.gen)
+        ).all()
+        assert [g for g, _ in rows] == [st.gen for st in ref]
+        for (_, pop_f), st in zip(rows, ref, strict=True):  # every generation, not only the last
+            assert unpack(pop_f).tobytes() == st.F.tobytes()
+        final = repo.load_latest_generation(s, job_id=r.job_id)
+        assert final is not None
+        assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
+        workers_gen1 = set(
+            s.scalars(select(EvaluationRow.worker).where(EvaluationRow.job_id == r.job_id, EvaluationRow.gen == 1))
+        )
+    # 8 evaluations on 6 idle simulated workers: the least-loaded dispatch used every one of them
+    assert len(workers_gen1) == 6, workers_gen1
+
+
+def test_bad_options_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    cs = _module()
+    assert cs.main(["--genes", "44"]) == 2
+    assert cs.main(["--workers", "0"]) == 2
+    assert "must" in capsys.readouterr().err

@@ -1,0 +1,141 @@
+"""A Ray evaluator whose evaluations take the time real rollouts take, for cluster-scale benchmarks.
+
+The dispatch, streaming, retry and timeout code is the real `RayEvaluator`'s (this class only
+changes what a "worker" is). A real worker is one Ray actor process per CPU; 1024 of them do not
+fit in 24 GiB on one machine (≈ 150 MB each). Here a worker is a *slot*: a handful of async Ray
+actors (`SlotHost`) each serve many slots, every slot running its evaluations one at a time (an
+asyncio lock per slot) by sleeping for a duration drawn from rollouts measured for real
+(`benchmarks/data/rollouts_*.json`). Seen from the coordinator this is what a real cluster does:
+one object ref per evaluation, `tasks_per_worker` in flight per worker, results arriving when the
+rollout would have finished, the same genome and result payloads over the wire. What it does not
+reproduce: Ray's control plane for hundreds of separate actor processes, network latency between
+machines, and CPU contention on the workers themselves.
+
+Each result is a real measured record (duration, objectives, constraints, the real metrics
+dictionary) chosen by a hash of the genome bytes: a pure function of the genome, so a retried
+evaluation gives the same result and resumed runs stay bit-identical.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import os
+import socket
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import ray
+
+from workers.ray_evaluator import RayEvaluator, _Worker
+
+
+def load_records(path: str | Path, kinds: tuple[str, ...] = ("late",)) -> list[dict[str, Any]]:
+    """Measured rollout records of the given kinds ('early': random genomes, 'late': near the seed)."""
+    data = json.loads(Path(path).read_text())
+    records = [r for r in data["records"] if r["kind"] in kinds]
+    if not records:
+        raise ValueError(f"{path}: no records of kind {kinds}")
+    return records
+
+
+def pick(records: list[dict[str, Any]], x: np.ndarray) -> dict[str, Any]:
+    """The record a genome maps to: a pure function of its bytes."""
+    digest = hashlib.blake2b(np.ascontiguousarray(x, dtype=np.float64).tobytes(), digest_size=8).digest()
+    return records[int.from_bytes(digest, "little") % len(records)]
+
+
+@ray.remote(num_cpus=0, max_restarts=0, max_task_retries=0)
+class SlotHost:
+    """Many simulated workers in one process: each slot evaluates one task at a time."""
+
+    def __init__(self, records: list[dict[str, Any]], time_scale: float, host_index: int) -> None:
+        self.records = records
+        self.time_scale = time_scale
+        self.name = f"{socket.gethostname()}:{os.getpid()}"
+        self.host_index = host_index
+        self.locks: dict[int, asyncio.Lock] = {}
+
+    async def info(self, slot: int) -> dict[str, Any]:
+        return {"pid": os.getpid(), "host": socket.gethostname(), "slot": slot, "sim_host": self.host_index}
+
+    async def evaluate(self, slot: int, spec: Any, index: int, x: np.ndarray) -> tuple:
+        lock = self.locks.setdefault(slot, asyncio.Lock())
+        async with lock:  # one evaluation at a time per simulated worker, like a real actor
+            rec = pick(self.records, x)
+            dt = float(rec["duration_s"]) * self.time_scale
+            await asyncio.sleep(dt)
+            ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
+            return index, ev, None, dt, f"{self.name}/{slot}"
+
+
+class _Call:
+    def __init__(self, host: Any, method: str, slot: int) -> None:
+        self.host, self.method, self.slot = host, method, slot
+
+    def remote(self, *args: Any) -> Any:
+        return getattr(self.host, self.method).remote(self.slot, *args)
+
+
+class _SlotHandle:
+    """Looks like an `EvaluationActor` handle to `RayEvaluator`: `.info.remote()`, `.evaluate.remote(...)`."""
+
+    def __init__(self, host: Any, slot: int) -> None:
+        self.host, self.slot = host, slot
+        self.info = _Call(host, "info", slot)
+        self.evaluate = _Call(host, "evaluate", slot)
+
+
+class SimulatedRayEvaluator(RayEvaluator):
+    """`RayEvaluator` over `workers` simulated slots spread across `hosts` async actors."""
+
+    def __init__(
+        self,
+        records: list[dict[str, Any]],
+        *,
+        workers: int,
+        hosts: int | None = None,
+        time_scale: float = 1.0,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers}")
+        self.n_slots = workers
+        self.n_hosts = hosts or max(1, min(8, workers // 128))
+        self.records, self.time_scale = records, time_scale
+        self._hosts: list[Any] = []
+        self._next_slot = 0
+
+    def target_workers(self) -> int:
+        return self.n_slots
+
+    def _spawn(self) -> _Worker:
+        if not self._hosts:
+            ref = ray.put(self.records)
+            self._hosts = [
+                SlotHost.options(max_concurrency=100_000).remote(ref, self.time_scale, i) for i in range(self.n_hosts)
+            ]
+        slot = self._next_slot
+        self._next_slot += 1
+        handle = _SlotHandle(self._hosts[slot % self.n_hosts], slot)
+        return _Worker(actor=handle, ready_ref=handle.info.remote())
+
+    def _drop(self, worker: _Worker) -> None:
+        if worker in self._workers:  # a slot is dropped alone; its host lives on for the other slots
+            self._workers.remove(worker)
+
+    def release(self) -> None:
+        self._workers.clear()
+
+    def close(self) -> None:
+        self._workers.clear()
+        for h in self._hosts:
+            try:
+                ray.kill(h, no_restart=True)
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        self._hosts = []
+        super().close()
