@@ -182,56 +182,19 @@ class RayEvaluator:
 
     def evaluate(self, problem: ProblemSpec, tasks: Sequence[EvalTask]) -> Iterator[EvalOutcome]:
         """Yield one outcome per task as each finishes (see the module docstring for retries)."""
+        stream = self.stream(problem)
+        try:
+            stream.submit(tasks)
+            while stream.remaining:
+                yield stream.next()
+        finally:
+            stream.close()
+
+    def stream(self, problem: ProblemSpec) -> RayStream:
+        """An open-ended stream (`workers.stream`): tasks may be submitted while others run."""
         self._connect()
         self._reconcile()
-        queue: deque[_Attempt] = deque()
-        for task in tasks:
-            try:
-                x = np.ascontiguousarray(task.x, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                yield EvalOutcome(index=task.index, evaluation=None, error=f"GenomeError: {exc}", attempts=0)
-                continue
-            queue.append(_Attempt(EvalTask(task.index, x), 1))
-        owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
-        remaining = len(queue)
-        starved_since: float | None = None  # since when nothing has been in flight
-        try:
-            while remaining:
-                self._dispatch(problem, queue, owner)
-                if owner:
-                    starved_since = None
-                else:
-                    starved_since = starved_since or time.monotonic()
-                    if time.monotonic() - starved_since > self.startup_timeout_s:
-                        raise NoWorkersError(
-                            f"no evaluation actor could start for {self.startup_timeout_s:g} s "
-                            f"(cluster CPUs: {ray.cluster_resources().get('CPU', 0)})"
-                        )
-                starting = {w.ready_ref: w for w in self._workers if not w.ready}
-                if not owner and not starting:  # no actor at all: wait for the cluster to offer a CPU
-                    time.sleep(0.5)
-                    self._reconcile()
-                    continue
-                done, _ = ray.wait([*owner, *starting], num_returns=1, timeout=self._wait_timeout())
-                for ref in done:
-                    if ref in starting:
-                        self._on_ready(starting[ref])
-                        continue
-                    outcome = self._collect(ref, queue, owner)
-                    if outcome is not None:
-                        remaining -= 1
-                        yield outcome
-                for outcome in self._expire(queue, owner):
-                    remaining -= 1
-                    yield outcome
-        finally:
-            for ref in owner:  # a consumer that stops early: drop what is still queued on the actors
-                try:
-                    ray.cancel(ref)
-                except Exception:  # noqa: BLE001
-                    pass
-            for w in self._workers:
-                w.inflight.clear()
+        return RayStream(self, problem)
 
     def _collect(self, ref: Any, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> EvalOutcome | None:
         """Take one finished evaluation; an outcome when its task is done for good."""
@@ -334,9 +297,76 @@ class RayEvaluator:
         self.close()
 
 
+class RayStream:
+    """One open evaluation on a `RayEvaluator`'s actors: `submit` any time, `next` the next outcome."""
+
+    def __init__(self, ev: RayEvaluator, problem: ProblemSpec) -> None:
+        self.ev, self.problem = ev, problem
+        self.queue: deque[_Attempt] = deque()
+        self.owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
+        self.ready: deque[EvalOutcome] = deque()
+        self.remaining = 0  # submitted and not yet returned by next()
+        self._starved_since: float | None = None  # since when nothing has been in flight
+
+    def submit(self, tasks: Sequence[EvalTask]) -> None:
+        for task in tasks:
+            self.remaining += 1
+            try:
+                x = np.ascontiguousarray(task.x, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                self.ready.append(EvalOutcome(index=task.index, evaluation=None, error=f"GenomeError: {exc}",
+                                              attempts=0))
+                continue
+            self.queue.append(_Attempt(EvalTask(task.index, x), 1))
+        self.ev._dispatch(self.problem, self.queue, self.owner)
+
+    def next(self) -> EvalOutcome:
+        ev, queue, owner = self.ev, self.queue, self.owner
+        if not self.remaining:
+            raise RuntimeError("next() on a stream with nothing submitted")
+        while not self.ready:
+            ev._dispatch(self.problem, queue, owner)
+            if owner:
+                self._starved_since = None
+            else:
+                self._starved_since = self._starved_since or time.monotonic()
+                if time.monotonic() - self._starved_since > ev.startup_timeout_s:
+                    raise NoWorkersError(
+                        f"no evaluation actor could start for {ev.startup_timeout_s:g} s "
+                        f"(cluster CPUs: {ray.cluster_resources().get('CPU', 0)})"
+                    )
+            starting = {w.ready_ref: w for w in ev._workers if not w.ready}
+            if not owner and not starting:  # no actor at all: wait for the cluster to offer a CPU
+                time.sleep(0.5)
+                ev._reconcile()
+                continue
+            done, _ = ray.wait([*owner, *starting], num_returns=1, timeout=ev._wait_timeout())
+            for ref in done:
+                if ref in starting:
+                    ev._on_ready(starting[ref])
+                    continue
+                outcome = ev._collect(ref, queue, owner)
+                if outcome is not None:
+                    self.ready.append(outcome)
+            self.ready.extend(ev._expire(queue, owner))
+        self.remaining -= 1
+        return self.ready.popleft()
+
+    def close(self) -> None:
+        for ref in self.owner:  # a consumer that stops early: drop what is still queued on the actors
+            try:
+                ray.cancel(ref)
+            except Exception:  # noqa: BLE001
+                pass
+        for w in self.ev._workers:
+            w.inflight.clear()
+        self.owner.clear()
+        self.queue.clear()
+
+
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[0] if text else ''}"
 
 
-__all__ = ["EvaluationActor", "NoWorkersError", "RayEvaluator"]
+__all__ = ["EvaluationActor", "NoWorkersError", "RayEvaluator", "RayStream"]

@@ -26,12 +26,23 @@ class Archive:
         return cls(np.empty((0, 2), np.int64), np.empty((0, n_obj)), np.empty((0, n_constr)))
 
     def update(
-        self, *, gen: int, X: np.ndarray, F: np.ndarray, G: np.ndarray, cap: int, failed: np.ndarray | None = None
+        self,
+        *,
+        gen: int,
+        X: np.ndarray,
+        F: np.ndarray,
+        G: np.ndarray,
+        cap: int,
+        failed: np.ndarray | None = None,
+        new_keys: np.ndarray | None = None,
     ) -> ArchiveUpdate:
         """Merge generation `gen`'s evaluated offspring (failed ones never enter); mutate self and
-        return the row changes."""
+        return the row changes. `new_keys` (n, 2): their (generation, index) when they are not simply
+        generation `gen`'s offspring in order (steady-state steps apply results of any generation)."""
         n_new = len(F)
-        keys = np.vstack([self.keys, np.column_stack([np.full(n_new, gen), np.arange(n_new)])]).astype(np.int64)
+        if new_keys is None:
+            new_keys = np.column_stack([np.full(n_new, gen), np.arange(n_new)])
+        keys = np.vstack([self.keys, np.asarray(new_keys).reshape(n_new, 2)]).astype(np.int64)
         allF = np.vstack([self.F.reshape(len(self.keys), F.shape[1]), F])
         allG = np.vstack([self.G.reshape(len(self.keys), G.shape[1]), G])
         feasible = np.all(allG <= 0.0, axis=1) & np.all(np.isfinite(allF), axis=1)

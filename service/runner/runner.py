@@ -164,6 +164,7 @@ class JobRunner:
         )
         hb.start()
         gens = 0
+        steady_gens = [0]  # generations committed by the steady-state loop (it counts them itself)
         try:
             with self.sessions() as s:
                 job = repo.get_job(s, job_id=job_id)
@@ -176,6 +177,10 @@ class JobRunner:
             archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
             pspec = ProblemSpec(name=spec.problem, config=spec.problem_kwargs())
             with self.sessions() as s, closing(ResultWriter(self.sessions.kw["bind"])) as rs:
+                if spec.steady_batch is not None:
+                    from service.runner.steady import run_steady
+
+                    return run_steady(self, s, rs, job_id, spec, problem, pspec, archive, hb, state, steady_gens)
                 while True:
                     gen = driver.next_gen
                     if gen > spec.generations:
@@ -205,20 +210,20 @@ class JobRunner:
                         self.on_generation(job_id, gen)
         except repo.LeaseLost as exc:
             log.warning("job %s: %s", job_id, exc)
-            return RunResult(job_id, "lost", gens)
+            return RunResult(job_id, "lost", gens + steady_gens[0])
         except OperationalError:  # the database went away: keep the job, its lease expires, resume later
             log.warning("job %s: database unreachable; leaving the job to be resumed", job_id, exc_info=True)
-            return RunResult(job_id, "lost", gens)
+            return RunResult(job_id, "lost", gens + steady_gens[0])
         except EvaluatorUnavailable as exc:  # no workers (yet): not the job's fault, back to the queue
             log.warning("job %s: %s; back to the queue", job_id, exc)
             self._release_quietly(job_id)
             self._stop.wait(self.poll_seconds)
-            return RunResult(job_id, "stopped", gens, error=str(exc))
+            return RunResult(job_id, "stopped", gens + steady_gens[0], error=str(exc))
         except Exception as exc:  # noqa: BLE001 - a broken job must not take the runner down
             err = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}"
             log.error("job %s failed: %s", job_id, err)
             self._release_quietly(job_id, status="failed", error=err)
-            return RunResult(job_id, "failed", gens, error=err)
+            return RunResult(job_id, "failed", gens + steady_gens[0], error=err)
         finally:
             hb.stop()
 

@@ -37,6 +37,9 @@ class JobSpec(BaseModel):
     problem_config: dict[str, Any] = Field(default_factory=dict, description="extra problem config")
     keep_every_k: int = Field(50, ge=1, le=1_000_000, description="keep genomes of every K-th gen")
     archive_size: int | None = Field(None, ge=1, le=100_000, description="Pareto archive cap")
+    steady_batch: int | None = Field(
+        None, ge=1, le=100_000, description="steady-state mode: results per survival step (None: generational)"
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -64,6 +67,8 @@ class JobSpec(BaseModel):
     def _problem_builds(self) -> JobSpec:
         if self.trial_seconds is not None and self.problem not in ROLLOUT_PROBLEMS:
             raise ValueError(f"trial_seconds: not used by problem {self.problem!r} (no rollout)")
+        if self.steady_batch is not None and self.steady_batch > self.pop_size:
+            raise ValueError(f"steady_batch: at most pop_size ({self.pop_size}), got {self.steady_batch}")
         if self.trial_seconds is not None and "seconds" in self.problem_config:
             raise ValueError("trial_seconds: give it either here or as problem_config.seconds, not both")
         return self

@@ -11,7 +11,7 @@ keyword-only arguments, and follow the storage contract in docs/storage.md:
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -402,9 +402,13 @@ def commit_generation(
     archive: ArchiveUpdate | None = None,
     wall_s: float | None = None,
     eval_s: float | None = None,
+    keep_offspring_of: Collection[int] | None = None,
 ) -> None:
     """Commit generation `state.gen` in one transaction: survivors + algorithm state + counters, the
-    archive change, and retention pruning. Raises LeaseLost (and changes nothing) if not the owner."""
+    archive change, and retention pruning. Raises LeaseLost (and changes nothing) if not the owner.
+
+    `keep_offspring_of` (steady-state mode): generations whose offspring are still being evaluated;
+    their genomes stay, and those of every other non-keyframe generation up to `state.gen` go."""
     gen = state.gen
     ok = _fence(
         session,
@@ -437,11 +441,24 @@ def commit_generation(
         session.rollback()
         raise StorageError(f"job {job_id}: generation {gen} has no pending offspring to commit")
     # retention: genomes of non-keyframe generations go once something newer holds the population
-    session.execute(
-        update(GenerationRow)
-        .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.keep_genomes.is_(False))
-        .values(offspring_x=None)
-    )
+    if keep_offspring_of is None:
+        session.execute(
+            update(GenerationRow)
+            .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.keep_genomes.is_(False))
+            .values(offspring_x=None)
+        )
+    else:
+        session.execute(
+            update(GenerationRow)
+            .where(
+                GenerationRow.job_id == job_id,
+                GenerationRow.gen <= gen,
+                GenerationRow.keep_genomes.is_(False),
+                GenerationRow.offspring_x.is_not(None),
+                GenerationRow.gen.not_in([int(g) for g in keep_offspring_of]),
+            )
+            .values(offspring_x=None)
+        )
     session.execute(
         update(GenerationRow)
         .where(

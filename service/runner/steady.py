@@ -1,0 +1,304 @@
+"""Steady-state NSGA-II: keep `pop_size` evaluations in flight and apply results in batches as they
+arrive, so no worker waits for a generation's slowest rollout.
+
+Why: with a barrier per generation, workers that drew short rollouts (early falls) idle until the
+longest one of the generation ends; measured by `benchmarks/cluster_scale.py`, pop 100 on 64 workers
+is busy ≈ 40 % of the time. Here a *step* replaces the generation (one `generations` row each):
+
+1. ask `m` offspring from the current survivors (pymoo's own mating: tournament, SBX, PM, duplicate
+   elimination, driven by the algorithm's PCG64), store them (row `k`, before any is evaluated) and
+   submit them, topping the in-flight set up to `pop_size`;
+2. take results as they finish until `steady_batch` of them are in, in arrival order, whatever step
+   created them;
+3. survival (pymoo's rank and crowding) over survivors ∪ batch, commit row `k` with the survivors,
+   the RNG state, the batch applied (`applied`, in order) and the keys still in flight (`inflight`).
+
+Generation 1 (the initial population) is evaluated with a barrier as in generational mode.
+
+Resume is bit for bit: each commit is one transaction holding the survivors, the RNG state and the
+exact keys of the batch it applied and of what is in flight, and every offspring's genome is stored
+before it is evaluated and kept (retention notwithstanding) while it is in flight. A restarted runner
+restores the last commit, reloads the in-flight genomes, takes their already stored results first (in
+in-flight order) and evaluates the rest. The run is a pure function of the seed and of the recorded
+application order; with the serial evaluator (results in submission order) a killed and resumed run
+equals an uninterrupted one. `replay()` recomputes every step from the recorded order alone.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pymoo.core.population import Population
+from pymoo.problems.static import StaticProblem
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from catgait_core.problems.base import Problem
+from service.runner.algorithm import AlgorithmState, DeterminismError, Nsga2Driver
+from service.runner.archive import Archive
+from service.runner.spec import JobSpec
+from service.runner.writer import ResultWriter
+from service.storage import repository as repo
+from service.storage.arrays import unpack
+from service.storage.models import GenerationRow
+from workers.base import EvalTask, ProblemSpec
+from workers.stream import open_stream
+
+if TYPE_CHECKING:
+    from service.runner.runner import JobRunner, RunResult, _Heartbeat
+
+log = logging.getLogger("catgait.runner")
+
+Key = tuple[int, int]  # (generation that created the offspring, its index there)
+
+
+class SteadyDriver(Nsga2Driver):
+    """NSGA-II asked for any number of offspring and told any batch of evaluated ones."""
+
+    def ask_step(self, m: int) -> np.ndarray:
+        """`m` offspring of the next step from the current survivors (0 allowed near the end)."""
+        gen = self.next_gen
+        algo = self.algorithm
+        if m == 0:
+            off = Population.new("X", np.empty((0, self.problem.n_var)))
+        else:
+            off = algo.mating.do(self._shape, algo.pop, m, algorithm=algo, random_state=algo.random_state)
+            if len(off) < m:
+                raise RuntimeError(f"NSGA-II mating produced {len(off)} of {m} offspring (duplicate elimination)")
+        off.set("origin", np.column_stack([np.full(len(off), gen, dtype=np.int64), np.arange(len(off))]))
+        self._off = off
+        return np.array(off.get("X"), dtype=np.float64).reshape(len(off), self.problem.n_var)
+
+    def replace_offspring(self, X: np.ndarray) -> None:
+        """Check the stored offspring equal what was asked (also when a step near the end asks none)."""
+        assert self._off is not None
+        asked = np.array(self._off.get("X"), dtype=np.float64).reshape(len(self._off), self.problem.n_var)
+        stored = np.ascontiguousarray(X, dtype=np.float64).reshape(-1, self.problem.n_var)
+        if asked.shape != stored.shape or asked.tobytes() != stored.tobytes():
+            raise DeterminismError(
+                f"step {self.next_gen}: restored algorithm asked for offspring that differ from the stored ones"
+            )
+
+    def tell_step(self, keys: np.ndarray, X: np.ndarray, F: np.ndarray, G: np.ndarray) -> None:
+        """Survival over the survivors and this batch (keys: where each was created)."""
+        batch = Population.new("X", np.asarray(X, dtype=np.float64).reshape(len(keys), -1))
+        batch.set("origin", np.asarray(keys, dtype=np.int64).reshape(len(keys), 2))
+        values: dict[str, Any] = {"F": np.asarray(F, dtype=np.float64).reshape(len(keys), -1)}
+        if self.problem.n_constr:
+            values["G"] = np.asarray(G, dtype=np.float64).reshape(len(keys), -1)
+        self.algorithm.evaluator.eval(StaticProblem(self._shape, **values), batch)
+        self.algorithm.tell(infills=batch)
+        self._off = None
+
+    def capture_step(self, applied: list[Key], inflight: list[Key]) -> AlgorithmState:
+        """`capture()` plus the step's bookkeeping, stored with the RNG state (`steady` key)."""
+        st = self.capture()
+        book = {"applied": [list(k) for k in applied], "inflight": [list(k) for k in inflight]}
+        return replace(st, rng_state={**st.rng_state, "steady": book})
+
+    @classmethod
+    def restore(cls, spec: JobSpec, problem: Problem, state: AlgorithmState) -> SteadyDriver:
+        rng = {k: v for k, v in state.rng_state.items() if k != "steady"}
+        driver = super().restore(spec, problem, replace(state, rng_state=rng))
+        assert isinstance(driver, SteadyDriver)
+        return driver
+
+
+def bookkeeping(state: AlgorithmState) -> tuple[list[Key], list[Key]]:
+    """(applied, inflight) keys recorded with a committed step (generation 1: none)."""
+    book = state.rng_state.get("steady") or {}
+    return [tuple(k) for k in book.get("applied", [])], [tuple(k) for k in book.get("inflight", [])]
+
+
+def asked_count(spec: JobSpec, committed: int, inflight: int) -> int:
+    """Offspring to ask after step `committed`: top the in-flight set up to pop_size, but never ask
+    for more than the remaining steps will apply."""
+    assert spec.steady_batch is not None
+    still_applied = (spec.generations - committed) * spec.steady_batch
+    return max(0, min(spec.pop_size, still_applied) - inflight)
+
+
+def _load_genomes(s: Session, job_id: int, keys: list[Key]) -> dict[Key, np.ndarray]:
+    gens = sorted({g for g, _ in keys})
+    rows = s.execute(
+        select(GenerationRow.gen, GenerationRow.offspring_x).where(
+            GenerationRow.job_id == job_id, GenerationRow.gen.in_(gens)
+        )
+    ).all()
+    offspring = {r.gen: unpack(r.offspring_x) for r in rows}
+    out = {}
+    for g, i in keys:
+        X = offspring.get(g)
+        if X is None:
+            raise repo.StorageError(f"job {job_id}: genomes of generation {g} still in flight were pruned")
+        out[(g, i)] = X[i]
+    return out
+
+
+@dataclass
+class _Pending:
+    x: np.ndarray
+    result: repo.StoredResult | None = None
+
+
+def run_steady(
+    runner: JobRunner,
+    s: Session,
+    rs: ResultWriter,
+    job_id: int,
+    spec: JobSpec,
+    problem: Problem,
+    pspec: ProblemSpec,
+    archive: Archive,
+    hb: _Heartbeat,
+    state: AlgorithmState | None,
+    progress: list[int],
+) -> RunResult:
+    """The steady-state loop of a claimed job (see the module docstring)."""
+    from service.runner.runner import RunResult
+
+    assert spec.steady_batch is not None
+    b = spec.steady_batch
+    if state is None:  # the initial population: one generation with a barrier
+        first = Nsga2Driver(spec, problem)
+        reason = runner._generation(
+            s, rs, job_id, 1, first, problem, pspec, archive, hb, spec.keep_every_k, spec.effective_archive_size
+        )
+        if reason is not None:
+            return runner._halt(s, job_id, reason, progress[0])
+        progress[0] += 1
+        if runner.on_generation is not None:
+            runner.on_generation(job_id, 1)
+        state = first.capture()
+    driver = SteadyDriver.restore(spec, problem, state)
+    _, inflight_keys = bookkeeping(state)
+    genomes = _load_genomes(s, job_id, inflight_keys)
+    s.rollback()
+    pending: dict[Key, _Pending] = {k: _Pending(genomes[k]) for k in inflight_keys}  # in flight, in order
+    arrived: list[Key] = []  # results in, not yet applied, in arrival order
+    tokens: dict[int, Key] = {}  # EvalTask.index -> key, for what is submitted and not back yet
+    submitted: set[Key] = set()
+    next_token = 0
+    first_step = True
+    stream = open_stream(runner.evaluator, pspec)
+    try:
+        while True:
+            committed = driver.next_gen - 1
+            if committed >= spec.generations:
+                repo.release_job(s, job_id=job_id, owner=runner.owner, status="completed")
+                return RunResult(job_id, "completed", progress[0])
+            status = repo.renew_lease(s, job_id=job_id, owner=runner.owner, lease_seconds=runner.lease_seconds)
+            reason = runner._reason(hb, status)
+            if reason is not None:
+                return runner._halt(s, job_id, reason, progress[0])
+            t0 = time.perf_counter()
+            gen = committed + 1
+            X = driver.ask_step(asked_count(spec, committed, len(pending)))
+            keep = gen % spec.keep_every_k == 0
+            X = repo.store_offspring(s, job_id=job_id, owner=runner.owner, gen=gen, x=X, keep_genomes=keep)
+            driver.replace_offspring(X)
+            for i, x in enumerate(X):
+                pending[(gen, i)] = _Pending(x)
+            if first_step:  # after a restart: results stored before the kill come first, in flight order
+                first_step = False
+                for g in sorted({g for g, _ in pending}):
+                    for i, res in repo.load_results(s, job_id=job_id, gen=g).items():
+                        if (g, i) in pending:
+                            pending[(g, i)].result = res
+                s.rollback()
+                arrived = [k for k, p in pending.items() if p.result is not None]
+            todo = [k for k, p in pending.items() if p.result is None and k not in submitted]
+            for g in sorted({g for g, _ in todo}):
+                repo.mark_dispatched(s, job_id=job_id, gen=g, indices=[i for gg, i in todo if gg == g])
+            tasks = []
+            for k in todo:
+                tokens[next_token] = k
+                submitted.add(k)
+                tasks.append(EvalTask(index=next_token, x=pending[k].x))
+                next_token += 1
+            if tasks:
+                stream.submit(tasks)
+            eval_s = 0.0
+            while len(arrived) < b:
+                t = time.perf_counter()
+                outcome = stream.next()
+                eval_s += time.perf_counter() - t
+                key = tokens.pop(outcome.index)
+                submitted.discard(key)
+                pending[key].result = runner._store(rs, job_id, key[0], replace(outcome, index=key[1]), problem)
+                arrived.append(key)
+                if runner._reason(hb) is not None:
+                    rs.flush()
+                    return runner._halt(s, job_id, runner._reason(hb) or "stopped", progress[0])
+            for g, i in rs.flush():  # a retry brought a different result: the first stored one wins
+                stored = repo.load_results(s, job_id=job_id, gen=g)
+                s.rollback()
+                pending[(g, i)].result = stored[i]
+            batch, arrived = arrived[:b], arrived[b:]
+            applied = [pending.pop(k) for k in batch]
+            keys = np.array(batch, dtype=np.int64).reshape(len(batch), 2)
+            Xb = np.stack([p.x for p in applied])
+            F = np.stack([p.result.f for p in applied])  # type: ignore[union-attr]
+            G = np.stack([p.result.g for p in applied]).reshape(len(batch), problem.n_constr)  # type: ignore[union-attr]
+            driver.tell_step(keys, Xb, F, G)
+            new_state = driver.capture_step(batch, list(pending))
+            failed = np.array([p.result.status == "failed" for p in applied])  # type: ignore[union-attr]
+            change = archive.update(
+                gen=gen, X=Xb, F=F, G=G, cap=spec.effective_archive_size, failed=failed, new_keys=keys
+            )
+            repo.commit_generation(
+                s,
+                job_id=job_id,
+                owner=runner.owner,
+                state=new_state,
+                archive=change,
+                wall_s=time.perf_counter() - t0,
+                eval_s=eval_s,
+                keep_offspring_of={g for g, _ in pending},
+            )
+            progress[0] += 1
+            if runner.on_generation is not None:
+                runner.on_generation(job_id, gen)
+    finally:
+        stream.close()
+
+
+def replay(
+    spec: JobSpec,
+    problem: Problem,
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    applied: list[list[Key]] | None = None,
+) -> list[AlgorithmState]:
+    """Recompute a steady-state run in memory: no database, no evaluator, no clock.
+
+    `applied[j]`: the keys step j + 2 applied, in order (as recorded in its commit). None: results
+    arrive in submission order (what the serial evaluator does). Genomes are what the algorithm
+    asks and `evaluate(x) -> (F, G)` scores them, so the run is a function of seed and order only."""
+    assert spec.steady_batch is not None
+    d = Nsga2Driver(spec, problem)
+    X = d.ask()
+    scores = [evaluate(x) for x in X]
+    d.tell(np.array([f for f, _ in scores]), np.array([g for _, g in scores]).reshape(len(X), problem.n_constr))
+    states = [d.capture()]
+    driver = SteadyDriver.restore(spec, problem, states[0])
+    flight: dict[Key, np.ndarray] = {}
+    for j in range(spec.generations - 1):
+        committed = driver.next_gen - 1
+        Xs = driver.ask_step(asked_count(spec, committed, len(flight)))
+        flight.update({(committed + 1, i): x for i, x in enumerate(Xs)})
+        batch = list(flight)[: spec.steady_batch] if applied is None else [tuple(k) for k in applied[j]]
+        xs = [flight.pop(k) for k in batch]
+        scores = [evaluate(x) for x in xs]
+        driver.tell_step(
+            np.array(batch, dtype=np.int64).reshape(len(batch), 2),
+            np.stack(xs),
+            np.array([f for f, _ in scores]),
+            np.array([g for _, g in scores]).reshape(len(batch), problem.n_constr),
+        )
+        states.append(driver.capture())
+    return states
