@@ -87,8 +87,12 @@ def postgres_db(keep: bool = False) -> Iterator[str]:
                 conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
 
-def job_spec(problem: str, pop: int, generations: int, seed: int, records: list[dict[str, Any]]) -> dict[str, Any]:
+def job_spec(problem: str, pop: int, generations: int, seed: int, batch: int | None = None) -> dict[str, Any]:
+    """The job: `generations` generations' worth of evaluations (steady-state: in steps of `batch`)."""
     spec: dict[str, Any] = {"problem": problem, "pop_size": pop, "generations": generations, "seed": seed}
+    if batch is not None:
+        spec["steady_batch"] = batch
+        spec["generations"] = 1 + -(-(generations - 1) * pop // batch)
     if problem == "cpg-gru":
         spec["keep_every_k"] = 200  # the retention docs/storage.md recommends at this genome size
     return spec
@@ -124,6 +128,8 @@ class ScaleResult:
     n_results: int
     job_id: int
     mode: str = "generational"
+    busy_after_gen1: float = float("nan")
+    wall_total_s: float = 0.0
 
     def line(self) -> str:
         return (
@@ -144,12 +150,12 @@ def run_scale(
     time_scale: float = 1.0,
     hosts: int | None = None,
     seed: int = 1,
-    mode: str = "generational",
+    batch: int | None = None,
 ) -> ScaleResult:
     """One simulated run on an already connected Ray (see the module docstring for the figures)."""
     import ray
 
-    from service.runner import algorithm, runner
+    from service.runner import algorithm, runner, steady
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
     from service.storage.models import EvaluationRow, GenerationRow
@@ -162,24 +168,22 @@ def run_scale(
     assert ray.is_initialized()
     sessions = session_factory(get_engine(url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec=job_spec(problem, pop, generations, seed, records)).id
+        job_id = repo.create_job(s, spec=job_spec(problem, pop, generations, seed, batch)).id
     evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None)
     evaluator.wait_for_workers(timeout_s=120)
     timers = Timers()
     undo = [
         timers.wrap(algorithm.Nsga2Driver, "ask", "ask"),
         timers.wrap(algorithm.Nsga2Driver, "tell", "tell"),
+        timers.wrap(steady.SteadyDriver, "ask_step", "ask"),
+        timers.wrap(steady.SteadyDriver, "tell_step", "tell"),
         timers.wrap(runner.Archive, "update", "archive"),
         timers.wrap(repo, "store_offspring", "store_offspring"),
         timers.wrap(repo, "mark_dispatched", "mark_dispatched"),
         timers.wrap(repo, "commit_generation", "commit"),
     ]
-    if mode == "async":
-        from service.runner.steady import SteadyStateRunner as RunnerCls
-    else:
-        RunnerCls = runner.JobRunner  # noqa: N806
     try:
-        job_runner = RunnerCls(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)
+        job_runner = runner.JobRunner(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)
         cpu0, t0 = time.process_time(), time.perf_counter()
         res = job_runner.run_forever(job_id=job_id, once=True)
         cpu, wall_total = time.process_time() - cpu0, time.perf_counter() - t0
@@ -192,12 +196,19 @@ def run_scale(
         raise RuntimeError(f"benchmark job ended {why}")
     with sessions() as s:
         gens = s.execute(
-            select(GenerationRow.wall_s, GenerationRow.eval_s).where(GenerationRow.job_id == job_id)
+            select(GenerationRow.gen, GenerationRow.wall_s, GenerationRow.eval_s).where(GenerationRow.job_id == job_id)
         ).all()
-        durations = s.scalars(select(EvaluationRow.duration_s).where(EvaluationRow.job_id == job_id)).all()
-    wall = sum(g.wall_s for g in gens) if mode == "generational" else wall_total
-    coord = sum(g.wall_s - g.eval_s for g in gens) if mode == "generational" else sum(timers.total.values())
+        evs = s.execute(
+            select(EvaluationRow.gen, EvaluationRow.duration_s).where(EvaluationRow.job_id == job_id)
+        ).all()
+    durations = [e.duration_s for e in evs]
+    wall = sum(g.wall_s for g in gens)
+    coord = sum(g.wall_s - g.eval_s for g in gens)
     busy = sum(durations) / (workers * wall)
+    # after the initial population (the same barrier in both modes): what a long run sees
+    wall2 = sum(g.wall_s for g in gens if g.gen > 1)
+    busy2 = sum(e.duration_s for e in evs if e.gen > 1) / (workers * wall2) if wall2 > 0 else float("nan")
+    mode = "generational" if batch is None else f"steady/{batch}"
     return ScaleResult(
         workers=workers,
         pop=pop,
@@ -213,6 +224,8 @@ def run_scale(
         n_results=len(durations),
         job_id=job_id,
         mode=mode,
+        busy_after_gen1=busy2,
+        wall_total_s=wall_total,
     )
 
 
@@ -236,12 +249,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--genes", type=int, default=43, help="43 (fixed-speed) or 2407 (cpg-gru)")
     ap.add_argument("--generations", type=int, default=5)
     ap.add_argument("--phase", default="late", choices=sorted(PHASES), help="which measured rollouts to draw")
-    ap.add_argument("--mode", default="generational", choices=["generational", "async"])
+    ap.add_argument("--batch", type=int, default=None,
+                    help="steady-state mode with this many results per survival step (default: generational)")
     ap.add_argument("--hosts", type=int, default=None, help="async actors serving the slots (default: workers/128)")
     ap.add_argument("--time-scale", type=float, default=1.0, help="multiply every rollout duration")
     ap.add_argument("--db", default=None, help="PostgreSQL URL (default: a fresh database, dropped after)")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
+    if args.batch is not None and not 1 <= args.batch <= args.pop:
+        print("cluster_scale: --batch must be between 1 and --pop", file=sys.stderr)
+        return 2
     for name in ("workers", "pop", "generations"):
         if getattr(args, name) < 1:
             print(f"cluster_scale: --{name} must be at least 1", file=sys.stderr)
@@ -261,10 +278,11 @@ def main(argv: list[str] | None = None) -> int:
             time_scale=args.time_scale,
             hosts=args.hosts,
             seed=args.seed,
-            mode=args.mode,
+            batch=args.batch,
         )
     steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
-    print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} results={r.n_results} "
+    print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "
+          f"results={r.n_results} busy_after_gen1={r.busy_after_gen1:.3f} "
           f"capacity_per_cpu_s={r.capacity_per_s:.0f} step_fracs: {steps}")
     print(r.line())
     return 0

@@ -211,18 +211,23 @@ class RayEvaluator:
         return self._settle(item, result, queue)
 
     def _dispatch(self, problem: ProblemSpec, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> None:
-        """Top every started actor up to `tasks_per_worker` evaluations, least loaded first."""
+        """Top every started actor up to `tasks_per_worker` evaluations, least loaded first (in pool
+        order among equals): one pass per load level, so a dispatch costs O(workers), not per task."""
+        if not queue:
+            return
         ready = [w for w in self._workers if w.ready]
-        while queue and ready:
-            worker = min(ready, key=lambda w: len(w.inflight))
-            if len(worker.inflight) >= self.tasks_per_worker:
-                return
-            item = queue.popleft()
-            item.ref = worker.actor.evaluate.remote(problem, item.task.index, item.task.x)
-            if not worker.inflight:
-                worker.head_started = time.monotonic()
-            worker.inflight.append(item)
-            owner[item.ref] = worker
+        for level in range(self.tasks_per_worker):
+            for worker in ready:
+                if not queue:
+                    return
+                if len(worker.inflight) != level:
+                    continue
+                item = queue.popleft()
+                item.ref = worker.actor.evaluate.remote(problem, item.task.index, item.task.x)
+                if not worker.inflight:
+                    worker.head_started = time.monotonic()
+                worker.inflight.append(item)
+                owner[item.ref] = worker
 
     def _settle(self, item: _Attempt, result: tuple, queue: deque[_Attempt]) -> EvalOutcome | None:
         """An outcome when the task is finished (success or attempts used up), else requeue it."""
@@ -340,7 +345,11 @@ class RayStream:
                 time.sleep(0.5)
                 ev._reconcile()
                 continue
-            done, _ = ray.wait([*owner, *starting], num_returns=1, timeout=ev._wait_timeout())
+            refs = [*owner, *starting]
+            done, rest = ray.wait(refs, num_returns=1, timeout=ev._wait_timeout())
+            if done and rest:  # take everything else that has finished too: one pass over the refs per
+                more, _ = ray.wait(rest, num_returns=len(rest), timeout=0)  # wake-up, not per result
+                done += more
             for ref in done:
                 if ref in starting:
                     ev._on_ready(starting[ref])

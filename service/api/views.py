@@ -186,21 +186,37 @@ def objective_stats(F: np.ndarray, CV: np.ndarray, names: list[str]) -> tuple[in
     return n, out
 
 
-def history_out(session: Session, job_id: int, cache_ns: str, since: int = 1) -> HistoryOut:
-    """Generations >= `since` (for incremental polling); evaluations per generation are the deltas of
-    NSGA-II's cumulative count, so the generation before `since` is read too."""
+def downsample(gens: list[int], max_points: int) -> list[int]:
+    """At most `max_points` of `gens`, evenly spread, always the first and the last."""
+    if len(gens) <= max_points:
+        return gens
+    picks = np.unique(np.round(np.linspace(0, len(gens) - 1, max_points)).astype(int))
+    return [gens[i] for i in picks]
+
+
+def history_out(
+    session: Session, job_id: int, cache_ns: str, since: int = 1, max_points: int | None = None
+) -> HistoryOut:
+    """Generations >= `since` (for incremental polling), at most `max_points` of them evenly spread
+    when given (a 2000-generation job: read and score only those); evaluations per generation are
+    the deltas of NSGA-II's cumulative count, read from the scalar counters of every generation."""
     job = repo.get_job(session, job_id=job_id)
     d = job.problem_description or {}
     names = list(d.get("objective_names", []))
     ref = hv_reference(session, job, cache_ns)
     points: list[HistoryPoint] = []
+    counters = queries.generation_counters(session, job_id=job_id, since_gen=max(0, since - 2))
+    in_gen_of: dict[int, int] = {}
     prev_eval: int | None = None
-    for r in queries.history(session, job_id=job_id, since_gen=max(0, since - 2)):
-        n_eval = int(r["n_eval"] or 0)
-        in_gen = n_eval - prev_eval if prev_eval is not None else n_eval
+    for g, n_eval in counters:
+        in_gen_of[g] = n_eval - prev_eval if prev_eval is not None else n_eval
         prev_eval = n_eval
-        if r["gen"] < since:
-            continue
+    wanted = [g for g, _ in counters if g >= since]
+    if max_points is not None:
+        wanted = downsample(wanted, max_points)
+    for r in queries.history(session, job_id=job_id, since_gen=since - 1, gens=wanted if max_points else None):
+        n_eval = int(r["n_eval"] or 0)
+        in_gen = in_gen_of.get(r["gen"], n_eval)
         F = np.asarray(r["F"]).reshape(len(r["F"]), -1)
         CV = np.asarray(r["CV"]).reshape(-1)
         n_feasible, stats = objective_stats(F, CV, names)

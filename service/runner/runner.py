@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from catgait_core.problems.base import Problem
 from catgait_core.problems.registry import make_problem
+from service.runner import telemetry
 from service.runner.algorithm import Nsga2Driver
 from service.runner.archive import Archive
 from service.runner.writer import ResultWriter
@@ -281,11 +282,13 @@ class JobRunner:
         if todo:
             repo.mark_dispatched(s, job_id=job_id, gen=gen, indices=todo)
             outcomes = self.evaluator.evaluate(pspec, [EvalTask(index=i, x=X[i]) for i in todo])
+            telemetry.set_inflight(len(todo))
             try:
                 t = time.perf_counter()
                 for outcome in outcomes:
                     eval_s += time.perf_counter() - t
                     results[outcome.index] = self._store(rs, job_id, gen, outcome, problem)
+                    telemetry.set_inflight(len(X) - len(results))
                     if self._reason(hb) is not None:
                         break
                     t = time.perf_counter()
@@ -293,6 +296,7 @@ class JobRunner:
                 close = getattr(outcomes, "close", None)
                 if close is not None:
                     close()
+                telemetry.set_inflight(0)
                 conflicts = rs.flush()  # every result is in the database before we go on or stop
             if conflicts:  # the first stored result wins
                 log.warning(
@@ -313,15 +317,16 @@ class JobRunner:
         state = driver.capture()
         failed = np.array([results[i].status == "failed" for i in range(len(X))])
         change = archive.update(gen=gen, X=X, F=F, G=G, cap=archive_size, failed=failed)
-        repo.commit_generation(
-            s,
-            job_id=job_id,
-            owner=self.owner,
-            state=state,
-            archive=change,
-            wall_s=time.perf_counter() - t0,
-            eval_s=eval_s,
-        )
+        with telemetry.commit_timer():
+            repo.commit_generation(
+                s,
+                job_id=job_id,
+                owner=self.owner,
+                state=state,
+                archive=change,
+                wall_s=time.perf_counter() - t0,
+                eval_s=eval_s,
+            )
         return None
 
     def _store(
@@ -344,6 +349,7 @@ class JobRunner:
             metrics = ev.to_dict()["metrics"]
         f = np.asarray(ev.objectives, dtype=np.float64)
         g = np.asarray(ev.constraints, dtype=np.float64)
+        telemetry.result(problem=problem.name, worker=outcome.worker, failed=failed, duration_s=outcome.duration_s)
         rs.put(
             job_id=job_id,
             gen=gen,

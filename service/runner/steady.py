@@ -39,6 +39,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from catgait_core.problems.base import Problem
+from service.runner import telemetry
 from service.runner.algorithm import AlgorithmState, DeterminismError, Nsga2Driver
 from service.runner.archive import Archive
 from service.runner.spec import JobSpec
@@ -223,6 +224,7 @@ def run_steady(
                 next_token += 1
             if tasks:
                 stream.submit(tasks)
+            telemetry.set_inflight(len(submitted))
             eval_s = 0.0
             while len(arrived) < b:
                 t = time.perf_counter()
@@ -232,6 +234,7 @@ def run_steady(
                 submitted.discard(key)
                 pending[key].result = runner._store(rs, job_id, key[0], replace(outcome, index=key[1]), problem)
                 arrived.append(key)
+                telemetry.set_inflight(len(submitted))
                 if runner._reason(hb) is not None:
                     rs.flush()
                     return runner._halt(s, job_id, runner._reason(hb) or "stopped", progress[0])
@@ -251,21 +254,23 @@ def run_steady(
             change = archive.update(
                 gen=gen, X=Xb, F=F, G=G, cap=spec.effective_archive_size, failed=failed, new_keys=keys
             )
-            repo.commit_generation(
-                s,
-                job_id=job_id,
-                owner=runner.owner,
-                state=new_state,
-                archive=change,
-                wall_s=time.perf_counter() - t0,
-                eval_s=eval_s,
-                keep_offspring_of={g for g, _ in pending},
-            )
+            with telemetry.commit_timer():
+                repo.commit_generation(
+                    s,
+                    job_id=job_id,
+                    owner=runner.owner,
+                    state=new_state,
+                    archive=change,
+                    wall_s=time.perf_counter() - t0,
+                    eval_s=eval_s,
+                    keep_offspring_of={g for g, _ in pending},
+                )
             progress[0] += 1
             if runner.on_generation is not None:
                 runner.on_generation(job_id, gen)
     finally:
         stream.close()
+        telemetry.set_inflight(0)
 
 
 def replay(

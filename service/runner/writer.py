@@ -2,9 +2,11 @@
 
 With a serial evaluator every database round trip would otherwise stall the next evaluation (on a
 busy PostgreSQL a round trip is 1-3 ms). The writer takes results from a queue in arrival order and
-writes each with one conditional UPDATE on a dedicated autocommit connection, while the runner goes
-on evaluating. `flush()` is the barrier: the runner calls it before `tell`, before stopping, and it
-reports the results that the database refused because a different one was stored first.
+writes them with one conditional UPDATE each on a dedicated autocommit connection, while the runner
+goes on evaluating; results that queue up while a write is in progress (hundreds of workers) go
+together as one executemany (one round trip), so the writer keeps up at thousands of results/s.
+`flush()` is the barrier: the runner calls it before `tell`, before stopping, and it reports the
+results that the database refused because a different one was stored first.
 
 A SIGKILL can lose only results still in the queue (normally none, at most the last one or two);
 they are evaluated again after the restart, which the at-least-once contract allows.
@@ -28,9 +30,10 @@ log = logging.getLogger("catgait.runner")
 class ResultWriter(threading.Thread):
     """Single-consumer queue of `repo.store_evaluation` keyword arguments."""
 
-    def __init__(self, engine: Engine, *, name: str = "result-writer") -> None:
+    def __init__(self, engine: Engine, *, name: str = "result-writer", max_batch: int = 500) -> None:
         super().__init__(name=name, daemon=True)
         self.engine = engine
+        self.max_batch = max_batch
         self._queue: queue.Queue[dict[str, Any] | None] = queue.Queue()
         self._conflicts: list[tuple[int, int]] = []
         self._error: BaseException | None = None
@@ -53,19 +56,28 @@ class ResultWriter(threading.Thread):
             self._ready.set()
             with Session(bind=conn, expire_on_commit=False) as session:
                 while True:
-                    item = self._queue.get()
+                    batch = [self._queue.get()]
+                    while batch[-1] is not None and len(batch) < self.max_batch:
+                        try:  # whatever queued up meanwhile goes in the same transaction
+                            batch.append(self._queue.get_nowait())
+                        except queue.Empty:
+                            break
+                    stop = batch[-1] is None
+                    items = [it for it in batch if it is not None]
                     try:
-                        if item is None:
-                            return
-                        if self._error is None:
-                            verdict = repo.store_evaluation(session, **item)
-                            if verdict == "conflict":
-                                self._conflicts.append((item["gen"], item["index"]))
+                        if self._error is None and items:
+                            verdicts = repo.store_evaluations(session, items)
+                            for item, verdict in zip(items, verdicts, strict=True):
+                                if verdict == "conflict":
+                                    self._conflicts.append((item["gen"], item["index"]))
                     except BaseException as exc:  # noqa: BLE001
                         log.error("storing a result failed", exc_info=True)
                         self._error = exc
                     finally:
-                        self._queue.task_done()
+                        for _ in batch:
+                            self._queue.task_done()
+                    if stop:
+                        return
         finally:
             conn.close()
 

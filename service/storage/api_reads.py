@@ -1,5 +1,5 @@
 """Read-only queries the REST API needs beyond `repository` and `queries`: counts for pagination and
-/metrics, light objective-only reads for hypervolume, and a streaming walk over committed generations
+/metrics (jobs table only), light objective-only reads for hypervolume, and a streaming walk over committed generations
 for exports. They read only what is committed (a generation row in state `committed` is immutable,
 except that retention may null its genome blob, which every caller here expects)."""
 
@@ -12,7 +12,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from service.storage.arrays import unpack
-from service.storage.models import EvaluationRow, GenerationRow, JobRow
+from service.storage.models import GenerationRow, JobRow
 from service.storage.queries import Population
 
 _COMMITTED = GenerationRow.state == "committed"
@@ -36,12 +36,6 @@ def job_totals(session: Session) -> dict[str, int]:
         select(func.coalesce(func.sum(JobRow.generations_done), 0), func.coalesce(func.sum(JobRow.evaluations_done), 0))
     ).one()
     return {"generations": int(row[0]), "evaluations": int(row[1])}
-
-
-def evaluation_counts(session: Session) -> dict[str, int]:
-    """Stored evaluation rows by status: done, failed, pending (dispatched, no result yet)."""
-    rows = session.execute(select(EvaluationRow.status, func.count()).group_by(EvaluationRow.status)).all()
-    return {str(status): int(n) for status, n in rows}
 
 
 def generation_objectives(session: Session, *, job_id: int, gen: int) -> tuple[np.ndarray, np.ndarray] | None:

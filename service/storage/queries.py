@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -149,9 +150,25 @@ def pareto_front(session: Session, *, job_id: int, gen: int | None = None) -> Po
     )
 
 
-def history(session: Session, *, job_id: int, since_gen: int = 0) -> list[dict[str, Any]]:
-    """Per committed generation: counters, timings, and the population's F, CV and rank (always kept)."""
+def generation_counters(session: Session, *, job_id: int, since_gen: int = 0) -> list[tuple[int, int]]:
+    """(gen, n_eval) of every committed generation after `since_gen`: scalars only, no blobs."""
+    rows = session.execute(
+        select(GenerationRow.gen, GenerationRow.n_eval)
+        .where(GenerationRow.job_id == job_id, GenerationRow.state == "committed", GenerationRow.gen > since_gen)
+        .order_by(GenerationRow.gen)
+    ).all()
+    return [(int(r.gen), int(r.n_eval or 0)) for r in rows]
+
+
+def history(
+    session: Session, *, job_id: int, since_gen: int = 0, gens: Sequence[int] | None = None
+) -> list[dict[str, Any]]:
+    """Per committed generation (after `since_gen`, or only those in `gens`): counters, timings, and
+    the population's F, CV and rank (always kept)."""
     get_job(session, job_id=job_id)
+    where = [GenerationRow.job_id == job_id, GenerationRow.state == "committed", GenerationRow.gen > since_gen]
+    if gens is not None:
+        where.append(GenerationRow.gen.in_([int(g) for g in gens]))
     rows = session.execute(
         select(
             GenerationRow.gen,
@@ -166,7 +183,7 @@ def history(session: Session, *, job_id: int, since_gen: int = 0) -> list[dict[s
             GenerationRow.keep_genomes,
             GenerationRow.pop_x.is_not(None).label("has_x"),
         )
-        .where(GenerationRow.job_id == job_id, GenerationRow.state == "committed", GenerationRow.gen > since_gen)
+        .where(*where)
         .order_by(GenerationRow.gen)
     ).all()
     return [

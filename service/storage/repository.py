@@ -381,6 +381,32 @@ def store_evaluation(
     return "duplicate" if same else "conflict"
 
 
+def store_evaluations(session: Session, items: Sequence[dict[str, Any]]) -> list[str]:
+    """Store many results (keyword arguments of `store_evaluation` each) with one executemany of the
+    conditional UPDATE (one round trip). If any of them was not a plain first store (a retry, a
+    resumed run, no pending row), the rest is rolled back and all are stored one by one: on an
+    autocommit connection the rows already updated then come back as 'duplicate', which is what
+    they are; only 'conflict' changes what the runner does, and that verdict is exact either way."""
+    if not items:
+        return []
+    conn = session.connection()
+    if len(items) > 1 and conn.dialect.supports_sane_multi_rowcount:
+        params = []
+        for it in items:
+            params.append({
+                "k_job": it["job_id"], "k_gen": it["gen"], "k_idx": it["index"],
+                "v_status": "failed" if it.get("failed") else "done",
+                "v_f": pack(np.asarray(it["f"], dtype=np.float64)), "v_g": pack(np.asarray(it["g"], dtype=np.float64)),
+                "v_metrics": it.get("metrics"), "v_error": it.get("error"), "v_attempts": it.get("attempts", 1),
+                "v_duration_s": it.get("duration_s"), "v_worker": it.get("worker"),
+            })
+        if conn.execute(_STORE_RESULT, params).rowcount == len(params):
+            session.commit()
+            return ["stored"] * len(params)
+        session.rollback()
+    return [store_evaluation(session, **it) for it in items]
+
+
 def load_results(session: Session, *, job_id: int, gen: int) -> dict[int, StoredResult]:
     """The completed (done or failed) evaluations of one generation, by index."""
     rows = session.execute(

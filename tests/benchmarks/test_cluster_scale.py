@@ -71,7 +71,7 @@ def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -
     ), r.line()
     assert 0.0 < r.busy <= 1.0 and 0.0 < r.coord_frac < 1.0 and r.bytes_per_gen > 0
     records = load_records(cs.DATA / "rollouts_fixed-speed.json", cs.PHASES["late"])
-    ref = _in_memory(cs.job_spec("fixed-speed", 8, 3, 5, records), records)
+    ref = _in_memory(cs.job_spec("fixed-speed", 8, 3, 5), records)
     assert r.n_results == ref[-1].n_eval
     sessions = session_factory(get_engine(pg_db_url))
     with sessions() as s:

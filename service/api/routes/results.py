@@ -66,10 +66,14 @@ def get_history(
     session: SessionDep,
     ns: CacheNs,
     since: Annotated[int, Query(ge=1, le=INT32_MAX, description="only generations >= since")] = 1,
+    max_points: Annotated[
+        int | None, Query(ge=2, le=100_000, description="downsample: at most this many generations, evenly spread")
+    ] = None,
 ) -> HistoryOut:
     """Per committed generation: hypervolume, best and top 10/20/50 % of each objective (see
-    `statistic`), evaluations and wall time; poll with `since` to fetch only new generations."""
-    return history_out(session, job_id, ns, since=since)
+    `statistic`), evaluations and wall time; poll with `since` to fetch only new generations, and
+    give `max_points` to get an evenly spread subset (always the first and the latest)."""
+    return history_out(session, job_id, ns, since=since, max_points=max_points)
 
 
 @router.get("/individuals/{generation}/{index}", response_model=IndividualOut, responses=READ)

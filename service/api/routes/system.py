@@ -9,6 +9,7 @@ from sqlalchemy import text
 from service.api.deps import SessionDep
 from service.api.hypervolume import rule_for
 from service.api.schemas import HealthOut, ProblemOut
+from service.runner import telemetry
 from service.runner.spec import ROLLOUT_PROBLEMS
 from service.storage import api_reads
 from service.storage.repository import JOB_STATUSES
@@ -35,24 +36,21 @@ def _metric(lines: list[str], name: str, kind: str, help_: str, samples: list[tu
 
 @router.get("/metrics", response_class=PlainTextResponse, responses={200: {"content": {PROMETHEUS: {}}}})
 def metrics(session: SessionDep) -> PlainTextResponse:
-    """Prometheus text format: jobs by status, evaluations, failures, generations."""
+    """Prometheus text format. From the jobs table (one row per job, never the evaluations table):
+    jobs by status, evaluations and generations committed; from this process's runner, counted as
+    they happen (`service.runner.telemetry`): results by status and worker, failures, evaluation
+    latency per problem, generation commit time."""
     by_status = api_reads.jobs_by_status(session)
     totals = api_reads.job_totals(session)
-    evals = api_reads.evaluation_counts(session)
     lines: list[str] = []
     _metric(lines, "catgait_jobs", "gauge", "Jobs by status.",
             [(f'{{status="{s}"}}', by_status.get(s, 0)) for s in JOB_STATUSES])
     _metric(lines, "catgait_evaluations_total", "counter",
             "Evaluations counted by NSGA-II in committed generations, all jobs.", [("", totals["evaluations"])])
-    _metric(lines, "catgait_evaluation_results", "gauge",
-            "Stored evaluation rows by status (pending: dispatched, no result yet).",
-            [(f'{{status="{s}"}}', evals.get(s, 0)) for s in ("done", "failed", "pending")])
-    _metric(lines, "catgait_evaluation_failures_total", "counter",
-            "Evaluations that failed after the evaluator's retries (stored as infeasible).",
-            [("", evals.get("failed", 0))])
     _metric(lines, "catgait_generations_committed_total", "counter", "Committed generations, all jobs.",
             [("", totals["generations"])])
-    return PlainTextResponse("\n".join(lines) + "\n", media_type=PROMETHEUS)
+    body = "\n".join(lines) + "\n" + telemetry.render().decode()
+    return PlainTextResponse(body, media_type=PROMETHEUS)
 
 
 @router.get("/api/problems", response_model=list[ProblemOut], tags=["jobs"])
