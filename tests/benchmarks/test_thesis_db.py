@@ -1,0 +1,56 @@
+"""The thesis-sized database builder at toy size: every generation committed through the storage
+layer, retention applied exactly as the runner applies it, rows readable by the API's queries."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+
+from service.storage import queries
+from service.storage import repository as repo
+from service.storage.engine import get_engine, session_factory
+from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow
+
+pytestmark = pytest.mark.timeout(120)
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _builder():  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location("build_thesis_db", REPO / "scripts" / "build_thesis_db.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["build_thesis_db"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_toy_thesis_db_has_the_runner_retention(db_url: str) -> None:
+    job_id = _builder().build(db_url, generations=12, pop=8, keep_every_k=5, seed=2, budget_s=None)
+    sessions = session_factory(get_engine(db_url))
+    with sessions() as s:
+        job = repo.get_job(s, job_id=job_id)
+        assert job.status == "completed" and job.generations_done == 12 and job.evaluations_done == 96
+        rows = s.execute(
+            select(GenerationRow.gen, GenerationRow.state, GenerationRow.pop_x.is_not(None).label("px"),
+                   GenerationRow.offspring_x.is_not(None).label("ox"))
+            .where(GenerationRow.job_id == job_id).order_by(GenerationRow.gen)
+        ).all()
+        assert [r.gen for r in rows] == list(range(1, 13)) and {r.state for r in rows} == {"committed"}
+        assert {r.gen for r in rows if r.px} == {1, 5, 10, 12}  # keyframes + the newest population
+        assert {r.gen for r in rows if r.ox} == {1, 5, 10}
+        n_done = s.execute(select(func.count()).where(EvaluationRow.job_id == job_id,
+                                                      EvaluationRow.status == "done")).scalar_one()
+        assert n_done == 96
+        assert 0 < s.execute(select(func.count()).where(ArchiveRow.job_id == job_id)).scalar_one() <= 8
+        latest = repo.load_latest_generation(s, job_id=job_id)
+        assert latest is not None and latest.X.shape == (8, 2407)
+        assert np.all(np.diff(latest.rank[np.argsort(latest.rank)]) >= 0)
+        hist = queries.history(s, job_id=job_id)
+        assert [h["gen"] for h in hist] == list(range(1, 13))
+        assert [h["gen"] for h in queries.history(s, job_id=job_id, gens=[1, 7, 12])] == [1, 7, 12]
