@@ -21,6 +21,7 @@ from pymoo.operators.mutation.pm import PM
 from pymoo.problems.static import StaticProblem
 
 from catgait_core.problems.base import Problem
+from service.runner.duplicates import SortedDuplicateElimination
 from service.runner.spec import JobSpec
 
 
@@ -72,6 +73,7 @@ class Nsga2Driver:
             pop_size=spec.pop_size,
             crossover=SBX(prob=spec.crossover_prob, eta=15),
             mutation=PM(prob=spec.mutation_prob, eta=20),
+            eliminate_duplicates=SortedDuplicateElimination(),  # pymoo's answers, far fewer distances
             output=None,
             seed=spec.seed,
             termination=NoTermination(),
