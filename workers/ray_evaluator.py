@@ -196,12 +196,15 @@ class RayEvaluator:
         self._reconcile()
         return RayStream(self, problem)
 
-    def _collect(self, ref: Any, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> EvalOutcome | None:
-        """Take one finished evaluation; an outcome when its task is done for good."""
+    def _collect(
+        self, ref: Any, queue: deque[_Attempt], owner: dict[Any, _Worker], fetched: dict[Any, Any] | None = None
+    ) -> EvalOutcome | None:
+        """Take one finished evaluation (its value from `fetched` when already there); an outcome when
+        its task is done for good."""
         worker = owner.pop(ref)
         item = next(a for a in worker.inflight if a.ref == ref)
         try:
-            result = ray.get(ref)
+            result = fetched[ref] if fetched is not None and ref in fetched else ray.get(ref)
         except RayTaskError as exc:  # the actor method itself raised (run_task never does on its own)
             result = (item.task.index, None, f"{type(exc).__name__}: {exc}", 0.0, worker.name)
         except RayError as exc:  # the actor is gone: process killed, node lost, ...
@@ -210,7 +213,7 @@ class RayEvaluator:
         worker.head_started = time.monotonic()
         return self._settle(item, result, queue)
 
-    def _dispatch(self, problem: ProblemSpec, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> None:
+    def _dispatch(self, problem: Any, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> None:
         """Top every started actor up to `tasks_per_worker` evaluations, least loaded first (in pool
         order among equals): one pass per load level, so a dispatch costs O(workers), not per task."""
         if not queue:
@@ -306,7 +309,9 @@ class RayStream:
     """One open evaluation on a `RayEvaluator`'s actors: `submit` any time, `next` the next outcome."""
 
     def __init__(self, ev: RayEvaluator, problem: ProblemSpec) -> None:
-        self.ev, self.problem = ev, problem
+        # one copy of the spec in the object store (a cpg-gru config holds a 2407-value genome), not
+        # one pickled into every evaluation call
+        self.ev, self.problem = ev, ray.put(problem)
         self.queue: deque[_Attempt] = deque()
         self.owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
         self.ready: deque[EvalOutcome] = deque()
@@ -350,11 +355,18 @@ class RayStream:
             if done and rest:  # take everything else that has finished too: one pass over the refs per
                 more, _ = ray.wait(rest, num_returns=len(rest), timeout=0)  # wake-up, not per result
                 done += more
+            finished = [r for r in done if r not in starting]
+            try:  # one round trip for all of them; a dead actor's ref makes _collect fetch one by one
+                fetched: dict[Any, Any] | None = dict(zip(finished, ray.get(finished), strict=True))
+            except RayError:
+                fetched = None
             for ref in done:
                 if ref in starting:
                     ev._on_ready(starting[ref])
                     continue
-                outcome = ev._collect(ref, queue, owner)
+                if ref not in owner:  # its actor died with an earlier ref of this batch: requeued
+                    continue
+                outcome = ev._collect(ref, queue, owner, fetched)
                 if outcome is not None:
                     self.ready.append(outcome)
             self.ready.extend(ev._expire(queue, owner))

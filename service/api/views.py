@@ -186,6 +186,23 @@ def objective_stats(F: np.ndarray, CV: np.ndarray, names: list[str]) -> tuple[in
     return n, out
 
 
+class _PointCache(hvmod.LRUCache):
+    def get(self, key: Any) -> Any:
+        with self._lock:
+            if key in self._data:
+                self._data.move_to_end(key)
+                return self._data[key]
+        return None
+
+    def put(self, key: Any, value: Any) -> None:
+        self.get_or_compute(key, lambda: value)
+
+
+# History points of generations older than the newest are immutable (retention has already run on
+# them): a poll of a 2000-generation job then reads and scores only what it has not seen.
+HISTORY_POINTS = _PointCache(maxsize=50_000)
+
+
 def downsample(gens: list[int], max_points: int) -> list[int]:
     """At most `max_points` of `gens`, evenly spread, always the first and the last."""
     if len(gens) <= max_points:
@@ -214,7 +231,12 @@ def history_out(
     wanted = [g for g, _ in counters if g >= since]
     if max_points is not None:
         wanted = downsample(wanted, max_points)
-    for r in queries.history(session, job_id=job_id, since_gen=since - 1, gens=wanted if max_points else None):
+    newest = counters[-1][0] if counters else 0
+    key = ("history", cache_ns, job.id, job.created_at)
+    cached = {g: p for g in wanted if (p := HISTORY_POINTS.get((*key, g))) is not None}
+    missing = [g for g in wanted if g not in cached]
+    rows = queries.history(session, job_id=job_id, since_gen=since - 1, gens=missing) if missing else []
+    for r in rows:
         n_eval = int(r["n_eval"] or 0)
         in_gen = in_gen_of.get(r["gen"], n_eval)
         F = np.asarray(r["F"]).reshape(len(r["F"]), -1)
@@ -234,6 +256,9 @@ def history_out(
                 genomes_retained=bool(r["genomes_kept"]),
             )
         )
+        if r["gen"] < newest and ref is not None:
+            HISTORY_POINTS.put((*key, r["gen"]), points[-1])
+    points = sorted([*points, *cached.values()], key=lambda p: p.generation)
     return HistoryOut(
         job_id=job.id,
         objective_names=names,

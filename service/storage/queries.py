@@ -232,15 +232,19 @@ def _find_genome(session: Session, job_id: int, gen: int, index: int) -> np.ndar
     ).scalar_one_or_none()
     if a is not None:
         return unpack(a)
+    # origins first (16 B per member), the genomes (19 MB for pop 1000 x 2407) only of the one that holds it
     for row in session.execute(
-        select(GenerationRow.pop_x, GenerationRow.pop_origin)
+        select(GenerationRow.gen, GenerationRow.pop_origin)
         .where(GenerationRow.job_id == job_id, GenerationRow.gen >= gen, GenerationRow.pop_x.is_not(None))
         .order_by(GenerationRow.gen)
     ):
         origin = unpack(row.pop_origin)
         hit = np.flatnonzero((origin[:, 0] == gen) & (origin[:, 1] == index))
         if len(hit):
-            return unpack(row.pop_x)[hit[0]]
+            pop_x = session.execute(
+                select(GenerationRow.pop_x).where(GenerationRow.job_id == job_id, GenerationRow.gen == row.gen)
+            ).scalar_one()
+            return unpack(pop_x)[hit[0]]
     return None
 
 
