@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         endpoints = [
             ("/api/jobs", args.repeats),
             (f"/api/jobs/{job_id}", args.repeats),
-            (f"/api/jobs/{job_id}/generations/{last}", args.repeats),
+            (f"/api/jobs/{job_id}/generations/{last}", args.heavy_repeats),  # newest: genomes kept
             (f"/api/jobs/{job_id}/generations/{last - 1}", args.repeats),
             (f"/api/jobs/{job_id}/pareto?generation={last}", args.repeats),
             (f"/api/jobs/{job_id}/pareto?generation={last // 2}", args.repeats),

@@ -309,9 +309,7 @@ class RayStream:
     """One open evaluation on a `RayEvaluator`'s actors: `submit` any time, `next` the next outcome."""
 
     def __init__(self, ev: RayEvaluator, problem: ProblemSpec) -> None:
-        # one copy of the spec in the object store (a cpg-gru config holds a 2407-value genome), not
-        # one pickled into every evaluation call
-        self.ev, self.problem = ev, ray.put(problem)
+        self.ev, self.problem = ev, problem
         self.queue: deque[_Attempt] = deque()
         self.owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
         self.ready: deque[EvalOutcome] = deque()
