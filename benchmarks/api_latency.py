@@ -65,8 +65,11 @@ def start_server(db: str, port: int, log: Path) -> subprocess.Popen:
     raise RuntimeError("serve did not become healthy")
 
 
-def timed(client: httpx.Client, path: str, repeats: int) -> tuple[float, float, int]:
+def timed(client: httpx.Client, path: str, repeats: int) -> tuple[float, float, float, int]:
+    """(first request, median, p95 of the next `repeats`, bytes): the first one fills the caches."""
+    t = time.perf_counter()
     r = client.get(path)
+    cold = time.perf_counter() - t
     r.raise_for_status()
     times = []
     for _ in range(repeats):
@@ -76,7 +79,7 @@ def timed(client: httpx.Client, path: str, repeats: int) -> tuple[float, float, 
         r.raise_for_status()
     times.sort()
     p95 = times[min(len(times) - 1, int(round(0.95 * (len(times) - 1))))]
-    return statistics.median(times), p95, len(r.content)
+    return cold, statistics.median(times), p95, len(r.content)
 
 
 def export_memory(base: str, pid: int, job_id: int, fmt: str) -> tuple[float, int, int]:
@@ -165,10 +168,10 @@ def main(argv: list[str] | None = None) -> int:
             (f"/jobs/{job_id}", args.repeats),
             ("/static/job.js", args.repeats),
         ]
-        print(f"{'endpoint':<58} {'median ms':>10} {'p95 ms':>9} {'bytes':>11}")
+        print(f"{'endpoint':<58} {'first ms':>9} {'median ms':>10} {'p95 ms':>9} {'bytes':>11}")
         for path, n in endpoints:
-            med, p95, size = timed(client, path, n)
-            print(f"{path:<58} {1000 * med:>10.1f} {1000 * p95:>9.1f} {size:>11}", flush=True)
+            cold, med, p95, size = timed(client, path, n)
+            print(f"{path:<58} {1000 * cold:>9.1f} {1000 * med:>10.1f} {1000 * p95:>9.1f} {size:>11}", flush=True)
         if not args.no_exports:
             print(f"{'export':<10} {'seconds':>8} {'MB':>9} {'MB/s':>7} {'peak RSS +MB':>13}")
             for fmt in ("csv", "json", "npz"):

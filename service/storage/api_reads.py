@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import numpy as np
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from service.storage.arrays import unpack
 from service.storage.models import GenerationRow, JobRow
@@ -72,6 +72,7 @@ def iter_populations(session: Session, *, job_id: int) -> Iterator[Population]:
     """Every committed generation of a job, oldest first, streamed (X is None where pruned)."""
     rows = session.execute(
         select(GenerationRow)
+        .options(defer(GenerationRow.offspring_x))  # not exported; 19 MB per keyframe at thesis size
         .where(GenerationRow.job_id == job_id, _COMMITTED)
         .order_by(GenerationRow.gen)
         .execution_options(yield_per=20)

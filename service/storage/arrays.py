@@ -57,6 +57,20 @@ def unpack(blob: bytes | memoryview | None) -> np.ndarray | None:
     return arr.astype(dtype.newbyteorder("="), copy=True)
 
 
+MAX_HEADER = 6 + 4 * 8  # magic, dtype code, ndim, up to 8 uint32 dimensions
+
+
+def parse_header(head: bytes) -> tuple[np.dtype, tuple[int, ...], int]:
+    """(dtype, shape, data offset) from the first bytes of a blob (at least `MAX_HEADER`, or all)."""
+    if head[:4] != _MAGIC or len(head) < 6:
+        raise ArrayFormatError("not a catgait array blob")
+    code, ndim = struct.unpack_from("<BB", head, 4)
+    dtype = _DTYPES.get(code)
+    if dtype is None:
+        raise ArrayFormatError(f"unknown dtype code {code}")
+    return dtype, tuple(struct.unpack_from(f"<{ndim}I", head, 6)), 6 + 4 * ndim
+
+
 def _ints_to_str(value: Any) -> Any:
     if isinstance(value, dict):
         return {k: _ints_to_str(v) for k, v in value.items()}

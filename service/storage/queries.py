@@ -11,7 +11,7 @@ import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from service.storage.arrays import unpack
+from service.storage.arrays import MAX_HEADER, parse_header, unpack
 from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow, JobRow, population_arrays
 from service.storage.repository import JobNotFound, db_now, get_job, job_spec
 
@@ -221,12 +221,26 @@ def archive(session: Session, *, job_id: int) -> dict[str, np.ndarray]:
     }
 
 
+def _blob_row(session: Session, column: Any, job_id: int, gen: int, index: int) -> np.ndarray | None:
+    """Row `index` of a 2-D blob column of generation `gen`, reading only that row's bytes (a
+    population of 1000 × 2407 genes is 19 MB; one genome is 19 kB). None where the blob is pruned."""
+    where = (GenerationRow.job_id == job_id, GenerationRow.gen == gen)
+    head = session.execute(select(func.substr(column, 1, MAX_HEADER)).where(*where)).scalar_one_or_none()
+    if head is None:
+        return None
+    dtype, shape, offset = parse_header(bytes(head))
+    if len(shape) != 2 or not 0 <= index < shape[0]:
+        whole = unpack(session.execute(select(column).where(*where)).scalar_one())
+        return None if whole is None else whole[index]
+    width = shape[1] * dtype.itemsize
+    data = session.execute(select(func.substr(column, offset + index * width + 1, width)).where(*where)).scalar_one()
+    return np.frombuffer(bytes(data), dtype=dtype).astype(dtype.newbyteorder("="), copy=True)
+
+
 def _find_genome(session: Session, job_id: int, gen: int, index: int) -> np.ndarray | None:
-    off = session.execute(
-        select(GenerationRow.offspring_x).where(GenerationRow.job_id == job_id, GenerationRow.gen == gen)
-    ).scalar_one_or_none()
+    off = _blob_row(session, GenerationRow.offspring_x, job_id, gen, index)
     if off is not None:
-        return unpack(off)[index]
+        return off
     a = session.execute(
         select(ArchiveRow.x).where(ArchiveRow.job_id == job_id, ArchiveRow.gen == gen, ArchiveRow.idx == index)
     ).scalar_one_or_none()
@@ -241,10 +255,7 @@ def _find_genome(session: Session, job_id: int, gen: int, index: int) -> np.ndar
         origin = unpack(row.pop_origin)
         hit = np.flatnonzero((origin[:, 0] == gen) & (origin[:, 1] == index))
         if len(hit):
-            pop_x = session.execute(
-                select(GenerationRow.pop_x).where(GenerationRow.job_id == job_id, GenerationRow.gen == row.gen)
-            ).scalar_one()
-            return unpack(pop_x)[hit[0]]
+            return _blob_row(session, GenerationRow.pop_x, job_id, row.gen, int(hit[0]))
     return None
 
 

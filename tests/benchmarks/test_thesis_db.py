@@ -54,3 +54,23 @@ def test_toy_thesis_db_has_the_runner_retention(db_url: str) -> None:
         hist = queries.history(s, job_id=job_id)
         assert [h["gen"] for h in hist] == list(range(1, 13))
         assert [h["gen"] for h in queries.history(s, job_id=job_id, gens=[1, 7, 12])] == [1, 7, 12]
+
+
+def test_individual_genomes_read_by_row_equal_the_stored_arrays(db_url: str) -> None:
+    from service.storage.arrays import unpack
+
+    job_id = _builder().build(db_url, generations=7, pop=6, keep_every_k=5, seed=4, budget_s=None)
+    sessions = session_factory(get_engine(db_url))
+    with sessions() as s:
+        rows = {r.gen: r for r in s.scalars(select(GenerationRow).where(GenerationRow.job_id == job_id))}
+        for gen in (1, 5):  # keyframes: offspring kept
+            X = unpack(rows[gen].offspring_x)
+            for i in range(6):
+                assert queries.get_individual(s, job_id=job_id, gen=gen, index=i).x.tobytes() == X[i].tobytes()
+        pop_x, origin = unpack(rows[7].pop_x), unpack(rows[7].pop_origin)  # the newest population
+        for k, (g, i) in enumerate(origin):
+            assert queries.get_individual(s, job_id=job_id, gen=int(g), index=int(i)).x.tobytes() == pop_x[k].tobytes()
+        lost = queries.get_individual(s, job_id=job_id, gen=6, index=0)  # pruned, unless archived
+        archived = s.scalar(select(func.count()).where(ArchiveRow.job_id == job_id, ArchiveRow.gen == 6,
+                                                       ArchiveRow.idx == 0))
+        assert (lost.x is None) == (archived == 0)
