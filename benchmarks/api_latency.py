@@ -82,15 +82,17 @@ def timed(client: httpx.Client, path: str, repeats: int) -> tuple[float, float, 
     return cold, statistics.median(times), p95, len(r.content)
 
 
-def export_memory(base: str, pid: int, job_id: int, fmt: str) -> tuple[float, int, int]:
-    """(seconds, bytes, peak RSS above the RSS before the request) for one streamed export."""
+def export_memory(base: str, pid: int, job_id: int, fmt: str) -> tuple[float, int, int, int]:
+    """(seconds, bytes, peak RSS above the RSS before the request, the same over the first half of
+    the streaming time only) for one streamed export: equal halves mean memory does not grow with
+    the generations streamed."""
     before = rss_bytes(pid)
-    peak = [before]
+    samples: list[tuple[float, int]] = []
     stop = threading.Event()
 
     def sample() -> None:
         while not stop.is_set():
-            peak[0] = max(peak[0], rss_bytes(pid))
+            samples.append((time.perf_counter(), rss_bytes(pid)))
             time.sleep(0.01)
 
     th = threading.Thread(target=sample, daemon=True)
@@ -104,7 +106,9 @@ def export_memory(base: str, pid: int, job_id: int, fmt: str) -> tuple[float, in
     dt = time.perf_counter() - t
     stop.set()
     th.join()
-    return dt, n, peak[0] - before
+    peak = max([before, *(r for _, r in samples)])
+    first_half = max([before, *(r for s, r in samples if s < t + dt / 2)])
+    return dt, n, peak - before, first_half - before
 
 
 def page_load(base: str, job_id: int, last: int, repeats: int) -> list[float]:
@@ -135,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--page-repeats", type=int, default=3)
     ap.add_argument("--no-exports", action="store_true")
     ap.add_argument("--no-browser", action="store_true")
+    ap.add_argument("--no-endpoints", action="store_true")
     args = ap.parse_args(argv)
     port = free_port()
     base = f"http://127.0.0.1:{port}"
@@ -169,14 +174,15 @@ def main(argv: list[str] | None = None) -> int:
             ("/static/job.js", args.repeats),
         ]
         print(f"{'endpoint':<58} {'first ms':>9} {'median ms':>10} {'p95 ms':>9} {'bytes':>11}")
-        for path, n in endpoints:
+        for path, n in [] if args.no_endpoints else endpoints:
             cold, med, p95, size = timed(client, path, n)
             print(f"{path:<58} {1000 * cold:>9.1f} {1000 * med:>10.1f} {1000 * p95:>9.1f} {size:>11}", flush=True)
         if not args.no_exports:
-            print(f"{'export':<10} {'seconds':>8} {'MB':>9} {'MB/s':>7} {'peak RSS +MB':>13}")
+            print(f"{'export':<10} {'seconds':>8} {'MB':>9} {'MB/s':>7} {'peak RSS +MB':>13} {'first half':>11}")
             for fmt in ("csv", "json", "npz"):
-                dt, n, extra = export_memory(base, proc.pid, job_id, fmt)
-                print(f"{fmt:<10} {dt:>8.1f} {n / 1e6:>9.1f} {n / 1e6 / dt:>7.1f} {extra / 1e6:>13.1f}", flush=True)
+                dt, n, extra, half = export_memory(base, proc.pid, job_id, fmt)
+                print(f"{fmt:<10} {dt:>8.1f} {n / 1e6:>9.1f} {n / 1e6 / dt:>7.1f} {extra / 1e6:>13.1f} "
+                      f"{half / 1e6:>11.1f}", flush=True)
         if not args.no_browser:
             times = page_load(base, job_id, last, args.page_repeats)
             print(f"job page in Chromium until the latest front is drawn: median {statistics.median(times):.2f} s "
