@@ -27,6 +27,7 @@ import argparse
 import contextlib
 import getpass
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -240,6 +241,7 @@ def local_ray(hosts: int) -> Iterator[None]:
         yield
     finally:
         conn.close()
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import shutil
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -41,11 +42,13 @@ def _module():  # type: ignore[no-untyped-def]
 
 @pytest.fixture(scope="module")
 def ray_local() -> Iterator[None]:
-    conn = connect_ray(None, 2, tempfile.mkdtemp(prefix="cs_", dir="/tmp"))
+    tmp = tempfile.mkdtemp(prefix="cs_", dir="/tmp")
+    conn = connect_ray(None, 2, tmp)
     try:
         yield
     finally:
         conn.close()
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _in_memory(spec_data: dict, records: list[dict]) -> list:  # type: ignore[type-arg]
