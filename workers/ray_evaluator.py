@@ -182,63 +182,29 @@ class RayEvaluator:
 
     def evaluate(self, problem: ProblemSpec, tasks: Sequence[EvalTask]) -> Iterator[EvalOutcome]:
         """Yield one outcome per task as each finishes (see the module docstring for retries)."""
+        stream = self.stream(problem)
+        try:
+            stream.submit(tasks)
+            while stream.remaining:
+                yield stream.next()
+        finally:
+            stream.close()
+
+    def stream(self, problem: ProblemSpec) -> RayStream:
+        """An open-ended stream (`workers.stream`): tasks may be submitted while others run."""
         self._connect()
         self._reconcile()
-        queue: deque[_Attempt] = deque()
-        for task in tasks:
-            try:
-                x = np.ascontiguousarray(task.x, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                yield EvalOutcome(index=task.index, evaluation=None, error=f"GenomeError: {exc}", attempts=0)
-                continue
-            queue.append(_Attempt(EvalTask(task.index, x), 1))
-        owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
-        remaining = len(queue)
-        starved_since: float | None = None  # since when nothing has been in flight
-        try:
-            while remaining:
-                self._dispatch(problem, queue, owner)
-                if owner:
-                    starved_since = None
-                else:
-                    starved_since = starved_since or time.monotonic()
-                    if time.monotonic() - starved_since > self.startup_timeout_s:
-                        raise NoWorkersError(
-                            f"no evaluation actor could start for {self.startup_timeout_s:g} s "
-                            f"(cluster CPUs: {ray.cluster_resources().get('CPU', 0)})"
-                        )
-                starting = {w.ready_ref: w for w in self._workers if not w.ready}
-                if not owner and not starting:  # no actor at all: wait for the cluster to offer a CPU
-                    time.sleep(0.5)
-                    self._reconcile()
-                    continue
-                done, _ = ray.wait([*owner, *starting], num_returns=1, timeout=self._wait_timeout())
-                for ref in done:
-                    if ref in starting:
-                        self._on_ready(starting[ref])
-                        continue
-                    outcome = self._collect(ref, queue, owner)
-                    if outcome is not None:
-                        remaining -= 1
-                        yield outcome
-                for outcome in self._expire(queue, owner):
-                    remaining -= 1
-                    yield outcome
-        finally:
-            for ref in owner:  # a consumer that stops early: drop what is still queued on the actors
-                try:
-                    ray.cancel(ref)
-                except Exception:  # noqa: BLE001
-                    pass
-            for w in self._workers:
-                w.inflight.clear()
+        return RayStream(self, problem)
 
-    def _collect(self, ref: Any, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> EvalOutcome | None:
-        """Take one finished evaluation; an outcome when its task is done for good."""
+    def _collect(
+        self, ref: Any, queue: deque[_Attempt], owner: dict[Any, _Worker], fetched: dict[Any, Any] | None = None
+    ) -> EvalOutcome | None:
+        """Take one finished evaluation (its value from `fetched` when already there); an outcome when
+        its task is done for good."""
         worker = owner.pop(ref)
         item = next(a for a in worker.inflight if a.ref == ref)
         try:
-            result = ray.get(ref)
+            result = fetched[ref] if fetched is not None and ref in fetched else ray.get(ref)
         except RayTaskError as exc:  # the actor method itself raised (run_task never does on its own)
             result = (item.task.index, None, f"{type(exc).__name__}: {exc}", 0.0, worker.name)
         except RayError as exc:  # the actor is gone: process killed, node lost, ...
@@ -247,19 +213,24 @@ class RayEvaluator:
         worker.head_started = time.monotonic()
         return self._settle(item, result, queue)
 
-    def _dispatch(self, problem: ProblemSpec, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> None:
-        """Top every started actor up to `tasks_per_worker` evaluations, least loaded first."""
+    def _dispatch(self, problem: Any, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> None:
+        """Top every started actor up to `tasks_per_worker` evaluations, least loaded first (in pool
+        order among equals): one pass per load level, so a dispatch costs O(workers), not per task."""
+        if not queue:
+            return
         ready = [w for w in self._workers if w.ready]
-        while queue and ready:
-            worker = min(ready, key=lambda w: len(w.inflight))
-            if len(worker.inflight) >= self.tasks_per_worker:
-                return
-            item = queue.popleft()
-            item.ref = worker.actor.evaluate.remote(problem, item.task.index, item.task.x)
-            if not worker.inflight:
-                worker.head_started = time.monotonic()
-            worker.inflight.append(item)
-            owner[item.ref] = worker
+        for level in range(self.tasks_per_worker):
+            for worker in ready:
+                if not queue:
+                    return
+                if len(worker.inflight) != level:
+                    continue
+                item = queue.popleft()
+                item.ref = worker.actor.evaluate.remote(problem, item.task.index, item.task.x)
+                if not worker.inflight:
+                    worker.head_started = time.monotonic()
+                worker.inflight.append(item)
+                owner[item.ref] = worker
 
     def _settle(self, item: _Attempt, result: tuple, queue: deque[_Attempt]) -> EvalOutcome | None:
         """An outcome when the task is finished (success or attempts used up), else requeue it."""
@@ -334,9 +305,87 @@ class RayEvaluator:
         self.close()
 
 
+class RayStream:
+    """One open evaluation on a `RayEvaluator`'s actors: `submit` any time, `next` the next outcome."""
+
+    def __init__(self, ev: RayEvaluator, problem: ProblemSpec) -> None:
+        self.ev, self.problem = ev, problem
+        self.queue: deque[_Attempt] = deque()
+        self.owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
+        self.ready: deque[EvalOutcome] = deque()
+        self.remaining = 0  # submitted and not yet returned by next()
+        self._starved_since: float | None = None  # since when nothing has been in flight
+
+    def submit(self, tasks: Sequence[EvalTask]) -> None:
+        for task in tasks:
+            self.remaining += 1
+            try:
+                x = np.ascontiguousarray(task.x, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                self.ready.append(EvalOutcome(index=task.index, evaluation=None, error=f"GenomeError: {exc}",
+                                              attempts=0))
+                continue
+            self.queue.append(_Attempt(EvalTask(task.index, x), 1))
+        self.ev._dispatch(self.problem, self.queue, self.owner)
+
+    def next(self) -> EvalOutcome:
+        ev, queue, owner = self.ev, self.queue, self.owner
+        if not self.remaining:
+            raise RuntimeError("next() on a stream with nothing submitted")
+        while not self.ready:
+            ev._dispatch(self.problem, queue, owner)
+            if owner:
+                self._starved_since = None
+            else:
+                self._starved_since = self._starved_since or time.monotonic()
+                if time.monotonic() - self._starved_since > ev.startup_timeout_s:
+                    raise NoWorkersError(
+                        f"no evaluation actor could start for {ev.startup_timeout_s:g} s "
+                        f"(cluster CPUs: {ray.cluster_resources().get('CPU', 0)})"
+                    )
+            starting = {w.ready_ref: w for w in ev._workers if not w.ready}
+            if not owner and not starting:  # no actor at all: wait for the cluster to offer a CPU
+                time.sleep(0.5)
+                ev._reconcile()
+                continue
+            refs = [*owner, *starting]
+            done, rest = ray.wait(refs, num_returns=1, timeout=ev._wait_timeout())
+            if done and rest:  # take everything else that has finished too: one pass over the refs per
+                more, _ = ray.wait(rest, num_returns=len(rest), timeout=0)  # wake-up, not per result
+                done += more
+            finished = [r for r in done if r not in starting]
+            try:  # one round trip for all of them; a dead actor's ref makes _collect fetch one by one
+                fetched: dict[Any, Any] | None = dict(zip(finished, ray.get(finished), strict=True))
+            except RayError:
+                fetched = None
+            for ref in done:
+                if ref in starting:
+                    ev._on_ready(starting[ref])
+                    continue
+                if ref not in owner:  # its actor died with an earlier ref of this batch: requeued
+                    continue
+                outcome = ev._collect(ref, queue, owner, fetched)
+                if outcome is not None:
+                    self.ready.append(outcome)
+            self.ready.extend(ev._expire(queue, owner))
+        self.remaining -= 1
+        return self.ready.popleft()
+
+    def close(self) -> None:
+        for ref in self.owner:  # a consumer that stops early: drop what is still queued on the actors
+            try:
+                ray.cancel(ref)
+            except Exception:  # noqa: BLE001
+                pass
+        for w in self.ev._workers:
+            w.inflight.clear()
+        self.owner.clear()
+        self.queue.clear()
+
+
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[0] if text else ''}"
 
 
-__all__ = ["EvaluationActor", "NoWorkersError", "RayEvaluator"]
+__all__ = ["EvaluationActor", "NoWorkersError", "RayEvaluator", "RayStream"]

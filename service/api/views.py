@@ -186,21 +186,59 @@ def objective_stats(F: np.ndarray, CV: np.ndarray, names: list[str]) -> tuple[in
     return n, out
 
 
-def history_out(session: Session, job_id: int, cache_ns: str, since: int = 1) -> HistoryOut:
-    """Generations >= `since` (for incremental polling); evaluations per generation are the deltas of
-    NSGA-II's cumulative count, so the generation before `since` is read too."""
+class _PointCache(hvmod.LRUCache):
+    def get(self, key: Any) -> Any:
+        with self._lock:
+            if key in self._data:
+                self._data.move_to_end(key)
+                return self._data[key]
+        return None
+
+    def put(self, key: Any, value: Any) -> None:
+        self.get_or_compute(key, lambda: value)
+
+
+# History points of generations older than the newest are immutable (retention has already run on
+# them): a poll of a 2000-generation job then reads and scores only what it has not seen.
+HISTORY_POINTS = _PointCache(maxsize=50_000)
+
+
+def downsample(gens: list[int], max_points: int) -> list[int]:
+    """At most `max_points` of `gens`, evenly spread, always the first and the last."""
+    if len(gens) <= max_points:
+        return gens
+    picks = np.unique(np.round(np.linspace(0, len(gens) - 1, max_points)).astype(int))
+    return [gens[i] for i in picks]
+
+
+def history_out(
+    session: Session, job_id: int, cache_ns: str, since: int = 1, max_points: int | None = None
+) -> HistoryOut:
+    """Generations >= `since` (for incremental polling), at most `max_points` of them evenly spread
+    when given (a 2000-generation job: read and score only those); evaluations per generation are
+    the deltas of NSGA-II's cumulative count, read from the scalar counters of every generation."""
     job = repo.get_job(session, job_id=job_id)
     d = job.problem_description or {}
     names = list(d.get("objective_names", []))
     ref = hv_reference(session, job, cache_ns)
     points: list[HistoryPoint] = []
+    counters = queries.generation_counters(session, job_id=job_id, since_gen=max(0, since - 2))
+    in_gen_of: dict[int, int] = {}
     prev_eval: int | None = None
-    for r in queries.history(session, job_id=job_id, since_gen=max(0, since - 2)):
-        n_eval = int(r["n_eval"] or 0)
-        in_gen = n_eval - prev_eval if prev_eval is not None else n_eval
+    for g, n_eval in counters:
+        in_gen_of[g] = n_eval - prev_eval if prev_eval is not None else n_eval
         prev_eval = n_eval
-        if r["gen"] < since:
-            continue
+    wanted = [g for g, _ in counters if g >= since]
+    if max_points is not None:
+        wanted = downsample(wanted, max_points)
+    newest = counters[-1][0] if counters else 0
+    key = ("history", cache_ns, job.id, job.created_at)
+    cached = {g: p for g in wanted if (p := HISTORY_POINTS.get((*key, g))) is not None}
+    missing = [g for g in wanted if g not in cached]
+    rows = queries.history(session, job_id=job_id, since_gen=since - 1, gens=missing) if missing else []
+    for r in rows:
+        n_eval = int(r["n_eval"] or 0)
+        in_gen = in_gen_of.get(r["gen"], n_eval)
         F = np.asarray(r["F"]).reshape(len(r["F"]), -1)
         CV = np.asarray(r["CV"]).reshape(-1)
         n_feasible, stats = objective_stats(F, CV, names)
@@ -218,6 +256,9 @@ def history_out(session: Session, job_id: int, cache_ns: str, since: int = 1) ->
                 genomes_retained=bool(r["genomes_kept"]),
             )
         )
+        if r["gen"] < newest and ref is not None:
+            HISTORY_POINTS.put((*key, r["gen"]), points[-1])
+    points = sorted([*points, *cached.values()], key=lambda p: p.generation)
     return HistoryOut(
         job_id=job.id,
         objective_names=names,

@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from catgait_core.problems.base import Problem
 from catgait_core.problems.registry import make_problem
+from service.runner import telemetry
 from service.runner.algorithm import Nsga2Driver
 from service.runner.archive import Archive
 from service.runner.writer import ResultWriter
@@ -164,6 +165,7 @@ class JobRunner:
         )
         hb.start()
         gens = 0
+        steady_gens = [0]  # generations committed by the steady-state loop (it counts them itself)
         try:
             with self.sessions() as s:
                 job = repo.get_job(s, job_id=job_id)
@@ -179,6 +181,10 @@ class JobRunner:
             archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
             pspec = ProblemSpec(name=spec.problem, config=dict(config))
             with self.sessions() as s, closing(ResultWriter(self.sessions.kw["bind"])) as rs:
+                if spec.steady_batch is not None:
+                    from service.runner.steady import run_steady
+
+                    return run_steady(self, s, rs, job_id, spec, problem, pspec, archive, hb, state, steady_gens)
                 while True:
                     gen = driver.next_gen
                     if gen > spec.generations:
@@ -208,20 +214,20 @@ class JobRunner:
                         self.on_generation(job_id, gen)
         except repo.LeaseLost as exc:
             log.warning("job %s: %s", job_id, exc)
-            return RunResult(job_id, "lost", gens)
+            return RunResult(job_id, "lost", gens + steady_gens[0])
         except OperationalError:  # the database went away: keep the job, its lease expires, resume later
             log.warning("job %s: database unreachable; leaving the job to be resumed", job_id, exc_info=True)
-            return RunResult(job_id, "lost", gens)
+            return RunResult(job_id, "lost", gens + steady_gens[0])
         except EvaluatorUnavailable as exc:  # no workers (yet): not the job's fault, back to the queue
             log.warning("job %s: %s; back to the queue", job_id, exc)
             self._release_quietly(job_id)
             self._stop.wait(self.poll_seconds)
-            return RunResult(job_id, "stopped", gens, error=str(exc))
+            return RunResult(job_id, "stopped", gens + steady_gens[0], error=str(exc))
         except Exception as exc:  # noqa: BLE001 - a broken job must not take the runner down
             err = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}"
             log.error("job %s failed: %s", job_id, err)
             self._release_quietly(job_id, status="failed", error=err)
-            return RunResult(job_id, "failed", gens, error=err)
+            return RunResult(job_id, "failed", gens + steady_gens[0], error=err)
         finally:
             hb.stop()
 
@@ -279,11 +285,13 @@ class JobRunner:
         if todo:
             repo.mark_dispatched(s, job_id=job_id, gen=gen, indices=todo)
             outcomes = self.evaluator.evaluate(pspec, [EvalTask(index=i, x=X[i]) for i in todo])
+            telemetry.set_inflight(len(todo))
             try:
                 t = time.perf_counter()
                 for outcome in outcomes:
                     eval_s += time.perf_counter() - t
                     results[outcome.index] = self._store(rs, job_id, gen, outcome, problem)
+                    telemetry.set_inflight(len(X) - len(results))
                     if self._reason(hb) is not None:
                         break
                     t = time.perf_counter()
@@ -291,6 +299,7 @@ class JobRunner:
                 close = getattr(outcomes, "close", None)
                 if close is not None:
                     close()
+                telemetry.set_inflight(0)
                 conflicts = rs.flush()  # every result is in the database before we go on or stop
             if conflicts:  # the first stored result wins
                 log.warning(
@@ -311,15 +320,16 @@ class JobRunner:
         state = driver.capture()
         failed = np.array([results[i].status == "failed" for i in range(len(X))])
         change = archive.update(gen=gen, X=X, F=F, G=G, cap=archive_size, failed=failed)
-        repo.commit_generation(
-            s,
-            job_id=job_id,
-            owner=self.owner,
-            state=state,
-            archive=change,
-            wall_s=time.perf_counter() - t0,
-            eval_s=eval_s,
-        )
+        with telemetry.commit_timer():
+            repo.commit_generation(
+                s,
+                job_id=job_id,
+                owner=self.owner,
+                state=state,
+                archive=change,
+                wall_s=time.perf_counter() - t0,
+                eval_s=eval_s,
+            )
         return None
 
     def _store(
@@ -342,6 +352,7 @@ class JobRunner:
             metrics = ev.to_dict()["metrics"]
         f = np.asarray(ev.objectives, dtype=np.float64)
         g = np.asarray(ev.constraints, dtype=np.float64)
+        telemetry.result(problem=problem.name, worker=outcome.worker, failed=failed, duration_s=outcome.duration_s)
         rs.put(
             job_id=job_id,
             gen=gen,

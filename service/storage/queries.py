@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -10,7 +11,7 @@ import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from service.storage.arrays import unpack
+from service.storage.arrays import MAX_HEADER, parse_header, unpack
 from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow, JobRow, population_arrays
 from service.storage.repository import JobNotFound, db_now, get_job, job_spec
 
@@ -149,9 +150,25 @@ def pareto_front(session: Session, *, job_id: int, gen: int | None = None) -> Po
     )
 
 
-def history(session: Session, *, job_id: int, since_gen: int = 0) -> list[dict[str, Any]]:
-    """Per committed generation: counters, timings, and the population's F, CV and rank (always kept)."""
+def generation_counters(session: Session, *, job_id: int, since_gen: int = 0) -> list[tuple[int, int]]:
+    """(gen, n_eval) of every committed generation after `since_gen`: scalars only, no blobs."""
+    rows = session.execute(
+        select(GenerationRow.gen, GenerationRow.n_eval)
+        .where(GenerationRow.job_id == job_id, GenerationRow.state == "committed", GenerationRow.gen > since_gen)
+        .order_by(GenerationRow.gen)
+    ).all()
+    return [(int(r.gen), int(r.n_eval or 0)) for r in rows]
+
+
+def history(
+    session: Session, *, job_id: int, since_gen: int = 0, gens: Sequence[int] | None = None
+) -> list[dict[str, Any]]:
+    """Per committed generation (after `since_gen`, or only those in `gens`): counters, timings, and
+    the population's F, CV and rank (always kept)."""
     get_job(session, job_id=job_id)
+    where = [GenerationRow.job_id == job_id, GenerationRow.state == "committed", GenerationRow.gen > since_gen]
+    if gens is not None:
+        where.append(GenerationRow.gen.in_([int(g) for g in gens]))
     rows = session.execute(
         select(
             GenerationRow.gen,
@@ -166,7 +183,7 @@ def history(session: Session, *, job_id: int, since_gen: int = 0) -> list[dict[s
             GenerationRow.keep_genomes,
             GenerationRow.pop_x.is_not(None).label("has_x"),
         )
-        .where(GenerationRow.job_id == job_id, GenerationRow.state == "committed", GenerationRow.gen > since_gen)
+        .where(*where)
         .order_by(GenerationRow.gen)
     ).all()
     return [
@@ -204,26 +221,41 @@ def archive(session: Session, *, job_id: int) -> dict[str, np.ndarray]:
     }
 
 
+def _blob_row(session: Session, column: Any, job_id: int, gen: int, index: int) -> np.ndarray | None:
+    """Row `index` of a 2-D blob column of generation `gen`, reading only that row's bytes (a
+    population of 1000 × 2407 genes is 19 MB; one genome is 19 kB). None where the blob is pruned."""
+    where = (GenerationRow.job_id == job_id, GenerationRow.gen == gen)
+    head = session.execute(select(func.substr(column, 1, MAX_HEADER)).where(*where)).scalar_one_or_none()
+    if head is None:
+        return None
+    dtype, shape, offset = parse_header(bytes(head))
+    if len(shape) != 2 or not 0 <= index < shape[0]:
+        whole = unpack(session.execute(select(column).where(*where)).scalar_one())
+        return None if whole is None else whole[index]
+    width = shape[1] * dtype.itemsize
+    data = session.execute(select(func.substr(column, offset + index * width + 1, width)).where(*where)).scalar_one()
+    return np.frombuffer(bytes(data), dtype=dtype).astype(dtype.newbyteorder("="), copy=True)
+
+
 def _find_genome(session: Session, job_id: int, gen: int, index: int) -> np.ndarray | None:
-    off = session.execute(
-        select(GenerationRow.offspring_x).where(GenerationRow.job_id == job_id, GenerationRow.gen == gen)
-    ).scalar_one_or_none()
+    off = _blob_row(session, GenerationRow.offspring_x, job_id, gen, index)
     if off is not None:
-        return unpack(off)[index]
+        return off
     a = session.execute(
         select(ArchiveRow.x).where(ArchiveRow.job_id == job_id, ArchiveRow.gen == gen, ArchiveRow.idx == index)
     ).scalar_one_or_none()
     if a is not None:
         return unpack(a)
+    # origins first (16 B per member), the genomes (19 MB for pop 1000 x 2407) only of the one that holds it
     for row in session.execute(
-        select(GenerationRow.pop_x, GenerationRow.pop_origin)
+        select(GenerationRow.gen, GenerationRow.pop_origin)
         .where(GenerationRow.job_id == job_id, GenerationRow.gen >= gen, GenerationRow.pop_x.is_not(None))
         .order_by(GenerationRow.gen)
     ):
         origin = unpack(row.pop_origin)
         hit = np.flatnonzero((origin[:, 0] == gen) & (origin[:, 1] == index))
         if len(hit):
-            return unpack(row.pop_x)[hit[0]]
+            return _blob_row(session, GenerationRow.pop_x, job_id, row.gen, int(hit[0]))
     return None
 
 

@@ -11,7 +11,7 @@ keyword-only arguments, and follow the storage contract in docs/storage.md:
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -381,6 +381,32 @@ def store_evaluation(
     return "duplicate" if same else "conflict"
 
 
+def store_evaluations(session: Session, items: Sequence[dict[str, Any]]) -> list[str]:
+    """Store many results (keyword arguments of `store_evaluation` each) with one executemany of the
+    conditional UPDATE (one round trip). If any of them was not a plain first store (a retry, a
+    resumed run, no pending row), the rest is rolled back and all are stored one by one: on an
+    autocommit connection the rows already updated then come back as 'duplicate', which is what
+    they are; only 'conflict' changes what the runner does, and that verdict is exact either way."""
+    if not items:
+        return []
+    conn = session.connection()
+    if len(items) > 1 and conn.dialect.supports_sane_multi_rowcount:
+        params = []
+        for it in items:
+            params.append({
+                "k_job": it["job_id"], "k_gen": it["gen"], "k_idx": it["index"],
+                "v_status": "failed" if it.get("failed") else "done",
+                "v_f": pack(np.asarray(it["f"], dtype=np.float64)), "v_g": pack(np.asarray(it["g"], dtype=np.float64)),
+                "v_metrics": it.get("metrics"), "v_error": it.get("error"), "v_attempts": it.get("attempts", 1),
+                "v_duration_s": it.get("duration_s"), "v_worker": it.get("worker"),
+            })
+        if conn.execute(_STORE_RESULT, params).rowcount == len(params):
+            session.commit()
+            return ["stored"] * len(params)
+        session.rollback()
+    return [store_evaluation(session, **it) for it in items]
+
+
 def load_results(session: Session, *, job_id: int, gen: int) -> dict[int, StoredResult]:
     """The completed (done or failed) evaluations of one generation, by index."""
     rows = session.execute(
@@ -402,9 +428,13 @@ def commit_generation(
     archive: ArchiveUpdate | None = None,
     wall_s: float | None = None,
     eval_s: float | None = None,
+    keep_offspring_of: Collection[int] | None = None,
 ) -> None:
     """Commit generation `state.gen` in one transaction: survivors + algorithm state + counters, the
-    archive change, and retention pruning. Raises LeaseLost (and changes nothing) if not the owner."""
+    archive change, and retention pruning. Raises LeaseLost (and changes nothing) if not the owner.
+
+    `keep_offspring_of` (steady-state mode): generations whose offspring are still being evaluated;
+    their genomes stay, and those of every other non-keyframe generation up to `state.gen` go."""
     gen = state.gen
     ok = _fence(
         session,
@@ -437,11 +467,24 @@ def commit_generation(
         session.rollback()
         raise StorageError(f"job {job_id}: generation {gen} has no pending offspring to commit")
     # retention: genomes of non-keyframe generations go once something newer holds the population
-    session.execute(
-        update(GenerationRow)
-        .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.keep_genomes.is_(False))
-        .values(offspring_x=None)
-    )
+    if keep_offspring_of is None:
+        session.execute(
+            update(GenerationRow)
+            .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.keep_genomes.is_(False))
+            .values(offspring_x=None)
+        )
+    else:
+        session.execute(
+            update(GenerationRow)
+            .where(
+                GenerationRow.job_id == job_id,
+                GenerationRow.gen <= gen,
+                GenerationRow.keep_genomes.is_(False),
+                GenerationRow.offspring_x.is_not(None),
+                GenerationRow.gen.not_in([int(g) for g in keep_offspring_of]),
+            )
+            .values(offspring_x=None)
+        )
     session.execute(
         update(GenerationRow)
         .where(
