@@ -5,7 +5,8 @@ committed generation and of the Pareto archive whose genome was kept are ranked 
 cheapest that is still feasible when re-evaluated under the library's settings (the fixed-speed
 defaults: 5 s trial, default simulation settings — what `catgait evaluate --genome` uses) enters the
 library. Re-evaluation is what makes the library trustworthy: a gait found with shorter trials or in a
-noisy neighbourhood must walk the full trial.
+noisy neighbourhood must walk the full trial. The fastest feasible gait found enters as `fastest`
+when no bin's gait is as fast: it is the speed record and the seed the next pinned search climbs from.
 
     python scripts/build_gait_library.py job1.npz job2.npz ... --out catgait_core/data/gaits/library.json
 """
@@ -96,6 +97,19 @@ def main(argv: list[str] | None = None) -> int:
                     break
             else:
                 print(f"bin {c:.2f}: no candidate stayed feasible over the full trial", file=sys.stderr)
+        # the fastest gait found, whatever its cost: the speed record, and the seed to climb from
+        named = {g["name"] for g in gaits}
+        order = np.argsort(F[:, 1], kind="stable")[:TRIES_PER_BIN]
+        for i, res in zip(order, pool.map(_evaluate, X[order]), strict=True):
+            if res["feasible"] and res["speed"] > max((g["speed"] for g in gaits), default=0.0):
+                m = res["metrics"]
+                m["duty_mean"] = float(np.mean([m[f"duty_{leg}"] for leg in ("FL", "FR", "HL", "HR")]))
+                gaits.append({"name": "fastest" if "fastest" not in named else f"fastest-{res['speed']:.2f}",
+                              "speed": res["speed"], "torque": res["torque"], "x": [float(v) for v in X[i]],
+                              "problem_config": FixedSpeedProblem().config, "source": src[i],
+                              "constraints": res["constraints"], "metrics": m})
+                print(f"fastest: {res['speed']:.3f} m/s, torque {res['torque']:.2f}", file=sys.stderr)
+                break
     from catgait_core.problems.base import jsonable
 
     args.out.write_text(json.dumps(jsonable({"gaits": gaits}), indent=1) + "\n")
