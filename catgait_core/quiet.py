@@ -12,6 +12,8 @@ import os
 import sys
 from collections.abc import Iterator
 
+__all__ = ["pybullet", "quiet_stdout"]
+
 
 @contextlib.contextmanager
 def quiet_stdout() -> Iterator[None]:
@@ -44,4 +46,4 @@ def _flush_c_stdio() -> None:
 
 
 with quiet_stdout():
-    import pybullet  # noqa: F401  (imported once here, silently)
+    import pybullet  # imported once here, silently; every module takes it from here

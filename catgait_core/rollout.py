@@ -17,7 +17,9 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -46,7 +48,7 @@ class SimSettings:
     max_tilt: float = 0.6  # rad: |roll| or |pitch| beyond this = fall
     sample_every: int = 2  # steps between samples of body pose and toe contacts (2 ms)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
@@ -84,7 +86,7 @@ class RolloutTrace:
     sample_every: int
     torques: np.ndarray | None = None  # (steps, 12) when recorded
     joint_q: np.ndarray | None = None
-    frames: list = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
 
 
 class Simulator:
@@ -158,7 +160,7 @@ class Simulator:
         n_samples = (n - 1) // s.sample_every + 1
         contacts = np.zeros((n_samples, 4), dtype=bool)
         base_x = np.zeros(n_samples)
-        frames: list = []
+        frames: list[np.ndarray] = []
         max_y = 0.0
         fall_margin = -np.inf
         fall_time = None
@@ -166,7 +168,7 @@ class Simulator:
         pos = plan.base_position
         steps = 0
         every = s.sample_every
-        raw: list = []  # joint states per step; unpacked after the loop (cheaper than per-step numpy)
+        raw: list[Any] = []  # joint states per step; unpacked after the loop (cheaper than per-step numpy)
         record_state = raw.append
         for i in range(n):
             set_motors(robot, joints, POSITION, targetPositions=q_rows[i], targetVelocities=qd_rows[i],
@@ -223,7 +225,7 @@ class Simulator:
             torques=tau if record else None, joint_q=joint_q, frames=frames,
         )
 
-    def _render(self, robot: int, target, width: int = 320, height: int = 240) -> np.ndarray:
+    def _render(self, robot: int, target: Sequence[float], width: int = 320, height: int = 240) -> np.ndarray:
         """One RGB frame from PyBullet's TinyRenderer (works in DIRECT mode)."""
         c = self.client
         view = pb.computeViewMatrixFromYawPitchRoll(
@@ -236,7 +238,7 @@ class Simulator:
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
 
 
-def _field(raw: list, k: int, steps: int) -> np.ndarray:
+def _field(raw: list[Any], k: int, steps: int) -> np.ndarray:
     """Field k of every joint state of every step, as a (steps, 12) array (one pass, no temporaries)."""
     return np.fromiter((st[k] for row in raw for st in row), dtype=np.float64, count=12 * steps).reshape(steps, 12)
 

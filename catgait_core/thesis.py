@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from functools import lru_cache
 from importlib import resources
+from typing import Any
 
 import numpy as np
 
@@ -17,9 +18,10 @@ N_JOINTS = 12
 
 
 @lru_cache(maxsize=1)
-def fig10c() -> dict:
+def fig10c() -> dict[str, Any]:
     """{"source", "method", "columns", "points"} of the digitised Fig. 10c."""
-    return json.loads(resources.files("catgait_core.data.thesis").joinpath("fig10c.json").read_text())
+    data: dict[str, Any] = json.loads(resources.files("catgait_core.data.thesis").joinpath("fig10c.json").read_text())
+    return data
 
 
 def fig10c_points() -> np.ndarray:

@@ -20,12 +20,14 @@ SLOW, FAST, INITIALISED = "walk_0.30.json", "walk_0.50.json", "init_0.30_0.50.js
 
 def load(name: str) -> dict[str, Any]:
     """One shipped file as its JSON object."""
-    return json.loads(resources.files(PACKAGE).joinpath(name).read_text())
+    data: dict[str, Any] = json.loads(resources.files(PACKAGE).joinpath(name).read_text())
+    return data
 
 
 def anchor_gaits() -> tuple[np.ndarray, np.ndarray]:
     """The two fixed-speed 43-vectors, slower first."""
-    return tuple(np.asarray(load(n)["x"], dtype=np.float64) for n in (SLOW, FAST))  # type: ignore[return-value]
+    slow, fast = (np.asarray(load(n)["x"], dtype=np.float64) for n in (SLOW, FAST))
+    return slow, fast
 
 
 def initialised() -> tuple[np.ndarray, dict[str, list[float]]]:
