@@ -74,7 +74,8 @@ def individual_report(evaluation: Evaluation, trace: RolloutTrace | None, target
     report["speed"] = {"t": t[::step].round(4).tolist(), "v": v[::step].round(5).tolist(),
                        "target": target[::step].round(5).tolist()}
     report["footfalls"] = contact_intervals(trace)
-    period = 1.0 / evaluation.metrics.get("stride_frequency") if evaluation.metrics.get("stride_frequency") else np.nan
+    stride_frequency = evaluation.metrics.get("stride_frequency")
+    period = 1.0 / stride_frequency if stride_frequency else np.nan
     report["torque_cycles"] = [torque_cycle(trace, k, period) for k in range(4)]
     report["duration"] = trace.steps * trace.dt
     return report

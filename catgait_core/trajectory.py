@@ -16,6 +16,7 @@ Everything is evaluated in closed form on whole time arrays (no Python loop over
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -40,7 +41,7 @@ def bezier(ctrl: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return value, deriv
 
 
-def _cubic_ctrl(p0, v0, p1, v1, duration):
+def _cubic_ctrl(p0: float, v0: float, p1: float, v1: float, duration: float) -> np.ndarray:
     """Control points of a cubic with end values p0, p1 and end time-derivatives v0, v1."""
     return np.array([p0, p0 + v0 * duration / 3.0, p1 - v1 * duration / 3.0, p1])
 
@@ -63,7 +64,8 @@ def leg_plans(p: GaitParams, model: RoverModel = ROVER) -> list[LegPlan]:
     plans = []
     c, s = np.cos(p.body_pitch), np.sin(p.body_pitch)
     for k in range(4):
-        xb, zb, psib = kinematics.forward(k, *p.theta_aep[k], model=model)
+        th1, th2, th3 = p.theta_aep[k]
+        xb, zb, psib = kinematics.forward(k, th1, th2, th3, model=model)
         x_a, z_a = c * xb - s * zb, s * xb + c * zb  # body -> level frame (rotate by +psi_B)
         psi_a = float(psib) + p.body_pitch
         t_c = p.cycle_period
@@ -142,5 +144,5 @@ def joint_trajectory(p: GaitParams, seconds: float, dt: float = 1e-3, model: Rov
         stance[:, k] = cart["stance"]
         toe[:, k, 0], toe[:, k, 1] = xl, zl
         worst = max(worst, float(np.max(viol)) if n else -1.0)
-    qd = np.gradient(q, dt, axis=0) if n > 1 else np.zeros_like(q)
+    qd = cast(np.ndarray, np.gradient(q, dt, axis=0)) if n > 1 else np.zeros_like(q)  # one axis: one array
     return JointTrajectory(dt=dt, q=q, qd=qd, stance=stance, toe_level=toe, reach_violation=worst)

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from catgait_core.cpg.matsuoka import DT
 from catgait_core.cpg.pgcpg import (
@@ -94,9 +95,10 @@ def simulate_constant(
     return x, int(np.ceil((design.startup_cycles + settle_cycles) * period / dt))
 
 
-def circular_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def circular_difference(a: npt.ArrayLike, b: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """a − b wrapped into [−0.5, 0.5) cycles."""
-    return (np.asarray(a) - np.asarray(b) + 0.5) % 1.0 - 0.5
+    wrapped: npt.NDArray[np.float64] = (np.asarray(a) - np.asarray(b) + 0.5) % 1.0 - 0.5
+    return wrapped
 
 
 @dataclass(frozen=True)
@@ -143,7 +145,7 @@ def _residual(gait: GaitReadout, target_phase: np.ndarray, target_duty: np.ndarr
 def _feasible_step(u: np.ndarray, du: np.ndarray, design: PGCPGDesign) -> np.ndarray:
     """Shrink a step so every phase entry stays >= MIN_ENTRY and duty skews stay in range."""
     for _ in range(20):
-        v = u + du
+        v: np.ndarray = u + du
         v[4:] = np.clip(v[4:], *DUTY_SKEW_RANGE)
         if phase_entries(phase_matrix_from_skews(v[:4], design)).min() >= MIN_ENTRY:
             return v

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
 import torch
@@ -201,10 +202,10 @@ def fit_ptrnn(
 def _clamp_to_genome_bounds(model: PTRNN, mean: torch.Tensor, std: torch.Tensor) -> None:
     """Project onto the genome box, measured on the weights *after* folding the input scaling."""
     bound = cg.GRU_BOUND
-    w = model.gru1.weight_ih_l0  # acts on (x − mean) / std; folded: w / std, b − (w / std) mean
+    w = cast(torch.Tensor, model.gru1.weight_ih_l0)  # acts on (x − mean) / std; folded: w / std, b − (w / std) mean
     w.copy_(torch.maximum(torch.minimum(w, bound * std[None, :]), -bound * std[None, :]))
     shift = (w / std[None, :]) @ mean
-    b = model.gru1.bias_ih_l0
+    b = cast(torch.Tensor, model.gru1.bias_ih_l0)
     b.copy_(torch.maximum(torch.minimum(b, shift + bound), shift - bound))
     for name, p in model.named_parameters():
         if name not in ("gru1.weight_ih_l0", "gru1.bias_ih_l0"):
@@ -214,9 +215,9 @@ def _clamp_to_genome_bounds(model: PTRNN, mean: torch.Tensor, std: torch.Tensor)
 def _fold_input_scaling(model: PTRNN, mean: torch.Tensor, std: torch.Tensor) -> None:
     """A model trained on (x − mean) / std becomes one that takes x: W' = W / std, b' = b − W' mean."""
     with torch.no_grad():
-        w = model.gru1.weight_ih_l0
+        w = cast(torch.Tensor, model.gru1.weight_ih_l0)  # nn.Module attributes are typed Tensor | Module
         w.div_(std[None, :])
-        model.gru1.bias_ih_l0.sub_(w @ mean)
+        cast(torch.Tensor, model.gru1.bias_ih_l0).sub_(w @ mean)
 
 
 def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = InitConfig()) -> InitResult:

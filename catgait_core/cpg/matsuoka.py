@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 DT = 1e-3  # s, the controller and simulator step (1 kHz)
 
@@ -114,14 +115,15 @@ def in_phase_onsets(active: np.ndarray) -> np.ndarray:
     return np.flatnonzero(~active[:-1] & active[1:]) + 1
 
 
-def leading_mask(x: np.ndarray, neuron: int) -> np.ndarray:
+def leading_mask(x: np.ndarray, neuron: int) -> npt.NDArray[np.bool_]:
     """True where `neuron` is in phase: its state exceeds every other neuron's (§2.2).
 
     x has shape (n_steps, n). We compare states x rather than outputs y because several outputs
     sit at exactly 0 at once; the states are distinct, and x_i > x_j wherever y_i > y_j.
     """
     others = np.delete(x, neuron, axis=-1)
-    return x[..., neuron] > others.max(axis=-1)
+    leading: npt.NDArray[np.bool_] = x[..., neuron] > others.max(axis=-1)
+    return leading
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,10 @@ input of the phase neurons is a square wave that is 1 in each leg's nominal quar
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from catgait_core.cpg.matsuoka import DT
 
@@ -75,14 +77,17 @@ class PGCPGDesign:
         position = self.order.index(leg)
         return self.order[(position - 1) % len(self.order)]
 
-    def neuron_T(self) -> np.ndarray:
-        return np.r_[np.full(N_PHASE, self.phase_T), np.full(8, self.duty_T)]
+    def neuron_T(self) -> npt.NDArray[np.float64]:
+        out: npt.NDArray[np.float64] = np.r_[np.full(N_PHASE, self.phase_T), np.full(8, self.duty_T)]
+        return out
 
-    def neuron_tau(self) -> np.ndarray:
-        return np.r_[np.full(N_PHASE, self.phase_tau), np.full(8, self.duty_tau)]
+    def neuron_tau(self) -> npt.NDArray[np.float64]:
+        out: npt.NDArray[np.float64] = np.r_[np.full(N_PHASE, self.phase_tau), np.full(8, self.duty_tau)]
+        return out
 
-    def neuron_b(self) -> np.ndarray:
-        return np.r_[np.full(N_PHASE, self.phase_b), np.tile([self.b_swing, self.b_stance], 4)]
+    def neuron_b(self) -> npt.NDArray[np.float64]:
+        out: npt.NDArray[np.float64] = np.r_[np.full(N_PHASE, self.phase_b), np.tile([self.b_swing, self.b_stance], 4)]
+        return out
 
 
 DEFAULT_DESIGN = PGCPGDesign()
@@ -115,7 +120,7 @@ class PeriodModel:
         return self.stride(v) / v
 
 
-def phase_matrix_from_skews(delta: np.ndarray, design: PGCPGDesign = DEFAULT_DESIGN) -> np.ndarray:
+def phase_matrix_from_skews(delta: npt.ArrayLike, design: PGCPGDesign = DEFAULT_DESIGN) -> npt.NDArray[np.float64]:
     """Phase-layer connections A = A0 + [δ_i − δ_j] (eq. 13); δ (..., 4) -> A (..., 4, 4).
 
     A larger δ_i makes leg i's neuron more inhibited by, and less inhibiting to, the others, so its
@@ -127,7 +132,7 @@ def phase_matrix_from_skews(delta: np.ndarray, design: PGCPGDesign = DEFAULT_DES
     A0 = np.full((4, 4), design.a_other)
     for leg in range(4):
         A0[leg, design.previous_leg(leg)] = design.a_successor
-    A = A0 + delta[..., :, None] - delta[..., None, :]
+    A: npt.NDArray[np.float64] = A0 + delta[..., :, None] - delta[..., None, :]
     A[..., range(4), range(4)] = 0.0
     return A
 
@@ -172,10 +177,11 @@ def connection_matrix(phase12: np.ndarray, duty8: np.ndarray, design: PGCPGDesig
     return A
 
 
-def blend_weight(speed: np.ndarray, v_transition: np.ndarray, rate: np.ndarray) -> np.ndarray:
+def blend_weight(speed: npt.ArrayLike, v_transition: npt.ArrayLike, rate: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """σ_s(v − v_T) of eq. 16 (a logistic; written with tanh so it never overflows)."""
     z = np.asarray(rate) * (np.asarray(speed) - np.asarray(v_transition))
-    return 0.5 * (1.0 + np.tanh(0.5 * z))
+    sigma: npt.NDArray[np.float64] = 0.5 * (1.0 + np.tanh(0.5 * z))
+    return sigma
 
 
 def startup_input(cycle_phase: np.ndarray, design: PGCPGDesign = DEFAULT_DESIGN) -> np.ndarray:
@@ -197,7 +203,7 @@ class PGCPGTrace:
     x: np.ndarray
     time_scale: np.ndarray
     dt: float = DT
-    meta: dict = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def pattern(self) -> np.ndarray:
@@ -205,9 +211,10 @@ class PGCPGTrace:
         return self.x[..., N_PHASE:]
 
     @property
-    def outputs(self) -> np.ndarray:
+    def outputs(self) -> npt.NDArray[np.float64]:
         """Neuron outputs y = max(x, 0) of all 12 neurons (eq. 4), (B, n_steps, 12)."""
-        return np.maximum(self.x, 0.0)
+        y: npt.NDArray[np.float64] = np.maximum(self.x, 0.0)
+        return y
 
 
 def integrate(

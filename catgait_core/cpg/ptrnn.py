@@ -59,7 +59,8 @@ class PTRNN(nn.Module):
     def forward(self, pattern: torch.Tensor) -> torch.Tensor:
         h1, _ = self.gru1(pattern)
         h2, _ = self.gru2(h1)
-        return self.out(torch.tanh(self.dense(h2)))
+        angles: torch.Tensor = self.out(torch.tanh(self.dense(h2)))
+        return angles
 
     def get_flat(self) -> np.ndarray:
         """All weights as one float64 vector in `PARAMETER_SHAPES` order."""

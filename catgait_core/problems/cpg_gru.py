@@ -136,8 +136,8 @@ class CpgGruProblem(SimulatedProblem):
         try:
             self.period_model = PeriodModel(
                 speeds=tuple(float(v) for v in pm["speeds"]),  # type: ignore[arg-type]
-                periods=tuple(float(v) for v in pm["periods"]),
-            )  # type: ignore[arg-type]
+                periods=tuple(float(v) for v in pm["periods"]),  # type: ignore[arg-type]
+            )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"period_model must be {{'speeds': [v1, v2], 'periods': [P1, P2]}}: {exc}") from None
         if init_genome is not None:
