@@ -144,5 +144,6 @@ def joint_trajectory(p: GaitParams, seconds: float, dt: float = 1e-3, model: Rov
         stance[:, k] = cart["stance"]
         toe[:, k, 0], toe[:, k, 1] = xl, zl
         worst = max(worst, float(np.max(viol)) if n else -1.0)
-    qd = cast(np.ndarray, np.gradient(q, dt, axis=0)) if n > 1 else np.zeros_like(q)  # one axis: one array
+    # np.gradient is typed array | tuple of arrays; along one axis it returns one array
+    qd = cast(np.ndarray, np.gradient(q, dt, axis=0)) if n > 1 else np.zeros_like(q)
     return JointTrajectory(dt=dt, q=q, qd=qd, stance=stance, toe_level=toe, reach_violation=worst)
