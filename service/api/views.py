@@ -50,7 +50,8 @@ def _floats(a: np.ndarray) -> list[float | None]:
 
 
 def _rows(a: np.ndarray | None, n: int) -> list[list[float]]:
-    if a is None:
+    """`a` as n rows; n may be 0 (an empty first front is a normal answer, not an error)."""
+    if a is None or n == 0:
         return []
     return np.asarray(a, dtype=np.float64).reshape(n, -1).tolist()
 

@@ -98,9 +98,20 @@ async function drawFront() {
   plot.dataset.points = String(current.objectives.length);
   const feasible = current.cv.filter((c) => c <= 0).length;
   const nFront = current.rank.filter((r) => r === 0).length;
-  document.getElementById("front-note").textContent =
+  const note = document.getElementById("front-note");
+  note.textContent =
     `· generation ${gen}: ${showPop.checked ? `${current.size} members, ` : ""}${nFront} on the first front, ${feasible} feasible` +
     (current.hypervolume == null ? "" : ` · HV ${fmt(current.hypervolume, 4)}`);
+  // an empty first front is the normal early state of an unseeded job: say so, show the population
+  const noFeasible = showPop.checked ? feasible === 0 : current.size === 0;
+  plot.dataset.noFeasible = noFeasible ? "1" : "";
+  showMessage("front-empty", "info", noFeasible
+    ? `No feasible member yet in generation ${gen}: its first front is empty. The whole population is shown (× = infeasible, hover for its constraint violation).`
+    : "");
+  if (noFeasible && !showPop.checked) {
+    showPop.checked = true;
+    drawFront();
+  }
 }
 
 function setShown(gen, { redraw = true } = {}) {
@@ -183,6 +194,9 @@ function drawHistory() {
     ? `Feasible members, objectives normalised to ideal (${ref.ideal.map((v) => fmt(v, 3)).join(", ")}) → reference (${ref.reference.map((v) => fmt(v, 3)).join(", ")}). ${ref.rule}.`
     : "";
   document.getElementById("hv-plot").dataset.points = String(state.history.length);
+  const anyFeasible = state.history.some((r) => r.n_feasible > 0);
+  showMessage("conv-empty", "info", state.history.length && !anyFeasible
+    ? "No feasible member in any committed generation yet: the curves start with the first feasible one." : "");
 }
 
 // Per-generation summaries only, and only the new ones on each poll (`since`).

@@ -1,0 +1,60 @@
+"""Every read endpoint answers for every state a job can be in (the app in-process over a real
+SQLite / PostgreSQL database written through the storage layer: see tests/service/job_states.py)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+from fastapi.testclient import TestClient
+
+from service.main import create_app
+from service.settings import Settings
+from tests.service.job_states import POP, StateJobs, build_states
+
+
+@pytest.fixture
+def app_states(db_url: str, sessions) -> Iterator[tuple[TestClient, StateJobs]]:  # type: ignore[no-untyped-def]
+    jobs = build_states(sessions)
+    with TestClient(create_app(Settings(db_url=db_url))) as client:
+        yield client, jobs
+
+
+def test_empty_first_front_is_an_answer_not_a_500(app_states) -> None:  # type: ignore[no-untyped-def]
+    client, jobs = app_states
+    jid = jobs.running_infeasible
+    for url in (f"/api/jobs/{jid}/pareto", f"/api/jobs/{jid}/pareto?generation=1"):
+        r = client.get(url)
+        assert r.status_code == 200, r.text
+        front = r.json()
+        assert front["size"] == 0 and front["objectives"] == [] and front["positions"] == []
+        assert front["constraints"] == [] and front["genomes"] == [] and not front["hypervolume"]
+    pop = client.get(f"/api/jobs/{jid}/generations/2").json()
+    assert pop["size"] == POP and all(cv > 0 for cv in pop["cv"]) and set(pop["rank"]) == {-1}
+    hist = client.get(f"/api/jobs/{jid}/history").json()
+    assert [g["n_feasible"] for g in hist["generations"]] == [0, 0]
+    assert all(g["objectives"] is None and not g["hypervolume"] for g in hist["generations"])
+    job = client.get(f"/api/jobs/{jid}").json()
+    assert job["status"] == "running" and job["generation"] == 2 and not job["hypervolume"]
+
+
+def test_every_state_reads_cleanly(app_states) -> None:  # type: ignore[no-untyped-def]
+    client, jobs = app_states
+    expected = {"pending": "queued", "running_infeasible": "running", "paused": "paused", "failed": "failed",
+                "cancelled": "cancelled", "completed": "completed", "pruned": "completed"}
+    for name, jid in jobs.items():
+        job = client.get(f"/api/jobs/{jid}").json()
+        assert job["status"] == expected[name], (name, job)
+        hist = client.get(f"/api/jobs/{jid}/history")
+        assert hist.status_code == 200, (name, hist.text)
+        assert len(hist.json()["generations"]) == job["generation"]
+        if job["generation"] == 0:
+            r = client.get(f"/api/jobs/{jid}/pareto")
+            assert r.status_code == 404 and "no committed generation" in r.json()["detail"], (name, r.text)
+            continue
+        for gen in range(1, job["generation"] + 1):
+            for url in (f"/api/jobs/{jid}/pareto?generation={gen}", f"/api/jobs/{jid}/generations/{gen}"):
+                r = client.get(url)
+                assert r.status_code == 200, (name, url, r.text)
+    failed = client.get(f"/api/jobs/{jobs.failed}").json()
+    assert failed["error"].startswith("RuntimeError: the evaluator broke")
