@@ -215,3 +215,57 @@ class HealthOut(_Out):
     status: Literal["ok"]
     database: str = Field(description="the SQL dialect in use")
     schema_revision: str | None
+
+
+class MemberOut(_Out):
+    """One member of a committed generation's population with its evaluation's record."""
+
+    position: int = Field(description="position in the generation's population")
+    generation: int = Field(description="generation of its evaluation (as in `origin`)")
+    index: int
+    objectives: list[float]
+    constraints: list[float]
+    cv: float
+    rank: int = Field(description="non-domination rank (0: first front; -1: infeasible, not ranked)")
+    crowding: float | None
+    status: str = Field(description="done | failed (failed evaluations are stored as infeasible)")
+    metrics: dict[str, Any]
+    duration_s: float | None
+    worker: str | None
+    attempts: int
+
+
+class MembersOut(_Out):
+    job_id: int
+    generation: int
+    objective_names: list[str]
+    constraint_names: list[str]
+    members: list[MemberOut]
+
+
+class FailedEvaluationOut(_Out):
+    generation: int
+    index: int
+    status: str
+    attempts: int = Field(description="tries of the last dispatch (the evaluator's retries)")
+    dispatches: int = Field(description="times it was sent to an evaluator (> 1: a worker was lost, or it "
+                            "was quarantined and re-run)")
+    error: str | None
+    worker: str | None
+
+
+class WorkerOut(_Out):
+    worker: str | None = Field(description="host:pid of the evaluating process")
+    evaluations: int
+    failed: int
+    busy_s: float = Field(description="summed evaluation seconds")
+    evaluations_per_s: float | None = Field(description="evaluations / (last - first finish time)")
+
+
+class EvaluationsOut(_Out):
+    """Failed and re-dispatched evaluations and per-worker throughput of a job."""
+
+    job_id: int
+    counts: dict[str, int] = Field(description="evaluation rows by status")
+    problems: list[FailedEvaluationOut] = Field(description="failed or dispatched more than once, newest first")
+    workers: list[WorkerOut]

@@ -11,14 +11,19 @@ from sqlalchemy.orm import Session
 
 from service.api import hypervolume as hvmod
 from service.api.schemas import (
+    EvaluationsOut,
+    FailedEvaluationOut,
     HistoryOut,
     HistoryPoint,
     HVReferenceOut,
     IndividualOut,
     JobOut,
+    MemberOut,
+    MembersOut,
     ObjectiveStats,
     Origin,
     PopulationOut,
+    WorkerOut,
 )
 from service.storage import api_reads, queries
 from service.storage import repository as repo
@@ -259,3 +264,52 @@ def individual_out(session: Session, job_id: int, gen: int, index: int) -> Indiv
         duration_s=ind.duration_s,
         worker=ind.worker,
     )
+
+
+def members_out(session: Session, job: JobRow, pop: queries.Population) -> MembersOut:
+    d = job.problem_description or {}
+    n = len(pop.F)
+    origin = pop.origin.reshape(n, 2)
+    evals = api_reads.evaluations_by_key(session, job_id=job.id, keys=origin)
+    F, G, CV = pop.F.reshape(n, -1), pop.G.reshape(n, -1), pop.CV.reshape(-1)
+    crowd = _floats(pop.crowding.reshape(-1))
+    members = []
+    for k in range(n):
+        g, i = int(origin[k, 0]), int(origin[k, 1])
+        ev = evals.get((g, i))
+        members.append(MemberOut(
+            position=k, generation=g, index=i, objectives=[float(v) for v in F[k]],
+            constraints=[float(v) for v in G[k]], cv=float(CV[k]), rank=int(pop.rank.reshape(-1)[k]),
+            crowding=crowd[k], status=ev.status if ev is not None else "done",
+            metrics=dict(ev.metrics or {}) if ev is not None else {},
+            duration_s=ev.duration_s if ev is not None else None, worker=ev.worker if ev is not None else None,
+            attempts=ev.attempts if ev is not None else 0,
+        ))
+    return MembersOut(job_id=job.id, generation=pop.gen, objective_names=list(d.get("objective_names", [])),
+                      constraint_names=list(d.get("constraint_names", [])), members=members)
+
+
+def evaluations_out(session: Session, job_id: int) -> EvaluationsOut:
+    from sqlalchemy import func, select
+
+    from service.storage.models import EvaluationRow
+
+    counts = dict(session.execute(
+        select(EvaluationRow.status, func.count()).where(EvaluationRow.job_id == job_id).group_by(EvaluationRow.status)
+    ).all())
+    problems = [
+        FailedEvaluationOut(generation=r.gen, index=r.idx, status=r.status, attempts=r.attempts,
+                            dispatches=r.dispatches, error=(r.error or "").splitlines()[0] if r.error else None,
+                            worker=r.worker)
+        for r in api_reads.failed_evaluations(session, job_id=job_id)
+    ]
+    workers = []
+    for w in api_reads.worker_throughput(session, job_id=job_id):
+        first, last = w["first_at"], w["last_at"]
+        span = (last - first) if isinstance(first, float) and isinstance(last, float) else 0.0
+        n = int(w["evaluations"])  # type: ignore[call-overload]
+        workers.append(WorkerOut(worker=w["worker"], evaluations=n, failed=int(w["failed"]),  # type: ignore[call-overload]
+                                 busy_s=float(w["busy_s"]),  # type: ignore[arg-type]
+                                 evaluations_per_s=(n - 1) / span if span > 0 and n > 1 else None))
+    return EvaluationsOut(job_id=job_id, counts={str(k): int(v) for k, v in counts.items()}, problems=problems,
+                          workers=workers)

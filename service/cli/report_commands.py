@@ -4,7 +4,8 @@ Fig. 12: time spent in stance and swing per cycle against attained speed, absolu
 fraction of the cycle; Fig. 13: stride length against attained speed. Each feasible survivor of the
 latest committed generation is one point, from the metrics its rollout stored (realised duty factors
 from toe contacts, stride frequency, mean speed), so nothing is re-simulated. Also writes the points
-as CSV. Reads the database directly (`--db`, default: the embedded SQLite file).
+as CSV. Asks the server (`--server`, like every client command); `--db` reads an existing database
+directly instead and never creates one.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -21,55 +23,92 @@ LEGS = ("FL", "FR", "HL", "HR")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from service.cli.client_commands import DEFAULT_SERVER
+
     p = sub.add_parser("report", help="thesis Fig. 12/13 plots (phase durations, stride length vs speed) of a job")
     p.add_argument("job", type=int, metavar="ID")
-    p.add_argument("--db", default=None, help="database URL (default $CATGAIT_DB_URL or sqlite:///catgait.sqlite)")
+    p.add_argument("--server", default=os.environ.get("CATGAIT_SERVER", DEFAULT_SERVER),
+                   help=f"API base URL (default $CATGAIT_SERVER or {DEFAULT_SERVER})")
+    p.add_argument("--db", default=None, help="read an existing database directly instead of asking a server "
+                   "(never creates one)")
     p.add_argument("--out", required=True, metavar="DIR", help="directory for phases.png, stride.png, points.csv")
     p.set_defaults(func=cmd_report)
 
 
-def job_points(db_url: str | None, job_id: int) -> list[dict[str, Any]]:
+def _point(gen: int, index: int, cv: float, m: dict[str, Any]) -> dict[str, Any] | None:
+    """Speed, stride and phase durations of one member; None if infeasible or no stride was seen."""
+    freq = m.get("stride_frequency")
+    if cv > 0 or not isinstance(freq, (int, float)) or not math.isfinite(freq) or freq <= 0:
+        return None  # infeasible, or too short a trial to see a stride
+    period = 1.0 / freq
+    row = {"gen": gen, "index": index, "speed": m["mean_speed"], "stride_length": m["stride_length"],
+           "period": period}
+    for leg in LEGS:
+        duty = m[f"duty_{leg}"]
+        row[f"stance_{leg}"], row[f"swing_{leg}"], row[f"duty_{leg}"] = duty * period, (1 - duty) * period, duty
+    return row
+
+
+def points_from_server(server: str, job_id: int) -> list[dict[str, Any]]:
+    """The report's points through the REST API (the job and its latest generation's members)."""
+    from service.cli.client_commands import ApiClient
+
+    with ApiClient(server, os.environ.get("CATGAIT_API_TOKEN") or None) as client:
+        job = client.get(f"/api/jobs/{job_id}")
+        if job["problem"] != "fixed-speed":
+            raise CLIError(f"job {job_id} is a {job['problem']!r} job; the report is for fixed-speed jobs")
+        if job["generation"] < 1:
+            raise CLIError(f"job {job_id} has no committed generation yet ({job['status']})")
+        members = client.get(f"/api/jobs/{job_id}/generations/{job['generation']}/members")["members"]
+    rows = [_point(m["generation"], m["index"], m["cv"], m["metrics"] or {}) for m in members]
+    return sorted((r for r in rows if r is not None), key=lambda r: r["speed"])
+
+
+def _existing_db(db_url: str) -> str:
+    """`db_url` if it names a database that exists; a read must never create an empty SQLite file."""
+    from sqlalchemy.engine import make_url
+
+    try:
+        url = make_url(db_url)
+    except Exception as exc:  # noqa: BLE001 - any unparsable URL: one line
+        raise CLIError(f"--db: not a database URL: {db_url!r} ({exc})") from None
+    if url.get_backend_name() == "sqlite":
+        path = url.database or ""
+        if not path or path == ":memory:" or not Path(path).is_file():
+            raise CLIError(f"--db: no database at {path or '(empty path)'!s} (a report never creates one; "
+                           "use --server, or the path of an existing catgait database)")
+    return db_url
+
+
+def job_points(db_url: str, job_id: int) -> list[dict[str, Any]]:
     """One row per feasible survivor of the job's latest generation: speed, stride, phase durations."""
-    from service.settings import Settings
     from service.storage import queries
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
 
-    settings = Settings(**({"db_url": db_url} if db_url else {}))
     try:
-        with session_factory(get_engine(settings.db_url))() as s:
+        with session_factory(get_engine(_existing_db(db_url)))() as s:
             problem = repo.job_spec(repo.get_job(s, job_id=job_id)).problem
             if problem != "fixed-speed":
                 raise CLIError(f"job {job_id} is a {problem!r} job; the report is for fixed-speed jobs")
             pop = queries.get_population(s, job_id=job_id)
             members = [queries.get_individual(s, job_id=job_id, gen=int(g), index=int(i)) for g, i in pop.origin]
     except repo.JobNotFound as exc:
-        raise CLIError(str(exc)) from None
+        raise CLIError(str(exc).strip("'\"")) from None
     except LookupError as exc:  # no committed generation yet
         raise CLIError(f"job {job_id} has no committed generation yet ({exc})") from None
     except CLIError:
         raise
     except Exception as exc:  # noqa: BLE001 - a bad URL or an unmigrated database: one line
         raise CLIError(f"cannot read job {job_id}: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
-    rows = []
-    for cv, ind in zip(pop.CV, members, strict=True):
-        m = ind.metrics or {}
-        freq = m.get("stride_frequency")
-        if cv > 0 or not freq or not math.isfinite(freq) or freq <= 0:
-            continue  # infeasible, or too short a trial to see a stride
-        period = 1.0 / freq
-        row = {"gen": ind.gen, "index": ind.index, "speed": m["mean_speed"], "stride_length": m["stride_length"],
-               "period": period}
-        for leg in LEGS:
-            duty = m[f"duty_{leg}"]
-            row[f"stance_{leg}"], row[f"swing_{leg}"], row[f"duty_{leg}"] = duty * period, (1 - duty) * period, duty
-        rows.append(row)
-    return sorted(rows, key=lambda r: r["speed"])
+    cvs = pop.CV.reshape(-1)
+    rows = [_point(ind.gen, ind.index, float(cv), ind.metrics or {}) for cv, ind in zip(cvs, members, strict=True)]
+    return sorted((r for r in rows if r is not None), key=lambda r: r["speed"])
 
 
 def cmd_report(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    rows = job_points(args.db, args.job)
+    rows = job_points(args.db, args.job) if args.db else points_from_server(args.server, args.job)
     if not rows:
         raise CLIError(f"job {args.job}: no feasible member with a measurable stride in its latest generation")
     try:

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
 from service.storage.arrays import unpack
@@ -101,3 +101,55 @@ def iter_populations(session: Session, *, job_id: int) -> Iterator[Population]:
             overhead_s=row.overhead_s,
         )
         session.expunge(row)
+
+
+def evaluations_by_key(session: Session, *, job_id: int, keys: np.ndarray) -> dict[tuple[int, int], EvaluationRow]:
+    """The evaluation rows of the (generation, index) pairs in `keys` (a population's origin), one
+    query per origin generation (a population holds members from a handful of generations)."""
+    keys = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+    out: dict[tuple[int, int], EvaluationRow] = {}
+    for gen in np.unique(keys[:, 0]):
+        idx = [int(i) for i in keys[keys[:, 0] == gen, 1]]
+        rows = session.scalars(
+            select(EvaluationRow).where(
+                EvaluationRow.job_id == job_id, EvaluationRow.gen == int(gen), EvaluationRow.idx.in_(idx)
+            )
+        )
+        out.update({(int(r.gen), int(r.idx)): r for r in rows})
+    return out
+
+
+def failed_evaluations(session: Session, *, job_id: int, limit: int = 200) -> list[EvaluationRow]:
+    """Evaluations of a job that failed after the evaluator's retries, or were dispatched more than
+    once (a lost worker, a quarantined genome), newest first."""
+    return list(
+        session.scalars(
+            select(EvaluationRow)
+            .where(EvaluationRow.job_id == job_id, (EvaluationRow.status == "failed") | (EvaluationRow.dispatches > 1))
+            .order_by(EvaluationRow.gen.desc(), EvaluationRow.idx)
+            .limit(limit)
+        )
+    )
+
+
+def worker_throughput(session: Session, *, job_id: int) -> list[dict[str, object]]:
+    """Per worker: evaluations done and failed, summed and mean evaluation seconds (from the stored
+    per-result durations, so it covers the whole job, committed or not)."""
+    rows = session.execute(
+        select(
+            EvaluationRow.worker,
+            func.count(),
+            func.sum(case((EvaluationRow.status == "failed", 1), else_=0)),
+            func.coalesce(func.sum(EvaluationRow.duration_s), 0.0),
+            func.min(EvaluationRow.finished_at),
+            func.max(EvaluationRow.finished_at),
+        )
+        .where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending")
+        .group_by(EvaluationRow.worker)
+        .order_by(EvaluationRow.worker)
+    ).all()
+    return [
+        {"worker": w, "evaluations": int(n), "failed": int(nf or 0), "busy_s": float(busy or 0.0),
+         "first_at": first, "last_at": last}
+        for w, n, nf, busy, first, last in rows
+    ]

@@ -1,6 +1,7 @@
 """`catgait report`: thesis Fig. 12/13 from a real (short) fixed-speed job's stored metrics."""
 
 import csv
+import os
 import subprocess
 import sys
 
@@ -11,11 +12,22 @@ from service.runner.runner import JobRunner
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
 from service.storage.migrate import upgrade
+from tests.service.api.conftest import free_port, start_server
+from tests.service.helpers import REPO
 from workers.local import SerialEvaluator
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, timeout=120)
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, timeout=120,
+                          cwd=cwd, env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+@pytest.fixture(scope="module")
+def server(finished_job, tmp_path_factory):
+    url, _, _ = finished_job
+    s = start_server(["--db", url, "--evaluator", "serial"], cwd=tmp_path_factory.mktemp("report-srv"))
+    yield s
+    s.stop()
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +45,13 @@ def finished_job(tmp_path_factory):
     return url, job_id, zdt_id
 
 
-def test_report_plots_the_feasible_gaits(finished_job, tmp_path):
+@pytest.mark.parametrize("source", ["server", "db"])
+def test_report_plots_the_feasible_gaits(finished_job, server, source, tmp_path):
     url, job_id, _ = finished_job
-    r = run_cli("report", str(job_id), "--db", url, "--out", str(tmp_path))
+    where = ["--server", server.url] if source == "server" else ["--db", url]
+    r = run_cli("report", str(job_id), *where, "--out", str(tmp_path), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
+    assert not (tmp_path / "catgait.sqlite").exists()
     rows = list(csv.DictReader(open(tmp_path / "points.csv")))
     assert rows  # at least the seeded reference walk
     walk = min(rows, key=lambda row: abs(float(row["speed"]) - 0.3))
@@ -46,8 +61,21 @@ def test_report_plots_the_feasible_gaits(finished_job, tmp_path):
         assert Image.open(tmp_path / name).size[0] > 400
 
 
-def test_report_refuses_other_problems_and_unknown_jobs(finished_job, tmp_path):
+def test_report_refuses_other_problems_and_unknown_jobs(finished_job, server, tmp_path):
     url, _, zdt_id = finished_job
-    for job, message in ((zdt_id, "fixed-speed"), (999, "999")):
-        r = run_cli("report", str(job), "--db", url, "--out", str(tmp_path))
-        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+    for where in (["--db", url], ["--server", server.url]):
+        for job, message in ((zdt_id, "fixed-speed"), (999, "999")):
+            r = run_cli("report", str(job), *where, "--out", str(tmp_path))
+            assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+            assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_report_never_creates_a_database(tmp_path):
+    """Run from a directory without a database: no server answers, and no catgait.sqlite appears."""
+    dead = f"http://127.0.0.1:{free_port()}"
+    r = run_cli("report", "1", "--server", dead, "--out", "out", cwd=tmp_path)
+    assert r.returncode == 2 and "cannot reach" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    missing = tmp_path / "nowhere.sqlite"
+    r = run_cli("report", "1", "--db", f"sqlite:///{missing}", "--out", "out", cwd=tmp_path)
+    assert r.returncode == 2 and "no database" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == [], list(tmp_path.iterdir())

@@ -10,12 +10,22 @@ from fastapi import APIRouter, Path, Query
 from service.api.deps import CacheNs, SessionDep
 from service.api.errors import READ
 from service.api.routes.jobs import JobId
-from service.api.schemas import INT32_MAX, GenomesOut, HistoryOut, IndividualOut, PopulationOut
+from service.api.schemas import (
+    INT32_MAX,
+    EvaluationsOut,
+    GenomesOut,
+    HistoryOut,
+    IndividualOut,
+    MembersOut,
+    PopulationOut,
+)
 from service.api.views import (
     GenomesPruned,
+    evaluations_out,
     first_front_positions,
     history_out,
     individual_out,
+    members_out,
     population_out,
     retention_note,
 )
@@ -82,3 +92,20 @@ def get_individual(
     """One evaluation (as referenced by a population's `origin`): genome, objectives, constraints,
     metrics, attempts, worker. The genome is null (with `genome_note`) if retention pruned it."""
     return individual_out(session, job_id, generation, index)
+
+
+@router.get("/generations/{generation}/members", response_model=MembersOut, responses=READ)
+def get_generation_members(job_id: JobId, generation: Gen, session: SessionDep) -> MembersOut:
+    """Every member of a committed generation with its evaluation's metrics, status, worker and
+    duration (one request for a table of the population, not one per individual)."""
+    job = repo.get_job(session, job_id=job_id)
+    pop = queries.get_population(session, job_id=job_id, gen=generation)
+    return members_out(session, job, pop)
+
+
+@router.get("/evaluations", response_model=EvaluationsOut, responses=READ)
+def get_evaluations(job_id: JobId, session: SessionDep) -> EvaluationsOut:
+    """Failed evaluations and those dispatched more than once (lost worker, quarantine), and per-worker
+    throughput over the whole job."""
+    repo.get_job(session, job_id=job_id)
+    return evaluations_out(session, job_id)

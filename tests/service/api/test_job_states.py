@@ -58,3 +58,21 @@ def test_every_state_reads_cleanly(app_states) -> None:  # type: ignore[no-untyp
                 assert r.status_code == 200, (name, url, r.text)
     failed = client.get(f"/api/jobs/{jobs.failed}").json()
     assert failed["error"].startswith("RuntimeError: the evaluator broke")
+
+
+def test_members_and_evaluations_summaries(app_states) -> None:  # type: ignore[no-untyped-def]
+    client, jobs = app_states
+    jid = jobs.completed
+    pop = client.get(f"/api/jobs/{jid}/generations/3").json()
+    members = client.get(f"/api/jobs/{jid}/generations/3/members").json()["members"]
+    assert [m["position"] for m in members] == list(range(POP))
+    assert [[m["generation"], m["index"]] for m in members] == [[o["generation"], o["index"]] for o in pop["origin"]]
+    assert [m["objectives"] for m in members] == pop["objectives"] and [m["rank"] for m in members] == pop["rank"]
+    for m in members:
+        ind = client.get(f"/api/jobs/{jid}/individuals/{m['generation']}/{m['index']}").json()
+        assert m["metrics"] == ind["metrics"] and m["worker"] == ind["worker"] and m["status"] == ind["status"]
+    ev = client.get(f"/api/jobs/{jid}/evaluations").json()
+    assert ev["counts"] == {"done": 3 * POP} and ev["problems"] == []
+    assert sum(w["evaluations"] for w in ev["workers"]) == 3 * POP and len(ev["workers"]) == 2
+    assert client.get("/api/jobs/99999/evaluations").status_code == 404
+    assert client.get(f"/api/jobs/{jobs.pending}/generations/1/members").status_code == 404
