@@ -3,17 +3,25 @@ directory + local Ray), a short fixed-speed NSGA-II job seeded with the referenc
 the progress bar, then the dashboard's address; the server keeps running until Ctrl-C (or `--exit`).
 
 The server runs as a `catgait serve` subprocess (its log goes to catgait-serve.log) so the progress bar
-is not interleaved with server logs; a catgait server already answering on the port is reused.
+is not interleaved with server logs; a catgait server already answering on the port is reused, and so
+is a demo job with the same spec (a second `make demo` shows the first one's results at once).
+SIGTERM/SIGHUP stop the server child as Ctrl-C does (and it gets SIGTERM if the demo itself dies);
+a server that dies under the demo is a non-zero exit that says so.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 from service.cli import CLIError
 
@@ -26,10 +34,47 @@ DEMO_SPEC = {
     "pop_size": 12,
     "generations": 3,
     "seed": 1,
-    "trial_seconds": 2.0,
+    "trial_seconds": 4.0,  # > 1 s warm-up + two strides: realised duty, phase offsets and stride measurable
     "seed_with_reference": True,
 }
 LOG_FILE = "catgait-serve.log"
+PR_SET_PDEATHSIG = 1
+
+
+class Terminated(Exception):
+    """SIGTERM or SIGHUP arrived: unwind (stopping the server child) and exit 128 + signal."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextmanager
+def _signals_unwind() -> Iterator[None]:
+    """Turn SIGTERM/SIGHUP into Terminated while the demo runs, so `finally` blocks stop the child."""
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        raise Terminated(signum)
+
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def _die_with_parent() -> None:
+    """In the server child (Linux): SIGTERM when the demo process dies, however it dies."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: Ctrl-C and SIGTERM still reach it through the demo
+        pass
+
+
+def _server_exit(proc: subprocess.Popen[bytes]) -> str:
+    tail = Path(LOG_FILE).read_text(errors="replace").strip().splitlines()[-1:] if Path(LOG_FILE).exists() else []
+    return f"`catgait serve` exited with code {proc.returncode} (log: {LOG_FILE}): {(tail or ['(no output)'])[0]}"
 
 
 def _healthy(url: str) -> bool:
@@ -49,13 +94,13 @@ def _start_server(args: argparse.Namespace, url: str) -> subprocess.Popen[bytes]
         cmd += ["--cpus", str(args.cpus)]
     log = Path(LOG_FILE).open("ab")
     print(f"starting `catgait serve` on {url} (log: {LOG_FILE}) ...", flush=True)
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
     log.close()
+    print(f"server pid {proc.pid}", flush=True)
     deadline = time.monotonic() + args.startup_timeout
     while not _healthy(url):
         if proc.poll() is not None:
-            tail = Path(LOG_FILE).read_text(errors="replace").strip().splitlines()[-1:] or ["(no output)"]
-            raise CLIError(f"`catgait serve` exited with code {proc.returncode}: {tail[0]}")
+            raise CLIError(_server_exit(proc))
         if time.monotonic() > deadline:
             _stop(proc)
             raise CLIError(f"`catgait serve` did not answer on {url} within {args.startup_timeout:.0f} s")
@@ -86,7 +131,41 @@ def _print_front(client: ApiClient, job_id: int) -> None:
         print(f"   {-speed:9.3f}  {torque:7.3f}  {'yes' if cv <= 0 else 'no':>8}  {o['generation']}/{o['index']}")
 
 
+def _same_spec(job: dict[str, Any]) -> bool:
+    spec = job.get("spec") or {}
+    return job.get("name") == DEMO_SPEC["name"] and all(
+        spec.get(k) == v for k, v in DEMO_SPEC.items() if k != "name"
+    )
+
+
+def _demo_job(client: ApiClient) -> dict[str, Any]:
+    """The newest job with the demo's spec if it completed or is still on its way; else a new one."""
+    from service.cli.client_commands import TERMINAL
+
+    found = next((j for j in client.get("/api/jobs", limit=200)["items"] if _same_spec(j)), None)
+    if found is not None and (found["status"] == "completed" or found["status"] not in TERMINAL):
+        if found["status"] == "paused":
+            found = client.post(f"/api/jobs/{found['id']}/resume")
+        print(f"reusing job {found['id']} ({found['status']}): same spec as this demo; "
+              "`catgait submit` runs a new one", flush=True)
+        return found
+    job = client.post("/api/jobs", DEMO_SPEC)
+    why = f" (job {found['id']} with this spec is {found['status']})" if found is not None else ""
+    print(f"submitted job {job['id']}{why}: fixed-speed, pop {DEMO_SPEC['pop_size']}, "
+          f"{DEMO_SPEC['generations']} generations, {DEMO_SPEC['trial_seconds']:g} s PyBullet trials", flush=True)
+    return job
+
+
 def run_demo(args: argparse.Namespace) -> int:
+    try:
+        with _signals_unwind():
+            return _run(args)
+    except Terminated as exc:
+        sys.stderr.write(f"catgait: demo stopped by {exc} (the server was stopped too)\n")
+        return 128 + exc.signum
+
+
+def _run(args: argparse.Namespace) -> int:
     from service.cli.client_commands import ApiClient, follow_job
 
     url = f"http://127.0.0.1:{args.port}"
@@ -97,15 +176,19 @@ def run_demo(args: argparse.Namespace) -> int:
         proc = _start_server(args, url)
     try:
         with ApiClient(url) as client:
-            job = client.post("/api/jobs", DEMO_SPEC)
-            print(f"submitted job {job['id']}: fixed-speed, pop {DEMO_SPEC['pop_size']}, "
-                  f"{DEMO_SPEC['generations']} generations, {DEMO_SPEC['trial_seconds']:g} s PyBullet trials")
-            final = follow_job(client, job["id"], interval=0.5)
+            try:
+                job = _demo_job(client)
+                final = follow_job(client, job["id"], interval=0.5)
+            except CLIError:
+                if proc is not None and proc.poll() is not None:
+                    raise CLIError(_server_exit(proc)) from None
+                raise
             if final["status"] != "completed":
                 raise CLIError(f"demo job {final['id']} {final['status']}: {(final.get('error') or '').strip()[:200]}")
             _print_front(client, job["id"])
         print(f"dashboard: {url}/   (this job: {url}/jobs/{job['id']}; API docs: {url}/docs)")
         print(f"export:    catgait export {job['id']} --format csv --server {url}")
+        print(f"report:    catgait report {job['id']} --out report/ --server {url}")
         if args.exit or proc is None:
             return 0
         print("the server keeps running; press Ctrl-C to stop it", flush=True)
@@ -113,7 +196,8 @@ def run_demo(args: argparse.Namespace) -> int:
             proc.wait()
         except KeyboardInterrupt:
             print("\nstopping the server ...", flush=True)
-        return 0
+            return 0
+        raise CLIError(_server_exit(proc))  # it died under us: not a clean end of the demo
     finally:
         if proc is not None:
             _stop(proc)

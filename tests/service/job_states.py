@@ -50,12 +50,13 @@ def _population(sessions, job_id: int, gen: int, rng: np.random.Generator, feasi
         xu = np.asarray(job.problem_description["xu"])
         spec = repo.job_spec(job)
         keep = gen == 1 or gen % spec.keep_every_k == 0
-        X = xl + (xu - xl) * rng.random((POP, N_VAR))
+        n = spec.pop_size
+        X = xl + (xu - xl) * rng.random((n, N_VAR))
         repo.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=X, keep_genomes=keep)
-        repo.mark_dispatched(s, job_id=job_id, gen=gen, indices=range(POP))
-        F = np.column_stack([-0.3 * rng.random(POP), 5 + 20 * rng.random(POP)])
-        G = -rng.random((POP, N_CON)) if feasible else rng.random((POP, N_CON)) + 0.1
-        for i in range(POP):
+        repo.mark_dispatched(s, job_id=job_id, gen=gen, indices=range(n))
+        F = np.column_stack([-0.3 * rng.random(n), 5 + 20 * rng.random(n)])
+        G = -rng.random((n, N_CON)) if feasible else rng.random((n, N_CON)) + 0.1
+        for i in range(n):
             metrics = {"mean_speed": float(-F[i, 0]), "fell": not feasible, "stride_frequency": 1.0,
                        "stride_length": float(-F[i, 0]), **{f"duty_{leg}": 0.8 for leg in ("FL", "FR", "HL", "HR")}}
             repo.store_evaluation(s, job_id=job_id, gen=gen, index=i, f=F[i], g=G[i], metrics=metrics,
@@ -63,18 +64,31 @@ def _population(sessions, job_id: int, gen: int, rng: np.random.Generator, feasi
         CV = np.clip(G, 0, None).sum(axis=1, keepdims=True)
         if feasible:
             order = np.argsort(F[:, 0])
-            rank = np.empty(POP, dtype=np.int64)
-            rank[order] = np.arange(POP) % 3  # a few members per front
-            crowding = np.where(rank == 0, np.inf, rng.random(POP))
+            rank = np.empty(n, dtype=np.int64)
+            rank[order] = np.arange(n) % 3  # a few members per front
+            crowding = np.where(rank == 0, np.inf, rng.random(n))
         else:
-            rank = np.full(POP, -1, dtype=np.int64)  # pymoo does not rank infeasible survivors
-            crowding = np.full(POP, np.nan)
+            rank = np.full(n, -1, dtype=np.int64)  # pymoo does not rank infeasible survivors
+            crowding = np.full(n, np.nan)
         state = AlgorithmState(
             gen=gen, X=X, F=F, G=G, CV=CV, rank=rank, crowding=crowding,
-            origin=np.column_stack([np.full(POP, gen), np.arange(POP)]).astype(np.int64),
-            rng_state=np.random.default_rng(gen).bit_generator.state, n_iter=gen, n_eval=POP * gen,
+            origin=np.column_stack([np.full(n, gen), np.arange(n)]).astype(np.int64),
+            rng_state=np.random.default_rng(gen).bit_generator.state, n_iter=gen, n_eval=n * gen,
         )
         repo.commit_generation(s, job_id=job_id, owner=OWNER, state=state, wall_s=1.0 + gen, eval_s=0.9 + gen)
+
+
+def completed_job(sessions, spec: dict, name: str | None, generations: int, seed: int = 5) -> int:  # type: ignore[no-untyped-def]
+    """A completed job with `spec` (its populations synthetic, as in build_states)."""
+    rng = np.random.default_rng(seed)
+    with sessions() as s:
+        job_id = repo.create_job(s, spec=spec, name=name).id
+    _claim(sessions, job_id)
+    for gen in range(1, generations + 1):
+        _population(sessions, job_id, gen, rng, feasible=True)
+    with sessions() as s:
+        repo.release_job(s, job_id=job_id, owner=OWNER, status="completed")
+    return job_id
 
 
 def _claim(sessions, job_id: int) -> None:  # type: ignore[no-untyped-def]
