@@ -45,6 +45,8 @@ async def _validation(_request: Request, exc: RequestValidationError) -> JSONRes
         for e in errs
     ]
     detail = "; ".join(i["msg"] for i in items) or "invalid request"
+    if items and all(i["type"] == "json_invalid" for i in items):  # not a JSON document at all: a bad request
+        return _error(status.HTTP_400_BAD_REQUEST, detail)
     return _error(status.HTTP_422_UNPROCESSABLE_CONTENT, detail, errors=items)
 
 

@@ -207,8 +207,10 @@ async function main() {
     document.getElementById("sim-cards").classList.add("hidden");
     return;
   }
-  const rollout = ["fixed-speed", "cpg-gru"].includes(job.problem);
+  // an unreachable trajectory was never simulated (metrics say so): no replay to ask for
+  const rollout = ["fixed-speed", "cpg-gru"].includes(job.problem) && (ind.metrics || {}).simulated !== false;
   if (rollout) loadReplay();
+  else document.getElementById("replay-msg").textContent = "No replay: this genome was not simulated.";
   await loadAnalysis();
 }
 

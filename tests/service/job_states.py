@@ -57,8 +57,9 @@ def _population(sessions, job_id: int, gen: int, rng: np.random.Generator, feasi
         F = np.column_stack([-0.3 * rng.random(n), 5 + 20 * rng.random(n)])
         G = -rng.random((n, N_CON)) if feasible else rng.random((n, N_CON)) + 0.1
         for i in range(n):
-            metrics = {"mean_speed": float(-F[i, 0]), "fell": not feasible, "stride_frequency": 1.0,
-                       "stride_length": float(-F[i, 0]), **{f"duty_{leg}": 0.8 for leg in ("FL", "FR", "HL", "HR")}}
+            metrics = {"simulated": feasible, "mean_speed": float(-F[i, 0]), "fell": not feasible,
+                       "stride_frequency": 1.0, "stride_length": float(-F[i, 0]),
+                       **{f"duty_{leg}": 0.8 for leg in ("FL", "FR", "HL", "HR")}}
             repo.store_evaluation(s, job_id=job_id, gen=gen, index=i, f=F[i], g=G[i], metrics=metrics,
                                   duration_s=0.5, worker=f"host:{1000 + i % 2}")
         CV = np.clip(G, 0, None).sum(axis=1, keepdims=True)

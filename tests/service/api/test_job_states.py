@@ -76,3 +76,11 @@ def test_members_and_evaluations_summaries(app_states) -> None:  # type: ignore[
     assert sum(w["evaluations"] for w in ev["workers"]) == 3 * POP and len(ev["workers"]) == 2
     assert client.get("/api/jobs/99999/evaluations").status_code == 404
     assert client.get(f"/api/jobs/{jobs.pending}/generations/1/members").status_code == 404
+
+
+def test_an_undecodable_body_is_400_and_a_bad_field_422(app_states) -> None:  # type: ignore[no-untyped-def]
+    client, _ = app_states
+    r = client.post("/api/jobs", content=b"{not json", headers={"Content-Type": "application/json"})
+    assert r.status_code == 400 and r.json()["detail"].startswith("request body is not valid JSON"), r.text
+    r = client.post("/api/jobs", json={"problem": "zdt1", "pop_size": 1})
+    assert r.status_code == 422 and "pop_size" in r.json()["detail"], r.text
