@@ -45,8 +45,9 @@ def retention_note(job: JobRow, gen: int) -> str:
     k = repo.job_spec(job).keep_every_k
     return (
         f"genomes of job {job.id} generation {gen} were pruned by the retention policy (keep_every_k={k}): "
-        f"genomes are kept for generation 1, every generation divisible by {k}, the latest committed generation and "
-        "the Pareto archive; objectives and constraints of every generation are kept"
+        f"genomes of whole populations are kept for generation 1, every generation divisible by {k} and the latest "
+        "committed generation; the genomes of every generation's first front (GET .../pareto?generation=N) and of "
+        "the Pareto archive are always kept, as are objectives and constraints of every generation"
     )
 
 
@@ -147,6 +148,10 @@ def population_out(
     n = len(sel)
     X = None if pop.X is None else pop.X.reshape(n_all, -1)[sel]
     origin = pop.origin.reshape(n_all, 2)[sel]
+    if X is None and n and positions is not None:  # a pruned generation's front: its genomes are kept
+        kept = queries.front_genomes(session, job_id=job.id, keys=origin)
+        if len(kept) == n:
+            X = np.array([kept[(int(g), int(i))] for g, i in origin], dtype=np.float64).reshape(n, -1)
     return PopulationOut(
         job_id=job.id,
         generation=pop.gen,

@@ -148,6 +148,20 @@ class ArchiveRow(Base):
     added_in_gen: Mapped[int] = mapped_column(Integer)
 
 
+class FrontGenomeRow(Base):
+    """The genome of evaluation (gen, idx) of a job that was on the first front of some committed
+    generation (the first such generation: `first_front_gen`); added by migration 0003. Kept whatever
+    retention prunes, so every point of every past front can be opened."""
+
+    __tablename__ = "front_genomes"
+
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    gen: Mapped[int] = mapped_column(Integer, primary_key=True)
+    idx: Mapped[int] = mapped_column(Integer, primary_key=True)
+    x: Mapped[bytes] = mapped_column(LargeBinary)
+    first_front_gen: Mapped[int] = mapped_column(Integer)
+
+
 # Survivor arrays of a committed generation: attribute name (AlgorithmState / Population) -> column.
 POPULATION_COLUMNS: dict[str, str] = {
     "X": "pop_x", "F": "pop_f", "G": "pop_g", "CV": "pop_cv",

@@ -11,7 +11,14 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from service.storage.arrays import unpack
-from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow, JobRow, population_arrays
+from service.storage.models import (
+    ArchiveRow,
+    EvaluationRow,
+    FrontGenomeRow,
+    GenerationRow,
+    JobRow,
+    population_arrays,
+)
 from service.storage.repository import JobNotFound, db_now, get_job, job_spec
 
 
@@ -215,6 +222,13 @@ def _find_genome(session: Session, job_id: int, gen: int, index: int) -> np.ndar
     ).scalar_one_or_none()
     if a is not None:
         return unpack(a)
+    front = session.execute(
+        select(FrontGenomeRow.x).where(
+            FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen == gen, FrontGenomeRow.idx == index
+        )
+    ).scalar_one_or_none()
+    if front is not None:
+        return unpack(front)
     for row in session.execute(
         select(GenerationRow.pop_x, GenerationRow.pop_origin)
         .where(GenerationRow.job_id == job_id, GenerationRow.gen >= gen, GenerationRow.pop_x.is_not(None))
@@ -299,4 +313,21 @@ def storage_stats(session: Session, *, job_id: int) -> dict[str, int]:
         "generation_bytes": total(*gen_cols),
         "evaluation_bytes": total(e.f, e.g),
         "archive_bytes": total(a.x, a.f, a.g),
+        "front_genomes": session.execute(select(func.count()).where(FrontGenomeRow.job_id == job_id)).scalar_one(),
+        "front_genome_bytes": total(FrontGenomeRow.x),
     }
+
+
+def front_genomes(session: Session, *, job_id: int, keys: np.ndarray) -> dict[tuple[int, int], np.ndarray]:
+    """Kept first-front genomes of the evaluations `keys` ((generation, index) rows), where stored."""
+    keys = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+    out: dict[tuple[int, int], np.ndarray] = {}
+    for gen in np.unique(keys[:, 0]):
+        idx = [int(i) for i in keys[keys[:, 0] == gen, 1]]
+        rows = session.execute(
+            select(FrontGenomeRow.gen, FrontGenomeRow.idx, FrontGenomeRow.x).where(
+                FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen == int(gen), FrontGenomeRow.idx.in_(idx)
+            )
+        )
+        out.update({(int(r.gen), int(r.idx)): unpack(r.x) for r in rows})
+    return out

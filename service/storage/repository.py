@@ -29,6 +29,7 @@ from service.storage.arrays import pack, rng_state_from_json, rng_state_to_json,
 from service.storage.models import (
     ArchiveRow,
     EvaluationRow,
+    FrontGenomeRow,
     GenerationRow,
     JobRow,
     db_epoch,
@@ -163,7 +164,7 @@ def delete_job(session: Session, *, job_id: int) -> None:
     job = get_job(session, job_id=job_id)
     if job.status not in TERMINAL_STATUSES + ("paused", "queued") or job.lease_owner is not None:
         raise IllegalTransition(f"cannot delete job {job_id}: it is {job.status}")
-    for model in (ArchiveRow, EvaluationRow, GenerationRow):
+    for model in (FrontGenomeRow, ArchiveRow, EvaluationRow, GenerationRow):
         session.execute(delete(model).where(model.job_id == job_id))
     session.execute(delete(JobRow).where(JobRow.id == job_id))
     session.commit()
@@ -452,6 +453,7 @@ def commit_generation(
         )
         .values(pop_x=None)
     )
+    _keep_front_genomes(session, job_id=job_id, state=state)
     if archive is not None:
         if archive.remove:
             session.execute(
@@ -477,6 +479,34 @@ def commit_generation(
                 ],
             )
     session.commit()
+
+
+def _keep_front_genomes(session: Session, *, job_id: int, state: AlgorithmState) -> None:
+    """Store the genomes of generation `state.gen`'s first front (rank 0) that are not stored yet, in
+    the commit's transaction: retention never takes a front point's genome away."""
+    rank = np.asarray(state.rank).reshape(-1)
+    on_front = np.flatnonzero(rank == 0)
+    if not len(on_front):
+        return
+    origin = np.asarray(state.origin, dtype=np.int64).reshape(-1, 2)
+    keys = {(int(origin[k, 0]), int(origin[k, 1])): k for k in on_front}
+    gens = sorted({g for g, _ in keys})
+    have = {
+        (int(g), int(i))
+        for g, i in session.execute(
+            select(FrontGenomeRow.gen, FrontGenomeRow.idx).where(
+                FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen.in_(gens)
+            )
+        )
+    }
+    X = np.asarray(state.X, dtype=np.float64).reshape(len(rank), -1)
+    new = [
+        {"job_id": job_id, "gen": g, "idx": i, "x": pack(X[k]), "first_front_gen": state.gen}
+        for (g, i), k in keys.items()
+        if (g, i) not in have
+    ]
+    if new:
+        session.execute(insert(FrontGenomeRow), new)
 
 
 def _state_from_row(row: GenerationRow) -> AlgorithmState:

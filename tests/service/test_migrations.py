@@ -36,7 +36,7 @@ def test_upgrade_empty_database_matches_models(blank_db_url: str) -> None:
         with pytest.raises(SchemaNotCurrent, match="catgait db upgrade"):
             ensure_current(engine)
         upgrade(blank_db_url)
-        assert current_revision(engine) == head_revision() == "0002"
+        assert current_revision(engine) == head_revision() == "0003"
         with engine.connect() as conn:
             diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
         assert diff == [], diff
@@ -93,7 +93,7 @@ def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
         with engine.connect() as conn:
             assert "archive" not in inspect(conn).get_table_names()
         upgrade(blank_db_url)
-        assert current_revision(engine) == "0002"
+        assert current_revision(engine) == "0003"
     finally:
         engine.dispose()
 
@@ -103,6 +103,6 @@ def test_cli_db_upgrade_works_from_any_directory(tmp_path) -> None:  # type: ign
     out = subprocess.run(catgait_cmd("db", "upgrade", "--db", url), cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     cur = subprocess.run(catgait_cmd("db", "current", "--db", url), cwd="/", capture_output=True, text=True)
-    assert "current 0002 head 0002" in cur.stdout
+    assert "current 0003 head 0003" in cur.stdout
     bad = subprocess.run(catgait_cmd("db", "upgrade", "--db", "mysql://x/y"), cwd=REPO, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "db upgrade failed" in bad.stderr

@@ -1,5 +1,6 @@
-"""Retention: every generation's objectives stay; genomes stay for the current population, the
-Pareto archive and every K-th generation only, so storage per generation is bounded."""
+"""Retention: every generation's objectives stay; whole-population genomes stay for the current
+population and every K-th generation only, so storage per generation is bounded; the genomes of every
+generation's first front and of the Pareto archive always stay (every point of a past front opens)."""
 
 from __future__ import annotations
 
@@ -57,14 +58,28 @@ def test_retention_policy_holds(sessions) -> None:  # type: ignore[no-untyped-de
         lost = queries.get_individual(s, job_id=job_id, gen=2, index=0)
         progress = queries.job_progress(s, job_id=job_id)
         exported = queries.export_arrays(s, job_id=job_id)
+        ref = reference_run(spec)
+        distinct_front: set[tuple[int, int]] = set()
+        for h, r in zip(hist, ref, strict=True):  # every first-front member of every generation
+            on_front = np.flatnonzero(r.rank == 0)
+            assert len(on_front) and np.array_equal(h["rank"], r.rank)
+            for k in on_front:
+                g, i = (int(v) for v in r.origin[k])
+                distinct_front.add((g, i))
+                got = queries.get_individual(s, job_id=job_id, gen=g, index=i)
+                assert got.x is not None and got.x.tobytes() == r.X[k].tobytes(), (h["gen"], g, i)
+            kept = queries.front_genomes(s, job_id=job_id, keys=r.origin[on_front])
+            assert len(kept) == len(on_front)
     assert stats["archive"] <= 6 and len(arch["keys"]) == stats["archive"] > 0
     assert np.all(arch["F"][:, 0] >= 0)
     # bounded: genome bytes = keyframe populations + keyframe offspring + archive; not GENS x POP x N_VAR
     genome = POP * N_VAR * 8
     assert stats["genome_bytes"] <= (2 * len(keyframes) + 1) * (genome + 64)
+    # first-front genomes: one row per distinct evaluation that was ever on a first front, no more
+    assert stats["front_genomes"] == len(distinct_front) < GENS * POP
+    assert stats["front_genome_bytes"] <= len(distinct_front) * (N_VAR * 8 + 64)
     assert stats["archive_bytes"] <= 6 * (N_VAR * 8 + 2 * 8 + 3 * 64)
     assert stats["evaluations"] == GENS * POP
-    ref = reference_run(spec)
     assert [h["gen"] for h in hist] == list(range(1, GENS + 1))
     assert all(h["F"].tobytes() == r.F.tobytes() for h, r in zip(hist, ref, strict=True))
     assert last.X is not None and last.X.tobytes() == ref[-1].X.tobytes()

@@ -84,3 +84,19 @@ def test_an_undecodable_body_is_400_and_a_bad_field_422(app_states) -> None:  # 
     assert r.status_code == 400 and r.json()["detail"].startswith("request body is not valid JSON"), r.text
     r = client.post("/api/jobs", json={"problem": "zdt1", "pop_size": 1})
     assert r.status_code == 422 and "pop_size" in r.json()["detail"], r.text
+
+
+def test_every_point_of_every_past_front_opens(app_states) -> None:  # type: ignore[no-untyped-def]
+    client, jobs = app_states
+    jid = jobs.pruned  # keep_every_k=4, 6 generations: populations 2, 3 and 5 pruned
+    pruned = [g for g in range(1, 7) if not client.get(f"/api/jobs/{jid}/generations/{g}").json()["genomes_retained"]]
+    assert pruned == [2, 3, 5]
+    for gen in range(1, 7):
+        front = client.get(f"/api/jobs/{jid}/pareto?generation={gen}").json()
+        assert front["size"] > 0 and front["genomes_retained"] and len(front["genomes"]) == front["size"], gen
+        for o, x in zip(front["origin"], front["genomes"], strict=True):
+            url = f"/api/jobs/{jid}/individuals/{o['generation']}/{o['index']}"
+            assert client.get(url).json()["genome"] == x, (gen, o)
+            assert client.get(f"{url}/genome.json").status_code == 200
+    r = client.get(f"/api/jobs/{jid}/generations/2/genomes")
+    assert r.status_code == 404 and "first front" in r.json()["detail"]
