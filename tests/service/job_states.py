@@ -54,17 +54,17 @@ def _population(sessions, job_id: int, gen: int, rng: np.random.Generator, feasi
         X = xl + (xu - xl) * rng.random((n, N_VAR))
         repo.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=X, keep_genomes=keep)
         repo.mark_dispatched(s, job_id=job_id, gen=gen, indices=range(n))
-        F = np.column_stack([-0.3 * rng.random(n), 5 + 20 * rng.random(n)])
+        F = np.column_stack([5 + 20 * rng.random(n), -0.3 * rng.random(n)])  # (torque, -speed), as the problem
         G = -rng.random((n, N_CON)) if feasible else rng.random((n, N_CON)) + 0.1
         for i in range(n):
-            metrics = {"simulated": feasible, "mean_speed": float(-F[i, 0]), "fell": not feasible,
-                       "stride_frequency": 1.0, "stride_length": float(-F[i, 0]),
+            metrics = {"simulated": feasible, "mean_speed": float(-F[i, 1]), "fell": not feasible,
+                       "stride_frequency": 1.0, "stride_length": float(-F[i, 1]),
                        **{f"duty_{leg}": 0.8 for leg in ("FL", "FR", "HL", "HR")}}
             repo.store_evaluation(s, job_id=job_id, gen=gen, index=i, f=F[i], g=G[i], metrics=metrics,
                                   duration_s=0.5, worker=f"host:{1000 + i % 2}")
         CV = np.clip(G, 0, None).sum(axis=1, keepdims=True)
         if feasible:
-            order = np.argsort(F[:, 0])
+            order = np.argsort(F[:, 1])
             rank = np.empty(n, dtype=np.int64)
             rank[order] = np.arange(n) % 3  # a few members per front
             crowding = np.where(rank == 0, np.inf, rng.random(n))

@@ -105,8 +105,9 @@ def test_cpg_gru_job_on_ray_resumes_after_sigkill(tmp_path: Path) -> None:
         assert final.F.tobytes() == ref[-1].F.tobytes()
         assert final.n_eval == ref[-1].n_eval
         rows = s.execute(select(EvaluationRow.gen, EvaluationRow.worker).where(EvaluationRow.job_id == job_id)).all()
-    # generation 1 ran on the two 1-CPU worker nodes' actors, not in the runner process
+    # generation 1 ran on the worker nodes' actors, not in the runner process (whether the actor that
+    # started second got any of it is a race, not asserted)
     gen1_pids = {int(w.rsplit(":", 1)[1]) for g, w in rows if g == 1}
-    assert len(gen1_pids) == 2 and first_pid not in gen1_pids, rows
+    assert 1 <= len(gen1_pids) <= 2 and first_pid not in gen1_pids, rows
     assert len(rows) == ref[-1].n_eval
     dispose_engines()

@@ -51,11 +51,12 @@ def test_fixed_speed_batch_is_bit_identical_to_serial(cluster: LocalCluster) -> 
     reference = serial_reference(FIXED_SPEED, tasks)
     with RayEvaluator() as ev:
         assert isinstance(ev, Evaluator)
+        ev.wait_for_workers()  # both running before dispatch: which starts first is not the question here
         outcomes = list(ev.evaluate(FIXED_SPEED, tasks))
         workers = ev.workers()
     assert_identical(outcomes, reference)
     assert all(o.attempts == 1 for o in outcomes)
-    # one actor per CPU, one on each worker node, and both did work
+    # one actor per CPU, one on each worker node, and both got work at dispatch
     assert len(workers) == 2 and len({w["node_id"] for w in workers}) == 2
     assert {pid_of(o) for o in outcomes} == {w["pid"] for w in workers}
     assert sum(o.evaluation.metrics["simulated"] for o in outcomes) >= 8
@@ -68,14 +69,18 @@ def test_sigkilled_worker_process_mid_generation_is_replaced_and_results_identic
         before = ev.wait_for_workers()
         stream = ev.evaluate(FIXED_SPEED, tasks)
         first = next(stream)
-        victim = next(w["pid"] for w in before if w["pid"] != pid_of(first))  # busy on its first rollout
+        victim = next(w["pid"] for w in before if w["pid"] != pid_of(first))
         os.kill(victim, signal.SIGKILL)
         outcomes = [first, *stream]
-        after = ev.workers()
-    assert_identical(outcomes, reference)
-    assert len([o for o in outcomes if pid_of(o) == victim]) <= 1  # only one that finished before the kill
-    assert max(o.attempts for o in outcomes) == 2  # the killed rollout ran again, once
-    assert victim not in {w["pid"] for w in after}
+        after = ev.wait_for_workers()
+    assert_identical(outcomes, reference)  # the property: nothing lost, nothing changed
+    # while `first` was with us nothing new was dispatched: the victim held exactly `tasks_per_worker`
+    # evaluations, each finished before the kill (kept) or ran again once elsewhere (which: a race)
+    from_victim = [o for o in outcomes if pid_of(o) == victim]
+    redone = [o for o in outcomes if o.attempts == 2]
+    assert len(from_victim) + len(redone) == ev.tasks_per_worker, (from_victim, redone)
+    assert max(o.attempts for o in outcomes) <= 2
+    assert victim not in {w["pid"] for w in after} and len(after) == 2  # replaced
 
 
 def test_failing_rollout_is_quarantined_and_the_rest_of_the_generation_completes(cluster: LocalCluster) -> None:

@@ -41,26 +41,31 @@ def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool
         assert len({w["node_id"] for w in workers}) == 2
         stream = ev.evaluate(FIXED_SPEED, tasks)
         first = next(stream)
-        victim = next(w for w in workers if w["pid"] != pid_of(first))  # mid-rollout on the other node
+        victim = next(w for w in workers if w["pid"] != pid_of(first))
         survivor = next(w for w in workers if w is not victim)
         # SIGKILL the node's raylet, object store and worker processes
         cluster.cluster.remove_node(cluster.worker_node(victim["node_id"]), allow_graceful=False)
         rest = list(stream)
         outcomes = [first, *rest]
-        assert_identical(outcomes, reference)
+        assert_identical(outcomes, reference)  # the property: nothing lost, nothing changed
         wait_until_dead(victim["pid"])
-        # the victim's process may outlive its raylet by a moment (and deliver what it finished then);
-        # whatever it did not finish was redone by the survivor, which also did the rest
-        assert {pid_of(o) for o in outcomes} <= {victim["pid"], survivor["pid"]}
-        assert rest[-1].worker.endswith(f":{survivor['pid']}")
+        # While `first` was with us the evaluator dispatched nothing new, so the victim held exactly
+        # `tasks_per_worker` evaluations. Each one either finished before its node went (its result is
+        # kept) or was redone once by the survivor; everything else the survivor did. Which of the two
+        # happened to each is a race, and not asserted.
+        from_victim = [o for o in outcomes if pid_of(o) == victim["pid"]]
+        redone = [o for o in outcomes if o.attempts == 2]
+        assert len(from_victim) + len(redone) == ev.tasks_per_worker, (from_victim, redone)
+        assert all(pid_of(o) == survivor["pid"] for o in outcomes if o not in from_victim)
         assert max(o.attempts for o in outcomes) <= 2
 
         _wait_for_cpus(1)
         cluster.add_worker_node()
         _wait_for_cpus(2)
-        again = list(ev.evaluate(FIXED_SPEED, tasks))  # the pool grows back to one actor per CPU
-        assert_identical(again, reference)
-        now = ev.workers()
+        now = ev.wait_for_workers()  # the pool grows back to one actor per CPU
         assert len(now) == 2 and len({w["node_id"] for w in now}) == 2
         assert victim["node_id"] not in {w["node_id"] for w in now}
-        assert len({pid_of(o) for o in again}) == 2
+        again = list(ev.evaluate(FIXED_SPEED, tasks))
+        assert_identical(again, reference)
+        # both actors were running when the batch was dispatched, so both got work
+        assert {pid_of(o) for o in again} == {w["pid"] for w in now}

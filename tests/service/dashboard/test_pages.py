@@ -208,31 +208,43 @@ def test_bad_ids_give_a_readable_404_page(page, server: Server) -> None:
 
 
 def test_job_page_follows_a_running_job_live(page, server: Server) -> None:
-    """Generations appear on the page as the real runner commits them (the page polls)."""
-    spec = {"problem": "zdt3", "pop_size": 8, "generations": 6, "seed": 9, "problem_config": {"eval_delay": 0.15}}
+    """Generations appear on the page as the real runner commits them (the page polls). The job is
+    paused part-way, so the page is checked on a generation that is neither the first nor the last
+    without depending on how fast it polls."""
+    spec = {"problem": "zdt3", "pop_size": 8, "generations": 6, "seed": 9, "problem_config": {"eval_delay": 0.3}}
     with server.client(auth=True) as c:
         job_id = c.post("/api/jobs", json=spec).json()["id"]
     page.goto(f"/jobs/{job_id}")
     page.wait_for_function("() => document.getElementById('front-note').textContent.includes('waiting')")
+
     proc = subprocess.Popen(catgait_cmd("run-job", "--db", server.db_url, "--job", str(job_id)), cwd=str(REPO),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    seen: list[int] = []
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and (not seen or seen[-1] < 6):
-            g = page.get_attribute("#front-plot", "data-generation")
-            if g is not None and (not seen or int(g) != seen[-1]):
-                seen.append(int(g))
-            page.wait_for_timeout(200)
-        assert proc.wait(timeout=60) == 0
+        with server.client(auth=True) as c:
+            deadline = time.monotonic() + 120
+            while c.get(f"/api/jobs/{job_id}").json()["generation"] < 2:
+                assert time.monotonic() < deadline and proc.poll() is None, "the runner made no progress"
+                time.sleep(0.05)
+            r = c.post(f"/api/jobs/{job_id}/pause")  # ~2.4 s per generation: generations 3-6 still ahead
+            assert r.status_code == 200, r.text
+            paused = c.get(f"/api/jobs/{job_id}").json()
+            while paused["lease_owner"] is not None:  # the runner stops after the evaluation in flight
+                assert time.monotonic() < deadline, paused
+                time.sleep(0.05)
+                paused = c.get(f"/api/jobs/{job_id}").json()
+        assert paused["status"] == "paused" and 2 <= paused["generation"] < 6, paused
+        page.wait_for_selector("#job-status .badge.paused")
+        page.wait_for_selector(f'#front-plot[data-generation="{paused["generation"]}"]')
+        assert page.get_attribute("#gen-slider", "max") == str(paused["generation"])
+        with server.client(auth=True) as c:
+            assert c.post(f"/api/jobs/{job_id}/resume").status_code == 200  # the same runner goes on
+        assert proc.wait(timeout=120) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    # ~1.2 s per generation, polled every 2 s: the page showed generations while the job ran
-    assert seen and seen[-1] == 6 and any(1 <= g < 6 for g in seen), seen
-    assert seen == sorted(seen)
     page.wait_for_selector("#job-status .badge.completed", timeout=30_000)
+    page.wait_for_selector('#front-plot[data-generation="6"]')
     page.wait_for_selector('#hv-plot[data-points="6"]')
     assert page.get_attribute("#gen-slider", "max") == "6"
     screenshot(page, "job-live-completed")
