@@ -75,10 +75,12 @@ def test_sigkilled_worker_process_mid_generation_is_replaced_and_results_identic
         after = ev.wait_for_workers()
     assert_identical(outcomes, reference)  # the property: nothing lost, nothing changed
     # while `first` was with us nothing new was dispatched: the victim held exactly `tasks_per_worker`
-    # evaluations, each finished before the kill (kept) or ran again once elsewhere (which: a race)
+    # evaluations; those it finished before the kill are kept, of the rest the running one cost an
+    # attempt and the queued ones were requeued as they were (how many it finished: a race)
     from_victim = [o for o in outcomes if pid_of(o) == victim]
     redone = [o for o in outcomes if o.attempts == 2]
-    assert len(from_victim) + len(redone) == ev.tasks_per_worker, (from_victim, redone)
+    assert len(from_victim) + len(redone) <= ev.tasks_per_worker and len(redone) <= 1, (from_victim, redone)
+    assert len(redone) == 1 or len(from_victim) == ev.tasks_per_worker  # unfinished: the running one retried
     assert max(o.attempts for o in outcomes) <= 2
     assert victim not in {w["pid"] for w in after} and len(after) == 2  # replaced
 
@@ -108,7 +110,9 @@ def test_evaluation_past_its_timeout_kills_the_actor_retries_then_fails(cluster:
         for o in outcomes:
             assert o.failed and o.attempts == 2
             assert "timed out after 1 s" in o.error
-        # the hung actors were killed and replaced: the same evaluator goes on working
+        # the hung actors were killed and replaced: the same evaluator goes on working (without the
+        # 1 s limit, which a fresh actor's first evaluation may exceed on a busy machine)
+        ev.timeout_s = None
         spec = ProblemSpec("zdt1", {})
         tasks = zdt_tasks(6, seed=1)
         assert_identical(list(ev.evaluate(spec, tasks)), serial_by_index(spec, tasks))
@@ -120,10 +124,11 @@ def test_evaluation_past_its_timeout_kills_the_actor_retries_then_fails(cluster:
 
 
 def test_timeout_counts_only_running_time_not_time_queued_behind_other_evaluations(cluster: LocalCluster) -> None:
-    # 3 in flight per actor, 0.4 s each: the third waits 0.8 s, so 1.2 s after submission > timeout 1.0 s
-    spec = ProblemSpec("zdt1", {"eval_delay": 0.4})
-    tasks = zdt_tasks(6, seed=2)
-    with RayEvaluator(timeout_s=1.0, tasks_per_worker=3) as ev:
+    # 6 in flight per actor, 0.5 s each: the sixth waits 2.5 s, so 3 s after submission > timeout 2 s,
+    # while each one runs 0.5 s (1.5 s of margin for a busy machine)
+    spec = ProblemSpec("zdt1", {"eval_delay": 0.5})
+    tasks = zdt_tasks(12, seed=2)
+    with RayEvaluator(timeout_s=2.0, tasks_per_worker=6) as ev:
         ev.wait_for_workers()
         list(ev.evaluate(spec, zdt_tasks(2, seed=3)))  # build the problem on both actors first
         outcomes = list(ev.evaluate(spec, tasks))

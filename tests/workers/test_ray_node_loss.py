@@ -50,12 +50,13 @@ def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool
         assert_identical(outcomes, reference)  # the property: nothing lost, nothing changed
         wait_until_dead(victim["pid"])
         # While `first` was with us the evaluator dispatched nothing new, so the victim held exactly
-        # `tasks_per_worker` evaluations. Each one either finished before its node went (its result is
-        # kept) or was redone once by the survivor; everything else the survivor did. Which of the two
-        # happened to each is a race, and not asserted.
+        # `tasks_per_worker` evaluations: those it finished before its node went are kept; of the rest,
+        # the running one cost an attempt and the queued ones were requeued as they were; the survivor
+        # did everything else. How many it finished in time is a race, and not asserted.
         from_victim = [o for o in outcomes if pid_of(o) == victim["pid"]]
         redone = [o for o in outcomes if o.attempts == 2]
-        assert len(from_victim) + len(redone) == ev.tasks_per_worker, (from_victim, redone)
+        assert len(from_victim) + len(redone) <= ev.tasks_per_worker and len(redone) <= 1, (from_victim, redone)
+        assert len(redone) == 1 or len(from_victim) == ev.tasks_per_worker  # unfinished: the running one retried
         assert all(pid_of(o) == survivor["pid"] for o in outcomes if o not in from_victim)
         assert max(o.attempts for o in outcomes) <= 2
 
