@@ -68,6 +68,13 @@ class JobCreate(JobSpec):
         n_var = self.problem_config.get("n_var")
         if isinstance(n_var, (int, float)) and not isinstance(n_var, bool) and abs(n_var) > MAX_CONFIG_N_VAR:
             raise ValueError(f"problem_config.n_var: at most {MAX_CONFIG_N_VAR} through the API, got {n_var}")
+        from service.api.catalogue import config_help, options
+
+        if self.problem in PROBLEM_NAMES:
+            known = {o["name"] for o in options(self.problem)}
+            unknown = [k for k in self.problem_config if k not in known]
+            if unknown:
+                raise ValueError(f"problem_config: {config_help(self.problem, unknown)}")
         delay = self.problem_config.get("eval_delay")
         if isinstance(delay, (int, float)) and not isinstance(delay, bool) and delay > MAX_CONFIG_EVAL_DELAY:
             raise ValueError(f"problem_config.eval_delay: at most {MAX_CONFIG_EVAL_DELAY} s via the API, got {delay}")
@@ -85,6 +92,9 @@ class JobOut(_Out):
     problem: str
     status: JobStatus
     spec: dict[str, Any] = Field(description="the job spec as stored (immutable)")
+    problem_settings: dict[str, Any] = Field(
+        default_factory=dict, description="the problem's configuration as built, incl. frozen simulation settings"
+    )
     objective_names: list[str]
     constraint_names: list[str]
     n_var: int
@@ -205,10 +215,56 @@ class IndividualOut(_Out):
     worker: str | None
 
 
+class ProblemOption(_Out):
+    """One `problem_config` key a job of this problem accepts."""
+
+    name: str
+    type: str
+    default: Any = Field(description="used when the key is not given")
+    minimum: float | None
+    maximum: float | None
+    meaning: str
+    unit: str | None
+    job_field: str | None = Field(description="set through this job-spec field instead (e.g. trial_seconds)")
+
+
+class ObjectiveInfo(_Out):
+    name: str
+    label: str
+    unit: str
+    display_sign: int = Field(description="shown value = display_sign x stored (minimised) value")
+    axis_title: str = Field(description="axis title of the shown value")
+    stored_title: str = Field(description="title of the stored, minimised value")
+
+
+class ConstraintInfo(_Out):
+    name: str
+    meaning: str = Field(description="feasible when <= 0")
+
+
 class ProblemOut(_Out):
     name: str
     rollout: bool = Field(description="a timed simulation: accepts trial_seconds")
     hypervolume_rule: str
+    n_var: int = Field(0, description="decision variables of the default configuration")
+    options: list[ProblemOption] = Field(default_factory=list, description="keys of problem_config")
+    objectives: list[ObjectiveInfo] = Field(default_factory=list)
+    constraints: list[ConstraintInfo] = Field(default_factory=list)
+    metric_units: dict[str, str] = Field(default_factory=dict, description="unit of each stored metric")
+
+
+class TransitionOut(_Out):
+    action: str
+    from_statuses: list[str]
+    to: str
+
+
+class StatusesOut(_Out):
+    """The job status machine, so clients need not copy it."""
+
+    statuses: list[str]
+    terminal: list[str] = Field(description="no runner will touch these again")
+    transitions: list[TransitionOut] = Field(description="POST /api/jobs/{id}/{action}")
 
 
 class HealthOut(_Out):

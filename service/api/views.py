@@ -112,6 +112,7 @@ def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
         problem=job.problem,
         status=job.status,  # type: ignore[arg-type]
         spec=dict(job.spec),
+        problem_settings=dict(d.get("config") or {}),
         objective_names=list(d.get("objective_names", [])),
         constraint_names=list(d.get("constraint_names", [])),
         n_var=len(d.get("xl", [])),

@@ -16,7 +16,7 @@ COMMAND_MODULES: dict[str, tuple[str, ...]] = {
     "service.cli.core_commands": ("evaluate", "urdf", "demo"),
     "service.cli.db_commands": ("db",),
     "service.cli.run_commands": ("run-job",),
-    "service.cli.client_commands": ("submit", "status", "pause", "resume", "cancel", "export"),
+    "service.cli.client_commands": ("submit", "status", "pause", "resume", "cancel", "export", "problems"),
     "service.cli.serve_commands": ("serve", "worker"),
     "service.cli.cpg_commands": ("init-cpg",),
     "service.cli.replay_commands": ("replay",),

@@ -1,4 +1,4 @@
-"""`catgait submit | status | pause | resume | cancel | export`: the CLI client of the REST API.
+"""`catgait submit | status | pause | resume | cancel | export | problems`: the CLI client of the REST API.
 
 It talks HTTP only (httpx), so it works against a server on another machine as well as against the
 local `catgait serve`: `--server URL` (default $CATGAIT_SERVER or http://127.0.0.1:8000) and the token
@@ -240,6 +240,50 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bounds(o: dict[str, Any]) -> str:
+    lo, hi = o.get("minimum"), o.get("maximum")
+    if lo is None and hi is None:
+        return "-"
+    return f"[{'' if lo is None else f'{lo:g}'}, {'' if hi is None else f'{hi:g}'}]"
+
+
+def _default(value: Any) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def cmd_problems(args: argparse.Namespace) -> int:
+    """The server's problem catalogue: one line per problem, or one problem's options in full."""
+    with client_from_args(args) as client:
+        catalogue = client.get("/api/problems")
+    problems = catalogue
+    if args.name is not None:
+        problems = [p for p in catalogue if p["name"] == args.name]
+        if not problems:
+            raise CLIError(f"unknown problem {args.name!r}; known: {', '.join(p['name'] for p in catalogue)}")
+    if args.json:
+        print(json.dumps(problems if args.name is None else problems[0]))
+        return 0
+    for p in problems:
+        objs = ", ".join(f"{o['name']} ({o['stored_title'].split('(', 1)[1]}" for o in p["objectives"])
+        print(f"{p['name']}: {p['n_var']} variables{', rollout (trial_seconds)' if p['rollout'] else ''}; "
+              f"objectives {objs}")
+        if args.name is None:
+            print(f"    --config keys: {', '.join(o['name'] for o in p['options'])}")
+            continue
+        cons = "; ".join(f"{c['name']}: {c['meaning']}" for c in p["constraints"])
+        print(f"  constraints (feasible when <= 0): {cons}" if cons else "  constraints: none")
+        print(f"  {'option':<24} {'type':<14} {'default':<42} {'bounds':<12} {'unit':<6} meaning")
+        for o in p["options"]:
+            via = f" (job field {o['job_field']})" if o.get("job_field") else ""
+            print(f"  {o['name']:<24} {o['type']:<14} {_default(o['default']):<42} {_bounds(o):<12} "
+                  f"{o['unit'] or '-':<6} {o['meaning']}{via}")
+        print(f"  hypervolume: {p['hypervolume_rule']}")
+    if args.name is None:
+        print("(`catgait problems NAME` for types, defaults, bounds, units and meanings)")
+    return 0
+
+
 def _job_id(text: str) -> int:
     try:
         value = int(text)
@@ -264,7 +308,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, help="trial length of a rollout problem (s)")
     p.add_argument("--seed-reference", action="store_true", help="put the problem's reference genome(s) in gen 1")
     p.add_argument("--keep-every", type=int, help="keep the genomes of every K-th generation (retention)")
-    p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE", help="problem config entry")
+    p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
+                   help="problem config entry (`catgait problems NAME` lists the keys)")
     p.add_argument("--name", help="display name")
     p.add_argument("--follow", action="store_true", help="show a live progress bar until the job ends")
     p.add_argument("--interval", type=float, default=1.0, help="seconds between progress polls")
@@ -284,6 +329,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         t.add_argument("job", type=_job_id)
         common(t)
         t.set_defaults(func=cmd_transition)
+
+    q = subparsers.add_parser("problems", help="the problems a job can use and their --config options")
+    q.add_argument("name", nargs="?", help="one problem: its options with type, default, bounds, unit, meaning")
+    q.add_argument("--json", action="store_true", help="print the API's JSON")
+    common(q)
+    q.set_defaults(func=cmd_problems)
 
     e = subparsers.add_parser("export", help="download everything committed for a job (CSV, JSON or NPZ)")
     e.add_argument("job", type=_job_id)

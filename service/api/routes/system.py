@@ -57,7 +57,16 @@ def metrics(session: SessionDep) -> PlainTextResponse:
 
 @router.get("/api/problems", response_model=list[ProblemOut], tags=["jobs"])
 def problems() -> list[ProblemOut]:
-    """Problems a job spec may name, and how each one's hypervolume reference point is chosen."""
-    from catgait_core.problems.registry import PROBLEM_NAMES
+    """Problems a job spec may name: their `problem_config` options (type, default, bounds, meaning,
+    unit), objectives (label, unit, display sign), constraints, metric units, hypervolume rule."""
+    from service.api.catalogue import problem_catalogue
 
-    return [ProblemOut(name=n, rollout=n in ROLLOUT_PROBLEMS, hypervolume_rule=rule_for(n)) for n in PROBLEM_NAMES]
+    return problem_catalogue(rule_for, ROLLOUT_PROBLEMS)
+
+
+@router.get("/api/job-statuses", tags=["jobs"])
+def job_statuses() -> object:
+    """The job status machine: statuses, terminal ones, and which action moves which status where."""
+    from service.api.catalogue import status_machine
+
+    return status_machine()

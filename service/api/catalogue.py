@@ -1,0 +1,159 @@
+"""What a client needs to build and read jobs without reading the source: each problem's options
+(name, type, default, bounds, meaning, unit), its objectives (label, unit, display sign) and
+constraints, and the job status machine. The dashboard and `catgait problems` take all of it from here.
+
+Types and defaults are read from the problem classes' signatures at run time, so they follow the
+science code; meanings, units and bounds are written here once. An option the science code gains
+without an entry here is still listed (meaning "undocumented") rather than hidden.
+"""
+
+from __future__ import annotations
+
+import inspect
+import typing
+from functools import cache
+from typing import Any
+
+from service.api.schemas import MAX_CONFIG_EVAL_DELAY, MAX_CONFIG_N_VAR, SERVER_ONLY_CONFIG
+
+# option -> (meaning, unit, lower bound, upper bound); bounds None where open
+_OPTIONS: dict[str, tuple[str, str | None, float | None, float | None]] = {
+    "seconds": ("trial length of one rollout (set it with the job's trial_seconds)", "s", 0.0, None),
+    "lateral_sequence": ("restrict the genome to lateral-sequence walks (touchdown order FL, HR, FR, HL)", None,
+                         None, None),
+    "max_lateral_drift": ("largest sideways drift of the body that is still feasible", "m", 0.0, None),
+    "max_saturated_fraction": ("largest fraction of the trial a joint may spend at the motor force limit", "-",
+                               0.0, 1.0),
+    "joint_speed_limit": ("if set, a constraint on the peak joint speed (null: no such constraint)", "rad/s",
+                          0.0, None),
+    "sim": ("simulation settings (dt, solver, gains, force_limit, friction, fall thresholds); frozen in the job",
+            None, None, None),
+    "speed_start": ("target speed at the start of the variable-speed profile", "m/s", 0.0, None),
+    "speed_end": ("target speed at the end of the variable-speed profile", "m/s", 0.0, None),
+    "period_model": ("stride period as a function of speed (from `catgait init-cpg`)", None, None, None),
+    "init_genome": ("the 2407-parameter genome the initial population is spread around", None, None, None),
+    "seed_count": ("how many initial members are copies of init_genome (with seed_spread noise)", None, 0, None),
+    "seed_spread": ("standard deviation of the noise added to the seeded copies", None, 0.0, None),
+    "speed_window": ("averaging window of the measured body speed", "s", 0.0, None),
+    "velocity_window": ("averaging window of the velocity fed to the network", "s", 0.0, None),
+    "n_var": ("number of decision variables", None, 2, MAX_CONFIG_N_VAR),
+    "eval_delay": ("seconds each evaluation sleeps (a test and demo knob)", "s", 0.0, MAX_CONFIG_EVAL_DELAY),
+}
+
+# objective -> (label, unit, display sign: shown value = sign x stored, minimised, value)
+_OBJECTIVES: dict[str, tuple[str, str, int]] = {
+    "torque": ("Torque objective", "N²·m²", 1),
+    "speed": ("Speed", "m/s", -1),
+    "speed_error": ("Speed error", "m/s", 1),
+}
+_CONSTRAINTS: dict[str, str] = {
+    "fall": "the body fell (share of the trial lost), or how close it came",
+    "lateral_drift": "sideways drift beyond max_lateral_drift (m)",
+    "reachability": "the planned toe path leaves the leg's workspace (not simulated then)",
+    "torque_limit": "time at the motor force limit beyond max_saturated_fraction",
+    "joint_speed": "peak joint speed beyond joint_speed_limit (rad/s)",
+}
+METRIC_UNITS: dict[str, str] = {
+    "mean_speed": "m/s", "target_speed": "m/s", "distance": "m", "duration": "s", "planned_duration": "s",
+    "fall_time": "s", "mechanical_power": "W", "lateral_drift": "m", "peak_torque": "N·m",
+    "peak_joint_speed": "rad/s", "stride_frequency": "Hz", "stride_length": "m", "reach_violation": "m",
+}
+
+
+def _type_name(annotation: Any) -> str:
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
+    text = str(text).replace("typing.", "")
+    return {"dict[str, Any] | None": "object | null", "list[float] | None": "array | null",
+            "float | None": "number | null", "float": "number", "int": "integer", "bool": "boolean",
+            "str | None": "string | null"}.get(text, text)
+
+
+def _problem_class(name: str) -> type:
+    if name.startswith("zdt"):
+        from catgait_core.problems.zdt import ZDTProblem
+
+        return ZDTProblem
+    if name == "fixed-speed":
+        from catgait_core.problems.fixed_speed import FixedSpeedProblem
+
+        return FixedSpeedProblem
+    from catgait_core.problems.cpg_gru import CpgGruProblem
+
+    return CpgGruProblem
+
+
+def options(name: str) -> list[dict[str, Any]]:
+    """The problem_config keys problem `name` accepts through the API, from its constructor."""
+    cls = _problem_class(name)
+    try:
+        hints = typing.get_type_hints(cls.__init__)
+    except Exception:  # noqa: BLE001 - unresolvable annotations: fall back to their text
+        hints = {}
+    out = []
+    for p in inspect.signature(cls.__init__).parameters.values():
+        if p.name in ("self", "name") or p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL) or p.name in SERVER_ONLY_CONFIG:
+            continue
+        meaning, unit, lo, hi = _OPTIONS.get(p.name, ("undocumented", None, None, None))
+        default = None if p.default is inspect.Parameter.empty else p.default
+        if p.name == "sim":  # the simulation settings a job gets when it names none (frozen into the job)
+            default = description(name).get("config", {}).get("sim", default)
+        out.append({"name": p.name, "type": _type_name(hints.get(p.name, p.annotation)), "default": default,
+                    "minimum": lo, "maximum": hi, "meaning": meaning, "unit": unit,
+                    "job_field": "trial_seconds" if p.name == "seconds" else None})
+    return out
+
+
+@cache
+def description(name: str) -> dict[str, Any]:
+    """The default-configured problem's names (objectives, constraints, variables) and frozen config."""
+    from catgait_core.problems.registry import make_problem
+
+    return make_problem(name).describe()
+
+
+def objectives(names: list[str]) -> list[dict[str, Any]]:
+    out = []
+    for n in names:
+        label, unit, sign = _OBJECTIVES.get(n, (n, "", 1))
+        shown = f"{label} ({unit})" if unit else label
+        stored = f"{n} ({'−' if sign < 0 else ''}{unit or '-'}, minimised)"
+        out.append({"name": n, "label": label, "unit": unit, "display_sign": sign, "axis_title": shown,
+                    "stored_title": stored})
+    return out
+
+
+def constraints(names: list[str]) -> list[dict[str, str]]:
+    return [{"name": n, "meaning": _CONSTRAINTS.get(n, "undocumented")} for n in names]
+
+
+def config_help(name: str, unknown: list[str]) -> str:
+    """One line: which keys were not understood and which ones the problem takes."""
+    valid = ", ".join(o["name"] for o in options(name))
+    return f"unknown key(s) for {name}: {', '.join(sorted(unknown))}; valid keys: {valid}"
+
+
+def problem_catalogue(rule_for: Any, rollout_problems: tuple[str, ...]) -> list[Any]:
+    from catgait_core.problems.registry import PROBLEM_NAMES
+    from service.api.schemas import ProblemOut
+
+    out = []
+    for n in PROBLEM_NAMES:
+        d = description(n)
+        out.append(ProblemOut(
+            name=n, rollout=n in rollout_problems, hypervolume_rule=rule_for(n), n_var=len(d.get("xl", [])),
+            options=options(n), objectives=objectives(list(d["objective_names"])),
+            constraints=constraints(list(d["constraint_names"])),
+            metric_units=METRIC_UNITS if n in rollout_problems else {},
+        ))
+    return out
+
+
+def status_machine() -> Any:
+    from service.api.schemas import StatusesOut, TransitionOut
+    from service.storage import repository as repo
+
+    return StatusesOut(
+        statuses=list(repo.JOB_STATUSES), terminal=list(repo.TERMINAL_STATUSES),
+        transitions=[TransitionOut(action=a, from_statuses=list(src), to=dst)
+                     for a, (src, dst, _noop) in repo._TRANSITIONS.items()],  # noqa: SLF001 - the one source
+    )
