@@ -132,20 +132,26 @@ def config_help(name: str, unknown: list[str]) -> str:
     return f"unknown key(s) for {name}: {', '.join(sorted(unknown))}; valid keys: {valid}"
 
 
-def problem_catalogue(rule_for: Any, rollout_problems: tuple[str, ...]) -> list[Any]:
+def problem_entry(name: str, rule_for: Any, rollout_problems: tuple[str, ...]) -> Any:
+    """The full catalogue entry of one problem (builds it once: cpg-gru imports PyTorch, seconds)."""
+    from service.api.schemas import ProblemOut
+
+    d = description(name)
+    return ProblemOut(
+        name=name, rollout=name in rollout_problems, hypervolume_rule=rule_for(name), n_var=len(d.get("xl", [])),
+        options=options(name), objectives=objectives(list(d["objective_names"])),
+        constraints=constraints(list(d["constraint_names"])),
+        metric_units=METRIC_UNITS if name in rollout_problems else {},
+    )
+
+
+def problem_catalogue(rule_for: Any, rollout_problems: tuple[str, ...], *, brief: bool = False) -> list[Any]:
     from catgait_core.problems.registry import PROBLEM_NAMES
     from service.api.schemas import ProblemOut
 
-    out = []
-    for n in PROBLEM_NAMES:
-        d = description(n)
-        out.append(ProblemOut(
-            name=n, rollout=n in rollout_problems, hypervolume_rule=rule_for(n), n_var=len(d.get("xl", [])),
-            options=options(n), objectives=objectives(list(d["objective_names"])),
-            constraints=constraints(list(d["constraint_names"])),
-            metric_units=METRIC_UNITS if n in rollout_problems else {},
-        ))
-    return out
+    if brief:
+        return [ProblemOut(name=n, rollout=n in rollout_problems, hypervolume_rule=rule_for(n)) for n in PROBLEM_NAMES]
+    return [problem_entry(n, rule_for, rollout_problems) for n in PROBLEM_NAMES]
 
 
 def status_machine() -> Any:

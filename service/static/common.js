@@ -118,21 +118,54 @@ export function progressBar(job) {
   );
 }
 
-// Display forms of objectives: fixed-speed's `speed` objective is minus the mean forward speed.
-export function objectiveAxis(problem, name) {
-  if (problem === "fixed-speed" || problem === "cpg-gru") {
-    if (name === "speed") return { title: "Speed (m/s)", map: (v) => -v };
-    if (name === "torque") return { title: "Torque objective (N²·m²)", map: (v) => v };
+// Labels, units, display signs, metric units and the status machine come from the API
+// (/api/problems, /api/job-statuses), never from copies here. Load once per page before drawing.
+// Pages ask only for the problems they show (building cpg-gru's entry imports PyTorch: seconds).
+let catalogue = null;
+
+export async function loadCatalogue(...problemNames) {
+  if (!catalogue) {
+    const [brief, machine] = await Promise.all([api("/api/problems?brief=true"), api("/api/job-statuses")]);
+    catalogue = { problems: new Map(brief.map((p) => [p.name, p])), names: brief.map((p) => p.name), machine, full: new Set() };
   }
-  return { title: name, map: (v) => v };
+  await Promise.all(problemNames.filter((n) => n && !catalogue.full.has(n)).map(async (n) => {
+    catalogue.problems.set(n, await api(`/api/problems/${encodeURIComponent(n)}`));
+    catalogue.full.add(n);
+  }));
+  return catalogue;
+}
+
+export function problemInfo(problem) {
+  const p = (catalogue && catalogue.problems.get(problem)) || { name: problem };
+  return { objectives: [], constraints: [], options: [], metric_units: {}, ...p };
+}
+
+function objectiveInfo(problem, name) {
+  return problemInfo(problem).objectives.find((o) => o.name === name) || { name, axis_title: name, stored_title: `${name} (minimised)`, display_sign: 1, unit: "" };
+}
+
+// The shown form of an objective (e.g. forward speed in m/s for a stored, minimised −speed).
+export function objectiveAxis(problem, name) {
+  const o = objectiveInfo(problem, name);
+  return { title: o.axis_title, unit: o.unit, map: (v) => (v === null || v === undefined ? v : o.display_sign * v) };
 }
 
 export function objectiveTitle(problem, name) {
-  if (problem === "fixed-speed" || problem === "cpg-gru") {
-    if (name === "speed") return "Velocity objective (−m/s, minimised)";
-    if (name === "torque") return "Torque objective (N²·m², minimised)";
-  }
-  return `${name} (minimised)`;
+  return objectiveInfo(problem, name).stored_title;
+}
+
+export function metricUnit(problem, name) {
+  return problemInfo(problem).metric_units[name] || "";
+}
+
+// Which control buttons a status allows, from the server's status machine.
+export function allowedActions(status) {
+  const machine = catalogue ? catalogue.machine : { transitions: [] };
+  return new Set(machine.transitions.filter((t) => t.from_statuses.includes(status)).map((t) => t.action));
+}
+
+export function isTerminal(status) {
+  return catalogue ? catalogue.machine.terminal.includes(status) : ["cancelled", "completed", "failed"].includes(status);
 }
 
 export const COLORS = ["#2f6fdf", "#e07b24", "#2aa36b", "#c0392b", "#8e5bd6", "#7a8597", "#d4a017", "#1aa6b7"];

@@ -1,19 +1,23 @@
 // Individual page: objectives, constraints, metrics (fast, from the API), then the plots and the
 // replay, which the server computes by re-running the rollout on first request and caches.
-import { LEG_COLORS, PLOT_CONFIG, api, axis, badge, el, fmt, layout, pathParts, setupHeader, showMessage } from "./common.js";
+import {
+  LEG_COLORS, PLOT_CONFIG, api, axis, badge, el, fmt, layout, loadCatalogue, metricUnit, objectiveAxis, pathParts,
+  problemInfo, setupHeader, showMessage,
+} from "./common.js";
 
 const [, jobPart, , genPart, indexPart] = pathParts();
 const jobId = Number(jobPart), gen = Number(genPart), index = Number(indexPart);
 const base = `/api/jobs/${jobId}/individuals/${gen}/${index}`;
 const Plotly = window.Plotly;
 const LEGS = ["FL", "FR", "HL", "HR"];
-const METRIC_UNITS = {
-  mean_speed: "m/s", target_speed: "m/s", distance: "m", duration: "s", planned_duration: "s", fall_time: "s",
-  mechanical_power: "W", lateral_drift: "m", peak_torque: "N·m", peak_joint_speed: "rad/s",
-  stride_frequency: "Hz", stride_length: "m",
-};
-const OBJECTIVE_UNITS = { torque: "N²·m²", speed: "−m/s" };
 let report = null;
+let jobInfo = null;
+
+// The motor force limit the job simulated with (its frozen sim settings), in N·m; null if unknown.
+function forceLimit() {
+  const sim = jobInfo && jobInfo.problem_settings && jobInfo.problem_settings.sim;
+  return sim && Number.isFinite(sim.force_limit) ? sim.force_limit : null;
+}
 
 function kvRows(table, rows) {
   table.replaceChildren(...rows.map(([k, v, extra]) => el("tr", {}, el("td", {}, k), el("td", { class: "num" }, v), el("td", {}, extra ?? ""))));
@@ -31,19 +35,25 @@ function renderIndividual(ind, job) {
   document.getElementById("nav-job").textContent = `Job #${jobId}`;
 
   const obj = ind.objectives || {};
-  kvRows(document.getElementById("objectives-table"), Object.entries(obj).map(([k, v]) => [
-    `${k}${OBJECTIVE_UNITS[k] ? ` (${OBJECTIVE_UNITS[k]})` : ""}`,
-    fmt(v, 6),
-    k === "speed" && job && job.problem === "fixed-speed" ? el("span", { class: "muted small" }, `${fmt(-v || 0, 4)} m/s forward`) : "",
-  ]));
+  const problem = job ? job.problem : "";
+  kvRows(document.getElementById("objectives-table"), Object.entries(obj).map(([k, v]) => {
+    const shown = objectiveAxis(problem, k);
+    const info = problemInfo(problem).objectives.find((o) => o.name === k);
+    return [
+      info ? info.stored_title : k,
+      fmt(v, 6),
+      info && info.display_sign !== 1 ? el("span", { class: "muted small" }, `${shown.title}: ${fmt(shown.map(v) || 0, 4)}`) : "",
+    ];
+  }));
   const con = ind.constraints || {};
+  const meaning = (k) => (problemInfo(problem).constraints.find((c) => c.name === k) || {}).meaning;
   kvRows(document.getElementById("constraints-table"), Object.entries(con).map(([k, v]) => [
-    k, fmt(v, 4), el("span", { class: `badge ${v <= 0 ? "ok" : "violated"}` }, v <= 0 ? "ok" : "violated"),
+    el("span", { title: meaning(k) || "" }, k), fmt(v, 4), el("span", { class: `badge ${v <= 0 ? "ok" : "violated"}` }, v <= 0 ? "ok" : "violated"),
   ]));
   if (!Object.keys(con).length) kvRows(document.getElementById("constraints-table"), [["(none)", "", ""]]);
   const metrics = Object.entries(ind.metrics || {}).sort(([a], [b]) => a.localeCompare(b));
   const rows = metrics.map(([k, v]) => [
-    `${k}${METRIC_UNITS[k] ? ` (${METRIC_UNITS[k]})` : ""}`, typeof v === "object" && v !== null ? JSON.stringify(v) : fmt(v, 4), "",
+    `${k}${metricUnit(problem, k) ? ` (${metricUnit(problem, k)})` : ""}`, typeof v === "object" && v !== null ? JSON.stringify(v) : fmt(v, 4), "",
   ]);
   if (!rows.length) rows.push(["(none)", "", ""]);
   const half = Math.ceil(rows.length / 2);
@@ -122,9 +132,18 @@ function torquePlot() {
   }));
   // one cycle after the first lift-off past the warm-up; the whole trial when no cycle was detected
   const xTitle = report.gait.period ? "Time after PEP (s)" : "Time from start (s) — no full cycle detected, whole trial";
+  const lim = forceLimit();
+  const shapes = lim === null ? [] : [lim, -lim].map((y) => ({ type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y,
+    line: { color: "#c53030", width: 1.5, dash: "dash" } }));
+  const notes = lim === null ? [] : [{ xref: "paper", x: 1, y: lim, xanchor: "right", yanchor: "bottom", showarrow: false,
+    text: `motor force limit ±${fmt(lim, 3)} N·m`, font: { size: 10, color: "#c53030" } }];
+  const peak = Math.max(0, ...Object.values(cyc.joints).flat().map((v) => Math.abs(v || 0)));
+  const span = Math.max(peak, lim || 0) * 1.1 || 1;
   Plotly.react("torque-plot", traces, layout({
-    xaxis: axis(xTitle), yaxis: axis(`${leg} joint torque (N·m)`), uirevision: "torque",
+    xaxis: axis(xTitle), yaxis: axis(`${leg} joint torque (N·m)`, { range: [-span, span] }), uirevision: "torque",
+    shapes, annotations: notes,
   }), PLOT_CONFIG);
+  document.getElementById("torque-plot").dataset.forceLimit = lim === null ? "" : String(lim);
 }
 
 function speedPlot() {
@@ -188,12 +207,14 @@ async function main() {
   let ind, job;
   try {
     [ind, job] = await Promise.all([api(base), api(`/api/jobs/${jobId}`)]);
+    await loadCatalogue(job.problem);
   } catch (err) {
     showMessage("ind-error", "error", `Cannot load individual ${gen}/${index} of job ${jobId}: ${err.message}`);
     document.getElementById("analysis-msg").classList.add("hidden");
     document.getElementById("sim-cards").classList.add("hidden");
     return;
   }
+  jobInfo = job;
   renderIndividual(ind, job);
   document.body.setAttribute("data-ready", "1");
   renderGenome(ind).catch((err) => (document.getElementById("genome-note").textContent = err.message));

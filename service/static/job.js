@@ -2,9 +2,10 @@
 // hypervolume, and pause/resume/cancel. Asks the server for one generation at a time and for the
 // per-generation summaries; never for the whole population history.
 import {
-  COLORS, PLOT_CONFIG, api, axis, badge, el, fmt, fmtDuration, layout, objectiveAxis, objectiveTitle,
-  pathParts, poll, progressBar, setupHeader, showMessage,
+  COLORS, PLOT_CONFIG, allowedActions, api, axis, badge, el, fmt, fmtDuration, isTerminal, layout, loadCatalogue,
+  objectiveAxis, objectiveTitle, pathParts, poll, progressBar, setupHeader, showMessage,
 } from "./common.js";
+import { setupTables, showEvaluations, showMembers, showParcoords } from "./job_tables.js";
 
 const jobId = Number(pathParts()[1]);
 const Plotly = window.Plotly;
@@ -96,6 +97,10 @@ async function drawFront() {
   }
   plot.dataset.generation = String(gen);
   plot.dataset.points = String(current.objectives.length);
+  showMembers(state.job, gen).catch((err) => showMessage("job-error", "error", `Cannot load the members of generation ${gen}: ${err.message}`));
+  showParcoords(state.job, gen, showPop.checked).catch((err) => {
+    document.getElementById("parcoords-note").textContent = `· ${err.message}`;
+  });
   const feasible = current.cv.filter((c) => c <= 0).length;
   const nFront = current.rank.filter((r) => r === 0).length;
   const note = document.getElementById("front-note");
@@ -139,10 +144,14 @@ function renderJob(job) {
     stat("Hypervolume", fmt(job.hypervolume, 4)),
   );
   document.getElementById("job-progress").replaceChildren(progressBar(job));
-  const s = job.status;
-  document.getElementById("btn-pause").disabled = !["queued", "running"].includes(s);
-  document.getElementById("btn-resume").disabled = !["paused", "failed"].includes(s);
-  document.getElementById("btn-cancel").disabled = !["queued", "running", "paused", "failed"].includes(s);
+  for (const format of ["csv", "json", "npz"]) {
+    const a = document.getElementById(`export-${format}`);
+    a.href = `/api/jobs/${job.id}/export?format=${format}`;
+    a.setAttribute("download", `catgait-job-${job.id}.${format}`);
+  }
+  document.getElementById("clone-link").href = `/?clone=${job.id}`;
+  const allowed = allowedActions(job.status);
+  for (const action of ["pause", "resume", "cancel"]) document.getElementById(`btn-${action}`).disabled = !allowed.has(action);
   if (job.error) showMessage("control-msg", "error", `Error: ${job.error.split("\n")[0]}`);
 }
 
@@ -164,7 +173,10 @@ function genAxis(gens) {
 
 function drawHistory() {
   const rows = decimate(state.history);
-  const gens = rows.map((r) => r.generation);
+  const byWall = document.getElementById("conv-x").value === "wall";
+  const t0 = state.job.started_at || (rows.length ? rows[0].committed_at - (rows[0].wall_s || 0) : 0);
+  const gens = byWall ? rows.map((r) => r.committed_at - t0) : rows.map((r) => r.generation);
+  const xAxis = byWall ? axis("Wall time since the job started (s)") : genAxis(gens);
   const conv = document.getElementById("convergence");
   const names = state.job.objective_names;
   if (conv.children.length !== names.length) {
@@ -181,14 +193,25 @@ function drawHistory() {
       y: rows.map((r) => (r.objectives && r.objectives[name] ? r.objectives[name].best : null)) });
     Plotly.react(`conv-${name}`, traces, layout({
       title: { text: `${name} convergence`, font: { size: 13 }, x: 0.02 },
-      xaxis: genAxis(gens), yaxis: axis(objectiveTitle(state.job.problem, name)), uirevision: name,
+      xaxis: xAxis, yaxis: axis(objectiveTitle(state.job.problem, name)), uirevision: `${name}:${byWall}`,
     }), PLOT_CONFIG);
   }
+  // scaled to the values (progress late in a run is a small change of a large number); "from 0" on demand
+  const hv = rows.map((r) => r.hypervolume).filter((v) => v !== null && v !== undefined);
+  const lo = hv.length ? Math.min(...hv) : 0, hi = hv.length ? Math.max(...hv) : 1;
+  const pad = (hi - lo) * 0.08 || Math.max(hi * 0.05, 1e-3);
+  const hvRange = document.getElementById("hv-zero").checked ? [0, hi + pad] : [Math.max(0, lo - pad), hi + pad];
   Plotly.react("hv-plot", [{
     type: "scatter", mode: gens.length > 60 ? "lines" : "lines+markers", name: "hypervolume", x: gens,
     y: rows.map((r) => r.hypervolume), line: { color: COLORS[0], width: 2 }, marker: { size: 5 },
-    hovertemplate: "generation %{x}<br>HV %{y:.4f}<extra></extra>",
-  }], layout({ xaxis: genAxis(gens), yaxis: axis("Normalised hypervolume (–)", { rangemode: "tozero" }), showlegend: false, uirevision: "hv" }), PLOT_CONFIG);
+    hovertemplate: `${byWall ? "%{x:.0f} s" : "generation %{x}"}<br>HV %{y:.4f}<extra></extra>`,
+  }], layout({ xaxis: xAxis, yaxis: axis("Normalised hypervolume (–)", { range: hvRange }), showlegend: false }), PLOT_CONFIG);
+  document.getElementById("hv-plot").dataset.range = hvRange.map((v) => v.toFixed(6)).join(",");
+  Plotly.react("feasible-plot", [{
+    type: "bar", name: "feasible", x: gens, y: rows.map((r) => r.n_feasible), marker: { color: COLORS[2] },
+    hovertemplate: `${byWall ? "%{x:.0f} s" : "generation %{x}"}<br>%{y} feasible<extra></extra>`,
+  }], layout({ xaxis: xAxis, yaxis: axis("Feasible members", { rangemode: "tozero", tickformat: "d" }), showlegend: false, margin: { l: 64, r: 16, t: 10, b: 44 } }), PLOT_CONFIG);
+  document.getElementById("feasible-plot").dataset.points = String(rows.length);
   const ref = state.historyMeta && state.historyMeta.hypervolume_reference;
   document.getElementById("hv-rule").textContent = ref
     ? `Feasible members, objectives normalised to ideal (${ref.ideal.map((v) => fmt(v, 3)).join(", ")}) → reference (${ref.reference.map((v) => fmt(v, 3)).join(", ")}). ${ref.rule}.`
@@ -219,12 +242,13 @@ function decimate(rows, max = 2000) {
 
 async function refresh() {
   const job = await api(`/api/jobs/${jobId}`);
+  await loadCatalogue(job.problem);
   const grew = !state.job || job.generation !== state.job.generation;
   state.job = job;
   renderJob(job);
   if (job.generation < 1) {
     document.getElementById("gen-label").textContent = "no generation committed yet";
-    const ended = ["cancelled", "completed", "failed"].includes(job.status);
+    const ended = isTerminal(job.status);
     document.getElementById("front-note").textContent = ended
       ? `· no generation was committed (${job.status})` : `· waiting for generation 1 (${job.status})`;
     return;
@@ -239,6 +263,10 @@ async function refresh() {
   }
   const lastSummary = state.history.length ? state.history[state.history.length - 1].generation : 0;
   if (lastSummary < job.generation) await loadHistory(); // also retries after a failed poll
+  if (grew || !isTerminal(job.status) || !state.evaluationsShown) {
+    state.evaluationsShown = true;
+    await showEvaluations(job);
+  }
 }
 
 function pin(gens) {
@@ -278,6 +306,11 @@ for (const action of ["pause", "resume", "cancel"]) {
   document.getElementById(`btn-${action}`).addEventListener("click", () => control(action));
 }
 
+document.getElementById("hv-zero").addEventListener("change", () => state.job && drawHistory());
+document.getElementById("conv-x").addEventListener("change", () => state.job && drawHistory());
+document.getElementById("parcoords-color").addEventListener("change", () => state.job && state.shown && showParcoords(state.job, state.shown, showPop.checked));
+document.getElementById("parcoords-genes").addEventListener("change", () => state.job && state.shown && showParcoords(state.job, state.shown, showPop.checked));
+setupTables(() => state.job);
 setupHeader();
 refresh()
   .then(() => {

@@ -1,16 +1,12 @@
-// Jobs page: every job with status, progress, rate and ETA (polled), and the submit form.
-import { api, badge, el, fmt, fmtDuration, fmtTime, poll, progressBar, setupHeader, showMessage } from "./common.js";
+// Jobs page: every job with status, progress, rate and ETA (polled), search, and the submit form
+// (problems and their options from /api/problems; ?clone=ID fills it with that job's spec).
+import {
+  api, badge, el, fmt, fmtDuration, fmtTime, loadCatalogue, poll, progressBar, setupHeader, showMessage,
+} from "./common.js";
 
 const PAGE = 25;
-const FALLBACK_PROBLEMS = [
-  { name: "fixed-speed", rollout: true },
-  { name: "cpg-gru", rollout: true },
-  { name: "zdt1", rollout: false },
-  { name: "zdt2", rollout: false },
-  { name: "zdt3", rollout: false },
-];
 let offset = 0;
-let problems = FALLBACK_PROBLEMS;
+let problems = [];
 
 function row(job) {
   const gen = `${job.generation} / ${job.generations_total}`;
@@ -31,10 +27,16 @@ function row(job) {
   return tr;
 }
 
+function searchQuery() {
+  const q = document.getElementById("jobs-search").value.trim();
+  const status = document.getElementById("jobs-status").value;
+  return `${q ? `&q=${encodeURIComponent(q)}` : ""}${status ? `&status=${encodeURIComponent(status)}` : ""}`;
+}
+
 async function refresh() {
   let page;
   try {
-    page = await api(`/api/jobs?limit=${PAGE}&offset=${offset}`);
+    page = await api(`/api/jobs?limit=${PAGE}&offset=${offset}${searchQuery()}`);
     showMessage("jobs-error", "error", "");
   } catch (err) {
     showMessage("jobs-error", "error", `Cannot load jobs: ${err.message}`);
@@ -43,7 +45,8 @@ async function refresh() {
   const body = document.getElementById("jobs-body");
   body.replaceChildren(...page.items.map(row));
   if (!page.items.length) {
-    body.append(el("tr", {}, el("td", { colspan: 10, class: "muted" }, "No jobs yet — submit one below.")));
+    const filtered = searchQuery() !== "";
+    body.append(el("tr", {}, el("td", { colspan: 10, class: "muted" }, filtered ? "No job matches the search." : "No jobs yet — submit one below.")));
   }
   const running = page.items.filter((j) => j.status === "running").length;
   document.getElementById("jobs-summary").textContent = `${page.total} total · ${running} running on this page`;
@@ -54,26 +57,70 @@ async function refresh() {
 }
 
 function problemInfo(name) {
-  return problems.find((p) => p.name === name) || { name, rollout: false };
+  return problems.find((p) => p.name === name) || { name, rollout: false, options: [] };
 }
 
-function updateFormForProblem() {
+// One input per problem_config option: empty = the default (shown as placeholder), JSON for objects.
+function renderOptions() {
   const info = problemInfo(document.getElementById("f-problem").value);
+  const box = document.getElementById("f-options");
+  const fields = info.options.filter((o) => !o.job_field).map((o) => {
+    const bounds = o.minimum !== null || o.maximum !== null ? ` · bounds [${o.minimum ?? ""}, ${o.maximum ?? ""}]` : "";
+    const title = `${o.meaning}${o.unit ? ` (${o.unit})` : ""} · ${o.type}${bounds}`;
+    const structured = typeof o.default === "object" && o.default !== null || o.type.includes("object") || o.type.includes("array");
+    const input = o.type === "boolean"
+      ? el("select", { "data-option": o.name, "data-kind": "boolean" }, el("option", { value: "" }, `default (${o.default})`),
+        el("option", { value: "true" }, "true"), el("option", { value: "false" }, "false"))
+      : el("input", { type: structured ? "text" : "number", step: "any", "data-option": o.name, "data-kind": structured ? "json" : "number",
+        placeholder: structured ? "default (JSON to override)" : String(o.default ?? "none"), min: o.minimum ?? undefined, max: o.maximum ?? undefined });
+    return el("label", { class: "field", title }, `${o.name}${o.unit ? ` (${o.unit})` : ""}`, input);
+  });
+  box.replaceChildren(...fields);
+  document.getElementById("f-options-wrap").classList.toggle("hidden", !fields.length);
+}
+
+async function updateFormForProblem() {
+  const name = document.getElementById("f-problem").value;
+  const info = problemInfo(name);
   document.getElementById("f-seconds-wrap").classList.toggle("hidden", !info.rollout);
   document.getElementById("f-seed-ref-wrap").classList.toggle("hidden", !info.rollout);
+  const box = document.getElementById("f-options");
+  box.dataset.problem = "";
+  const catalogue = await loadCatalogue(name); // the options of the chosen problem only
+  problems = [...catalogue.problems.values()];
+  if (document.getElementById("f-problem").value !== name) return; // changed again meanwhile
+  renderOptions();
+  box.dataset.problem = name;
 }
 
 async function loadProblems() {
-  try {
-    const list = await api("/api/problems");
-    const items = Array.isArray(list) ? list : list && list.items;
-    if (Array.isArray(items) && items.length) problems = items;
-  } catch {
-    problems = FALLBACK_PROBLEMS; // older servers have no problem list; the API still validates
-  }
+  const catalogue = await loadCatalogue();
+  problems = [...catalogue.problems.values()];
   const select = document.getElementById("f-problem");
   select.replaceChildren(...problems.map((p) => el("option", { value: p.name }, p.name)));
-  updateFormForProblem();
+  const statuses = document.getElementById("jobs-status");
+  statuses.replaceChildren(el("option", { value: "" }, "any status"), ...catalogue.machine.statuses.map((s) => el("option", { value: s }, s)));
+  updateFormForProblem().catch((err) => showMessage("submit-msg", "error", `Cannot load the problem's options: ${err.message}`));
+}
+
+// ?clone=ID: the form holds that job's spec (a new seed is not chosen: the clone reproduces it).
+async function cloneFrom(id) {
+  const job = await api(`/api/jobs/${id}`);
+  const form = document.getElementById("submit-form");
+  const spec = job.spec;
+  form.elements.problem.value = job.problem;
+  await updateFormForProblem();
+  form.elements.name.value = `copy of #${job.id}${job.name ? ` ${job.name}` : ""}`.slice(0, 200);
+  for (const k of ["pop_size", "generations", "seed", "keep_every_k", "trial_seconds"]) {
+    if (form.elements[k] && spec[k] !== null && spec[k] !== undefined) form.elements[k].value = String(spec[k]);
+  }
+  form.elements.seed_with_reference.checked = Boolean(spec.seed_with_reference);
+  for (const [k, v] of Object.entries(spec.problem_config || {})) {
+    const input = form.querySelector(`[data-option="${k}"]`);
+    if (input) input.value = typeof v === "object" ? JSON.stringify(v) : String(v);
+  }
+  showMessage("submit-msg", "info", `The form holds job #${job.id}'s spec (same seed: the clone reproduces it). Change what you like and submit.`);
+  document.getElementById("submit-form").scrollIntoView();
 }
 
 // The same request a CLI or script would send: POST /api/jobs with the job spec, token in the header.
@@ -93,6 +140,22 @@ function specFromForm(form) {
     if (secs !== "") spec.trial_seconds = Number(secs);
     if (data.get("seed_with_reference")) spec.seed_with_reference = true;
   }
+  const config = {};
+  for (const input of form.querySelectorAll("[data-option]")) {
+    const v = String(input.value).trim();
+    if (v === "") continue;
+    const kind = input.dataset.kind;
+    if (kind === "boolean") config[input.dataset.option] = v === "true";
+    else if (kind === "number") config[input.dataset.option] = Number(v);
+    else {
+      try {
+        config[input.dataset.option] = JSON.parse(v);
+      } catch {
+        throw new Error(`${input.dataset.option}: not valid JSON`);
+      }
+    }
+  }
+  if (Object.keys(config).length) spec.problem_config = config;
   return spec;
 }
 
@@ -117,10 +180,21 @@ async function submit(event) {
 }
 
 setupHeader();
-document.getElementById("f-problem").addEventListener("change", updateFormForProblem);
+document.getElementById("f-problem").addEventListener("change", () => updateFormForProblem().catch((err) =>
+  showMessage("submit-msg", "error", `Cannot load the problem's options: ${err.message}`)));
 document.getElementById("submit-form").addEventListener("submit", submit);
 document.getElementById("jobs-newer").addEventListener("click", () => { offset = Math.max(0, offset - PAGE); refresh(); });
 document.getElementById("jobs-older").addEventListener("click", () => { offset += PAGE; refresh(); });
-loadProblems();
-refresh().then(() => document.body.setAttribute("data-ready", "1"));
+let searchTimer = null;
+document.getElementById("jobs-search").addEventListener("input", () => {
+  clearTimeout(searchTimer);
+  searchTimer = setTimeout(() => { offset = 0; refresh(); }, 200);
+});
+document.getElementById("jobs-status").addEventListener("change", () => { offset = 0; refresh(); });
+const cloneId = new URLSearchParams(location.search).get("clone");
+loadProblems()
+  .then(() => (cloneId ? cloneFrom(Number(cloneId)) : null))
+  .catch((err) => showMessage("submit-msg", "error", `Cannot load the problem list: ${err.message}`))
+  .then(() => refresh())
+  .then(() => document.body.setAttribute("data-ready", "1"));
 poll(refresh, 2000);

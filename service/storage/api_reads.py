@@ -153,3 +153,25 @@ def worker_throughput(session: Session, *, job_id: int) -> list[dict[str, object
          "first_at": first, "last_at": last}
         for w, n, nf, busy, first, last in rows
     ]
+
+
+def _job_filter(q: str | None, status: str | None) -> list[object]:
+    cond: list[object] = []
+    if status is not None:
+        cond.append(JobRow.status == status)
+    if q:
+        escaped = q.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
+        like = "%" + escaped + "%"
+        cond.append(func.lower(func.coalesce(JobRow.name, "")).like(like, escape="\\")
+                    | func.lower(JobRow.problem).like(like, escape="\\"))
+    return cond
+
+
+def search_jobs(session: Session, *, q: str | None, status: str | None, limit: int, offset: int) -> list[JobRow]:
+    """Jobs whose name or problem contains `q` (case-insensitive), optionally of one status, newest first."""
+    query = select(JobRow).where(*_job_filter(q, status)).order_by(JobRow.id.desc()).limit(limit).offset(offset)
+    return list(session.scalars(query.execution_options(populate_existing=True)))
+
+
+def count_search(session: Session, *, q: str | None, status: str | None) -> int:
+    return int(session.execute(select(func.count()).select_from(JobRow).where(*_job_filter(q, status))).scalar_one())

@@ -123,6 +123,20 @@ def individual_page(job_id: str, generation: str, index: str, session: SessionDe
     return _page("individual.html")
 
 
+@router.get("/jobs/{job_id}/compare")
+def compare_page(job_id: str, session: SessionDep) -> Response:
+    """Two or more individuals of a job side by side (`?ind=g/i,g/i,...`): objectives, constraints,
+    metrics, gait diagrams, and torque and speed traces overlaid."""
+    jid = _int(job_id, 1)
+    if jid is None:
+        return not_found_page("No such job", f"“{job_id}” is not a job id (job ids are positive integers).")
+    try:
+        repo.get_job(session, job_id=jid)
+    except repo.JobNotFound:
+        return not_found_page("No such job", f"There is no job {jid} in this database.")
+    return _page("compare.html")
+
+
 @router.get("/static/vendor/plotly.min.js")
 def plotly_js(request: Request) -> Response:
     """Plotly from the installed Python package; gzip when the browser accepts it; cached a day."""

@@ -38,10 +38,15 @@ def list_jobs(
     limit: Annotated[int, Query(ge=1, le=200)] = 20,
     offset: Annotated[int, Query(ge=0, le=INT32_MAX)] = 0,
     job_status: Annotated[JobStatus | None, Query(alias="status")] = None,
+    q: Annotated[str | None, Query(max_length=200, description="name or problem contains this (any case)")] = None,
 ) -> JobPage:
-    """Jobs newest first, `limit` per page."""
-    rows = repo.list_jobs(session, status=job_status, limit=limit, offset=offset)
-    total = api_reads.count_jobs(session, status=job_status)
+    """Jobs newest first, `limit` per page; `status` and `q` (search in name and problem) filter."""
+    if q:
+        rows = api_reads.search_jobs(session, q=q, status=job_status, limit=limit, offset=offset)
+        total = api_reads.count_search(session, q=q, status=job_status)
+    else:
+        rows = repo.list_jobs(session, status=job_status, limit=limit, offset=offset)
+        total = api_reads.count_jobs(session, status=job_status)
     return JobPage(items=[job_out(session, r.id, ns) for r in rows], total=total, limit=limit, offset=offset)
 
 

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Path, Query, Request
 from fastapi.responses import PlainTextResponse
 from sqlalchemy import text
 
 from service.api.deps import SessionDep
 from service.api.hypervolume import rule_for
-from service.api.schemas import HealthOut, ProblemOut
+from service.api.schemas import ErrorOut, HealthOut, ProblemOut
 from service.runner.spec import ROLLOUT_PROBLEMS
 from service.storage import api_reads
 from service.storage.repository import JOB_STATUSES
@@ -56,12 +58,26 @@ def metrics(session: SessionDep) -> PlainTextResponse:
 
 
 @router.get("/api/problems", response_model=list[ProblemOut], tags=["jobs"])
-def problems() -> list[ProblemOut]:
+def problems(
+    brief: Annotated[bool, Query(description="names, rollout and hypervolume rule only (no problem is built)")] = False,
+) -> list[ProblemOut]:
     """Problems a job spec may name: their `problem_config` options (type, default, bounds, meaning,
     unit), objectives (label, unit, display sign), constraints, metric units, hypervolume rule."""
     from service.api.catalogue import problem_catalogue
 
-    return problem_catalogue(rule_for, ROLLOUT_PROBLEMS)
+    return problem_catalogue(rule_for, ROLLOUT_PROBLEMS, brief=brief)
+
+
+@router.get("/api/problems/{name}", response_model=ProblemOut, tags=["jobs"],
+            responses={404: {"model": ErrorOut, "description": "unknown problem"}})
+def problem(name: Annotated[str, Path(max_length=64)]) -> ProblemOut:
+    """One problem of the catalogue (as in `GET /api/problems`)."""
+    from catgait_core.problems.registry import PROBLEM_NAMES
+    from service.api.catalogue import problem_entry
+
+    if name not in PROBLEM_NAMES:
+        raise HTTPException(404, detail=f"unknown problem {name!r}; known problems: {', '.join(PROBLEM_NAMES)}")
+    return problem_entry(name, rule_for, ROLLOUT_PROBLEMS)
 
 
 @router.get("/api/job-statuses", tags=["jobs"])
