@@ -128,7 +128,10 @@ export async function showParcoords(job, gen, wantPopulation) {
   const wanted = document.getElementById("parcoords-genes").value.split(",").map((s) => s.trim()).filter(Boolean);
   let idx = names.map((_, i) => i);
   if (wanted.length) {
-    idx = wanted.flatMap((w) => (/^\d+$/.test(w) ? [Number(w)] : names.flatMap((n, i) => (n.includes(w) ? [i] : []))))
+    // a name, an index, or else every gene whose name contains the text (e.g. "duty")
+    const pick = (w) => (names.includes(w) ? [names.indexOf(w)] : /^\d+$/.test(w) ? [Number(w)]
+      : names.flatMap((n, i) => (n.includes(w) ? [i] : [])));
+    idx = wanted.flatMap(pick)
       .filter((i, k, a) => i < names.length && a.indexOf(i) === k);
   }
   idx = idx.slice(0, 60); // Plotly stays readable (and fast) up to a few dozen axes

@@ -17,7 +17,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 def _rows(page) -> list[list[str]]:  # type: ignore[no-untyped-def]
     return page.evaluate(
         "() => [...document.querySelectorAll('#members-table tbody tr')]"
-        ".map(tr => [...tr.querySelectorAll('td')].map(td => td.innerText))"
+        ".map(tr => [...tr.querySelectorAll('td')].map(td => td.textContent))"
     )
 
 
@@ -29,7 +29,7 @@ def test_members_table_sorts_filters_and_opens_compare(page, server: Server) -> 
     page.goto(f"/jobs/{jid}")
     page.wait_for_selector(f'#members-table[data-generation="{FIXED_SPEC["generations"]}"]')
     assert page.get_attribute("#members-table", "data-rows") == str(len(members))
-    heads = page.evaluate("() => [...document.querySelectorAll('#members-table th')].map(th => th.innerText)")
+    heads = page.evaluate("() => [...document.querySelectorAll('#members-table th')].map(th => th.textContent)")
     assert "Speed (m/s)" in heads and "fall" in heads and "worker" in heads, heads  # labels from the API
     rank_col = heads.index("rank")
     ranks = [int(r[rank_col]) for r in _rows(page)]
