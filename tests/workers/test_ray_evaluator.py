@@ -154,6 +154,7 @@ def test_release_gives_the_cluster_cpus_back_and_evaluation_restarts(cluster: Lo
     spec = ProblemSpec("zdt1", {})
     tasks = zdt_tasks(6)
     with RayEvaluator() as ev:
+        assert len(ev.wait_for_workers()) == 2  # both running (a fast batch may finish before the second starts)
         first = {o.index: o.evaluation.objectives.tobytes() for o in ev.evaluate(spec, tasks)}
         assert len(ev.workers()) == 2
         ev.release()
