@@ -27,7 +27,7 @@ from service.storage.queries import job_progress
 from tests.service.helpers import reference_run, sigkill, start_runner
 from tests.workers.helpers import local_cluster
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]  # hang guard: minutes on 2 busy cores
 
 LEASE = ["--lease-seconds", "1.5", "--heartbeat-seconds", "0.3", "--poll-seconds", "0.1"]
 
