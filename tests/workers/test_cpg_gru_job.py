@@ -80,7 +80,7 @@ def test_cpg_gru_job_on_ray_resumes_after_sigkill(tmp_path: Path) -> None:
     with local_cluster(worker_nodes=2) as cluster:
         ray_args = ["--evaluator", "ray", "--ray-address", cluster.cluster.address, "-v", *LEASE]
         proc = start_runner(db_url, job_id, *ray_args, log_path=log)
-        deadline = time.monotonic() + 90
+        deadline = time.monotonic() + 600  # hang guard: actors import PyTorch, slow on busy cores
         while True:  # kill once gen 1 is committed and some of gen 2 is stored but not all
             p = _progress(sessions, job_id)
             if p.generations_done == 1 and 0 < p.pending_done < p.pending_total:
@@ -94,7 +94,7 @@ def test_cpg_gru_job_on_ray_resumes_after_sigkill(tmp_path: Path) -> None:
         killed = _progress(sessions, job_id)
         assert killed.job.status != "completed" and killed.generations_done == 1
         proc = start_runner(db_url, job_id, *ray_args, log_path=log)
-        assert proc.wait(timeout=120) == 0, log.read_text()[-3000:]
+        assert proc.wait(timeout=600) == 0, log.read_text()[-3000:]
 
     with sessions() as s:
         job = repo.get_job(s, job_id=job_id)
