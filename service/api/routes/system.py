@@ -9,8 +9,9 @@ from fastapi.responses import PlainTextResponse
 from sqlalchemy import text
 
 from service.api.deps import SessionDep
+from service.api.errors import R422
 from service.api.hypervolume import rule_for
-from service.api.schemas import ErrorOut, HealthOut, ProblemOut
+from service.api.schemas import ErrorOut, HealthOut, ProblemOut, StatusesOut
 from service.runner.spec import ROLLOUT_PROBLEMS
 from service.storage import api_reads
 from service.storage.repository import JOB_STATUSES
@@ -57,7 +58,7 @@ def metrics(session: SessionDep) -> PlainTextResponse:
     return PlainTextResponse("\n".join(lines) + "\n", media_type=PROMETHEUS)
 
 
-@router.get("/api/problems", response_model=list[ProblemOut], tags=["jobs"])
+@router.get("/api/problems", response_model=list[ProblemOut], tags=["jobs"], responses=R422)
 def problems(
     brief: Annotated[bool, Query(description="names, rollout and hypervolume rule only (no problem is built)")] = False,
 ) -> list[ProblemOut]:
@@ -69,7 +70,7 @@ def problems(
 
 
 @router.get("/api/problems/{name}", response_model=ProblemOut, tags=["jobs"],
-            responses={404: {"model": ErrorOut, "description": "unknown problem"}})
+            responses={404: {"model": ErrorOut, "description": "unknown problem"}, **R422})
 def problem(name: Annotated[str, Path(max_length=64)]) -> ProblemOut:
     """One problem of the catalogue (as in `GET /api/problems`)."""
     from catgait_core.problems.registry import PROBLEM_NAMES
@@ -80,8 +81,8 @@ def problem(name: Annotated[str, Path(max_length=64)]) -> ProblemOut:
     return problem_entry(name, rule_for, ROLLOUT_PROBLEMS)
 
 
-@router.get("/api/job-statuses", tags=["jobs"])
-def job_statuses() -> object:
+@router.get("/api/job-statuses", response_model=StatusesOut, tags=["jobs"])
+def job_statuses() -> StatusesOut:
     """The job status machine: statuses, terminal ones, and which action moves which status where."""
     from service.api.catalogue import status_machine
 

@@ -109,7 +109,7 @@ def test_bad_specs_are_rejected_with_the_field_named(client: httpx.Client, body:
 def test_malformed_json_and_oversized_bodies(client: httpx.Client) -> None:
     before = client.get("/api/jobs").json()["total"]
     r = client.post("/api/jobs", content=b'{"problem": "zdt1",', headers={"Content-Type": "application/json"})
-    assert r.status_code == 422 and "JSON" in r.json()["detail"]
+    assert r.status_code == 400 and "JSON" in r.json()["detail"]  # not JSON at all: a bad request
     big = json.dumps({"problem": "zdt1", "name": "x" * 2_000_000}).encode()
     r = client.post("/api/jobs", content=big, headers={"Content-Type": "application/json"})
     assert r.status_code == 413 and "max_body_bytes" in r.json()["detail"]
