@@ -11,14 +11,19 @@ from sqlalchemy.orm import Session
 
 from service.api import hypervolume as hvmod
 from service.api.schemas import (
+    EvaluationsOut,
+    FailedEvaluationOut,
     HistoryOut,
     HistoryPoint,
     HVReferenceOut,
     IndividualOut,
     JobOut,
+    MemberOut,
+    MembersOut,
     ObjectiveStats,
     Origin,
     PopulationOut,
+    WorkerOut,
 )
 from service.storage import api_reads, queries
 from service.storage import repository as repo
@@ -40,8 +45,9 @@ def retention_note(job: JobRow, gen: int) -> str:
     k = repo.job_spec(job).keep_every_k
     return (
         f"genomes of job {job.id} generation {gen} were pruned by the retention policy (keep_every_k={k}): "
-        f"genomes are kept for generation 1, every generation divisible by {k}, the latest committed generation and "
-        "the Pareto archive; objectives and constraints of every generation are kept"
+        f"genomes of whole populations are kept for generation 1, every generation divisible by {k} and the latest "
+        "committed generation; the genomes of every generation's first front (GET .../pareto?generation=N) and of "
+        "the Pareto archive are always kept, as are objectives and constraints of every generation"
     )
 
 
@@ -50,7 +56,8 @@ def _floats(a: np.ndarray) -> list[float | None]:
 
 
 def _rows(a: np.ndarray | None, n: int) -> list[list[float]]:
-    if a is None:
+    """`a` as n rows; n may be 0 (an empty first front is a normal answer, not an error)."""
+    if a is None or n == 0:
         return []
     return np.asarray(a, dtype=np.float64).reshape(n, -1).tolist()
 
@@ -105,6 +112,7 @@ def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
         problem=job.problem,
         status=job.status,  # type: ignore[arg-type]
         spec=dict(job.spec),
+        problem_settings=dict(d.get("config") or {}),
         objective_names=list(d.get("objective_names", [])),
         constraint_names=list(d.get("constraint_names", [])),
         n_var=len(d.get("xl", [])),
@@ -141,6 +149,10 @@ def population_out(
     n = len(sel)
     X = None if pop.X is None else pop.X.reshape(n_all, -1)[sel]
     origin = pop.origin.reshape(n_all, 2)[sel]
+    if X is None and n and positions is not None:  # a pruned generation's front: its genomes are kept
+        kept = queries.front_genomes(session, job_id=job.id, keys=origin)
+        if len(kept) == n:
+            X = np.array([kept[(int(g), int(i))] for g, i in origin], dtype=np.float64).reshape(n, -1)
     return PopulationOut(
         job_id=job.id,
         generation=pop.gen,
@@ -299,3 +311,52 @@ def individual_out(session: Session, job_id: int, gen: int, index: int) -> Indiv
         duration_s=ind.duration_s,
         worker=ind.worker,
     )
+
+
+def members_out(session: Session, job: JobRow, pop: queries.Population) -> MembersOut:
+    d = job.problem_description or {}
+    n = len(pop.F)
+    origin = pop.origin.reshape(n, 2)
+    evals = api_reads.evaluations_by_key(session, job_id=job.id, keys=origin)
+    F, G, CV = pop.F.reshape(n, -1), pop.G.reshape(n, -1), pop.CV.reshape(-1)
+    crowd = _floats(pop.crowding.reshape(-1))
+    members = []
+    for k in range(n):
+        g, i = int(origin[k, 0]), int(origin[k, 1])
+        ev = evals.get((g, i))
+        members.append(MemberOut(
+            position=k, generation=g, index=i, objectives=[float(v) for v in F[k]],
+            constraints=[float(v) for v in G[k]], cv=float(CV[k]), rank=int(pop.rank.reshape(-1)[k]),
+            crowding=crowd[k], status=ev.status if ev is not None else "done",
+            metrics=dict(ev.metrics or {}) if ev is not None else {},
+            duration_s=ev.duration_s if ev is not None else None, worker=ev.worker if ev is not None else None,
+            attempts=ev.attempts if ev is not None else 0,
+        ))
+    return MembersOut(job_id=job.id, generation=pop.gen, objective_names=list(d.get("objective_names", [])),
+                      constraint_names=list(d.get("constraint_names", [])), members=members)
+
+
+def evaluations_out(session: Session, job_id: int) -> EvaluationsOut:
+    from sqlalchemy import func, select
+
+    from service.storage.models import EvaluationRow
+
+    counts = dict(session.execute(
+        select(EvaluationRow.status, func.count()).where(EvaluationRow.job_id == job_id).group_by(EvaluationRow.status)
+    ).all())
+    problems = [
+        FailedEvaluationOut(generation=r.gen, index=r.idx, status=r.status, attempts=r.attempts,
+                            dispatches=r.dispatches, error=(r.error or "").splitlines()[0] if r.error else None,
+                            worker=r.worker)
+        for r in api_reads.failed_evaluations(session, job_id=job_id)
+    ]
+    workers = []
+    for w in api_reads.worker_throughput(session, job_id=job_id):
+        first, last = w["first_at"], w["last_at"]
+        span = (last - first) if isinstance(first, float) and isinstance(last, float) else 0.0
+        n = int(w["evaluations"])  # type: ignore[call-overload]
+        workers.append(WorkerOut(worker=w["worker"], evaluations=n, failed=int(w["failed"]),  # type: ignore[call-overload]
+                                 busy_s=float(w["busy_s"]),  # type: ignore[arg-type]
+                                 evaluations_per_s=(n - 1) / span if span > 0 and n > 1 else None))
+    return EvaluationsOut(job_id=job_id, counts={str(k): int(v) for k, v in counts.items()}, problems=problems,
+                          workers=workers)

@@ -8,11 +8,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session, defer
 
 from service.storage.arrays import unpack
-from service.storage.models import GenerationRow, JobRow
+from service.storage.models import EvaluationRow, GenerationRow, JobRow
 from service.storage.queries import Population
 
 _COMMITTED = GenerationRow.state == "committed"
@@ -96,3 +96,77 @@ def iter_populations(session: Session, *, job_id: int) -> Iterator[Population]:
             overhead_s=row.overhead_s,
         )
         session.expunge(row)
+
+
+def evaluations_by_key(session: Session, *, job_id: int, keys: np.ndarray) -> dict[tuple[int, int], EvaluationRow]:
+    """The evaluation rows of the (generation, index) pairs in `keys` (a population's origin), one
+    query per origin generation (a population holds members from a handful of generations)."""
+    keys = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+    out: dict[tuple[int, int], EvaluationRow] = {}
+    for gen in np.unique(keys[:, 0]):
+        idx = [int(i) for i in keys[keys[:, 0] == gen, 1]]
+        rows = session.scalars(
+            select(EvaluationRow).where(
+                EvaluationRow.job_id == job_id, EvaluationRow.gen == int(gen), EvaluationRow.idx.in_(idx)
+            )
+        )
+        out.update({(int(r.gen), int(r.idx)): r for r in rows})
+    return out
+
+
+def failed_evaluations(session: Session, *, job_id: int, limit: int = 200) -> list[EvaluationRow]:
+    """Evaluations of a job that failed after the evaluator's retries, or were dispatched more than
+    once (a lost worker, a quarantined genome), newest first."""
+    return list(
+        session.scalars(
+            select(EvaluationRow)
+            .where(EvaluationRow.job_id == job_id, (EvaluationRow.status == "failed") | (EvaluationRow.dispatches > 1))
+            .order_by(EvaluationRow.gen.desc(), EvaluationRow.idx)
+            .limit(limit)
+        )
+    )
+
+
+def worker_throughput(session: Session, *, job_id: int) -> list[dict[str, object]]:
+    """Per worker: evaluations done and failed, summed and mean evaluation seconds (from the stored
+    per-result durations, so it covers the whole job, committed or not)."""
+    rows = session.execute(
+        select(
+            EvaluationRow.worker,
+            func.count(),
+            func.sum(case((EvaluationRow.status == "failed", 1), else_=0)),
+            func.coalesce(func.sum(EvaluationRow.duration_s), 0.0),
+            func.min(EvaluationRow.finished_at),
+            func.max(EvaluationRow.finished_at),
+        )
+        .where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending")
+        .group_by(EvaluationRow.worker)
+        .order_by(EvaluationRow.worker)
+    ).all()
+    return [
+        {"worker": w, "evaluations": int(n), "failed": int(nf or 0), "busy_s": float(busy or 0.0),
+         "first_at": first, "last_at": last}
+        for w, n, nf, busy, first, last in rows
+    ]
+
+
+def _job_filter(q: str | None, status: str | None) -> list[object]:
+    cond: list[object] = []
+    if status is not None:
+        cond.append(JobRow.status == status)
+    if q:
+        escaped = q.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
+        like = "%" + escaped + "%"
+        cond.append(func.lower(func.coalesce(JobRow.name, "")).like(like, escape="\\")
+                    | func.lower(JobRow.problem).like(like, escape="\\"))
+    return cond
+
+
+def search_jobs(session: Session, *, q: str | None, status: str | None, limit: int, offset: int) -> list[JobRow]:
+    """Jobs whose name or problem contains `q` (case-insensitive), optionally of one status, newest first."""
+    query = select(JobRow).where(*_job_filter(q, status)).order_by(JobRow.id.desc()).limit(limit).offset(offset)
+    return list(session.scalars(query.execution_options(populate_existing=True)))
+
+
+def count_search(session: Session, *, q: str | None, status: str | None) -> int:
+    return int(session.execute(select(func.count()).select_from(JobRow).where(*_job_filter(q, status))).scalar_one())

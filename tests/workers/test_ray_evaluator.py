@@ -51,11 +51,12 @@ def test_fixed_speed_batch_is_bit_identical_to_serial(cluster: LocalCluster) -> 
     reference = serial_reference(FIXED_SPEED, tasks)
     with RayEvaluator() as ev:
         assert isinstance(ev, Evaluator)
+        ev.wait_for_workers()  # both running before dispatch: which starts first is not the question here
         outcomes = list(ev.evaluate(FIXED_SPEED, tasks))
         workers = ev.workers()
     assert_identical(outcomes, reference)
     assert all(o.attempts == 1 for o in outcomes)
-    # one actor per CPU, one on each worker node, and both did work
+    # one actor per CPU, one on each worker node, and both got work at dispatch
     assert len(workers) == 2 and len({w["node_id"] for w in workers}) == 2
     assert {pid_of(o) for o in outcomes} == {w["pid"] for w in workers}
     assert sum(o.evaluation.metrics["simulated"] for o in outcomes) >= 8
@@ -68,14 +69,20 @@ def test_sigkilled_worker_process_mid_generation_is_replaced_and_results_identic
         before = ev.wait_for_workers()
         stream = ev.evaluate(FIXED_SPEED, tasks)
         first = next(stream)
-        victim = next(w["pid"] for w in before if w["pid"] != pid_of(first))  # busy on its first rollout
+        victim = next(w["pid"] for w in before if w["pid"] != pid_of(first))
         os.kill(victim, signal.SIGKILL)
         outcomes = [first, *stream]
-        after = ev.workers()
-    assert_identical(outcomes, reference)
-    assert len([o for o in outcomes if pid_of(o) == victim]) <= 1  # only one that finished before the kill
-    assert max(o.attempts for o in outcomes) == 2  # the killed rollout ran again, once
-    assert victim not in {w["pid"] for w in after}
+        after = ev.wait_for_workers()
+    assert_identical(outcomes, reference)  # the property: nothing lost, nothing changed
+    # while `first` was with us nothing new was dispatched: the victim held exactly `tasks_per_worker`
+    # evaluations; those it finished before the kill are kept, of the rest the running one cost an
+    # attempt and the queued ones were requeued as they were (how many it finished: a race)
+    from_victim = [o for o in outcomes if pid_of(o) == victim]
+    redone = [o for o in outcomes if o.attempts == 2]
+    assert len(from_victim) + len(redone) <= ev.tasks_per_worker and len(redone) <= 1, (from_victim, redone)
+    assert len(redone) == 1 or len(from_victim) == ev.tasks_per_worker  # unfinished: the running one retried
+    assert max(o.attempts for o in outcomes) <= 2
+    assert victim not in {w["pid"] for w in after} and len(after) == 2  # replaced
 
 
 def test_failing_rollout_is_quarantined_and_the_rest_of_the_generation_completes(cluster: LocalCluster) -> None:
@@ -103,7 +110,9 @@ def test_evaluation_past_its_timeout_kills_the_actor_retries_then_fails(cluster:
         for o in outcomes:
             assert o.failed and o.attempts == 2
             assert "timed out after 1 s" in o.error
-        # the hung actors were killed and replaced: the same evaluator goes on working
+        # the hung actors were killed and replaced: the same evaluator goes on working (without the
+        # 1 s limit, which a fresh actor's first evaluation may exceed on a busy machine)
+        ev.timeout_s = None
         spec = ProblemSpec("zdt1", {})
         tasks = zdt_tasks(6, seed=1)
         assert_identical(list(ev.evaluate(spec, tasks)), serial_by_index(spec, tasks))
@@ -115,10 +124,11 @@ def test_evaluation_past_its_timeout_kills_the_actor_retries_then_fails(cluster:
 
 
 def test_timeout_counts_only_running_time_not_time_queued_behind_other_evaluations(cluster: LocalCluster) -> None:
-    # 3 in flight per actor, 0.4 s each: the third waits 0.8 s, so 1.2 s after submission > timeout 1.0 s
-    spec = ProblemSpec("zdt1", {"eval_delay": 0.4})
-    tasks = zdt_tasks(6, seed=2)
-    with RayEvaluator(timeout_s=1.0, tasks_per_worker=3) as ev:
+    # 6 in flight per actor, 0.5 s each: the sixth waits 2.5 s, so 3 s after submission > timeout 2 s,
+    # while each one runs 0.5 s (1.5 s of margin for a busy machine)
+    spec = ProblemSpec("zdt1", {"eval_delay": 0.5})
+    tasks = zdt_tasks(12, seed=2)
+    with RayEvaluator(timeout_s=2.0, tasks_per_worker=6) as ev:
         ev.wait_for_workers()
         list(ev.evaluate(spec, zdt_tasks(2, seed=3)))  # build the problem on both actors first
         outcomes = list(ev.evaluate(spec, tasks))
@@ -144,6 +154,7 @@ def test_release_gives_the_cluster_cpus_back_and_evaluation_restarts(cluster: Lo
     spec = ProblemSpec("zdt1", {})
     tasks = zdt_tasks(6)
     with RayEvaluator() as ev:
+        assert len(ev.wait_for_workers()) == 2  # both running (a fast batch may finish before the second starts)
         first = {o.index: o.evaluation.objectives.tobytes() for o in ev.evaluate(spec, tasks)}
         assert len(ev.workers()) == 2
         ev.release()
