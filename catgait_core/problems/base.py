@@ -107,7 +107,8 @@ class Problem:
         if out.any():
             i = int(np.flatnonzero(out)[0])
             raise GenomeError(
-                f"genome value {self._var(i)}={arr[i]!r} is outside its bounds [{self.xl[i]}, {self.xu[i]}]"
+                f"genome value {self._var(i)}={float(arr[i])!r} is outside its bounds "
+                f"[{float(self.xl[i])}, {float(self.xu[i])}]"
             )
         return arr
 

@@ -22,6 +22,17 @@ _OPTIONS: dict[str, tuple[str, str | None, float | None, float | None]] = {
     "lateral_sequence": ("restrict the genome to lateral-sequence walks (touchdown order FL, HR, FR, HL)", None,
                          None, None),
     "max_lateral_drift": ("largest sideways drift of the body that is still feasible", "m", 0.0, None),
+    "drift_per_metre": ("extra sideways drift allowed per metre walked (a heading error costs a fast gait more "
+                        "metres of drift)", "m/m", 0.0, None),
+    "repair_stride": ("shrink the stride and stance motion of unreachable offspring until one cycle is reachable",
+                      None, None, None),
+    "speed_min": ("lower bound of the target speed: pins a search to a speed window (null: the genome's bound)",
+                  "m/s", 0.1, 3.5),
+    "speed_max": ("upper bound of the target speed (null: the genome's bound)", "m/s", 0.1, 3.5),
+    "seeds": ("what --seed-reference puts in generation 1: reference | ladder (the reference scaled to "
+              "0.25-3 m/s) | library (the shipped gait library)", None, None, None),
+    "warmup": ("seconds the controller runs at the start speed before the trial (its hidden state settles)", "s",
+               0.0, None),
     "max_saturated_fraction": ("largest fraction of the trial a joint may spend at the motor force limit", "-",
                                0.0, 1.0),
     "joint_speed_limit": ("if set, a constraint on the peak joint speed (null: no such constraint)", "rad/s",

@@ -1,7 +1,8 @@
 """`catgait report`: thesis-style figures of a fixed-speed job's final population.
 
 Fig. 12: time spent in stance and swing per cycle against attained speed, absolute (s) and as a
-fraction of the cycle; Fig. 13: stride length against attained speed. Each feasible survivor of the
+fraction of the cycle; Fig. 13: stride length against attained speed; `front.png`: the torque objective
+against speed over the thesis's digitised Fig. 10c (eq. 11 and per joint, docs/science.md §3). Each feasible survivor of the
 latest committed generation is one point, from the metrics its rollout stored (realised duty factors
 from toe contacts, stride frequency, mean speed), so nothing is re-simulated. Also writes the points
 as CSV. Asks the server (`--server`, like every client command); `--db` reads an existing database
@@ -17,6 +18,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from service.cli import CLIError
 
 LEGS = ("FL", "FR", "HL", "HR")
@@ -31,18 +34,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"API base URL (default $CATGAIT_SERVER or {DEFAULT_SERVER})")
     p.add_argument("--db", default=None, help="read an existing database directly instead of asking a server "
                    "(never creates one)")
-    p.add_argument("--out", required=True, metavar="DIR", help="directory for phases.png, stride.png, points.csv")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory for phases.png, stride.png, front.png, points.csv")
     p.set_defaults(func=cmd_report)
 
 
-def _point(gen: int, index: int, cv: float, m: dict[str, Any]) -> dict[str, Any] | None:
-    """Speed, stride and phase durations of one member; None if infeasible or no stride was seen."""
+def _point(gen: int, index: int, cv: float, m: dict[str, Any], torque: float) -> dict[str, Any] | None:
+    """Speed, torque, stride and phase durations of one member; None if infeasible or no stride was seen."""
     freq = m.get("stride_frequency")
     if cv > 0 or not isinstance(freq, (int, float)) or not math.isfinite(freq) or freq <= 0:
         return None  # infeasible, or too short a trial to see a stride
     period = 1.0 / freq
-    row = {"gen": gen, "index": index, "speed": m["mean_speed"], "stride_length": m["stride_length"],
-           "period": period}
+    row = {"gen": gen, "index": index, "speed": m["mean_speed"], "torque": torque,
+           "stride_length": m["stride_length"], "period": period}
     for leg in LEGS:
         duty = m[f"duty_{leg}"]
         row[f"stance_{leg}"], row[f"swing_{leg}"], row[f"duty_{leg}"] = duty * period, (1 - duty) * period, duty
@@ -60,7 +63,8 @@ def points_from_server(server: str, job_id: int) -> list[dict[str, Any]]:
         if job["generation"] < 1:
             raise CLIError(f"job {job_id} has no committed generation yet ({job['status']})")
         members = client.get(f"/api/jobs/{job_id}/generations/{job['generation']}/members")["members"]
-    rows = [_point(m["generation"], m["index"], m["cv"], m["metrics"] or {}) for m in members]
+    rows = [_point(m["generation"], m["index"], m["cv"], m["metrics"] or {}, float(m["objectives"][0]))
+            for m in members]
     return sorted((r for r in rows if r is not None), key=lambda r: r["speed"])
 
 
@@ -102,7 +106,8 @@ def job_points(db_url: str, job_id: int) -> list[dict[str, Any]]:
     except Exception as exc:  # noqa: BLE001 - a bad URL or an unmigrated database: one line
         raise CLIError(f"cannot read job {job_id}: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
     cvs = pop.CV.reshape(-1)
-    rows = [_point(ind.gen, ind.index, float(cv), ind.metrics or {}) for cv, ind in zip(cvs, members, strict=True)]
+    rows = [_point(ind.gen, ind.index, float(cv), ind.metrics or {}, float(ind.f[0]))
+            for cv, ind in zip(cvs, members, strict=True)]
     return sorted((r for r in rows if r is not None), key=lambda r: r["speed"])
 
 
@@ -120,8 +125,12 @@ def cmd_report(args: argparse.Namespace) -> int:
         writer.writeheader()
         writer.writerows(rows)
     _plot(rows, out, args.job)
+    from service.cli.front_figure import plot_front
+
+    plot_front(np.array([r["torque"] for r in rows]), np.array([r["speed"] for r in rows]), out,
+               f"job {args.job}: feasible front beside the thesis's Fig. 10c")
     print(f"job {args.job}: {len(rows)} feasible gait(s), {rows[0]['speed']:.3f}–{rows[-1]['speed']:.3f} m/s")
-    for name in ("phases.png", "stride.png", "points.csv"):
+    for name in ("phases.png", "stride.png", "front.png", "points.csv"):
         print(f"wrote {out / name}")
     return 0
 

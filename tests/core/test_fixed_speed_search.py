@@ -75,3 +75,11 @@ def test_speed_ladder_spans_the_range_inside_the_bounds_and_starts_from_the_refe
     at_ref = genome.decode(scaled_reference(ref.speed, stride=ref.stride_length, duty=float(ref.duty[0])))
     assert np.allclose(at_ref.theta_aep, ref.theta_aep)
     assert ladder_duty(3.0) < ladder_duty(0.3)
+
+
+def test_out_of_bounds_message_prints_plain_numbers() -> None:
+    x = reference_genome().copy()
+    x[genome.VAR_NAMES.index("speed")] = 100.0
+    with pytest.raises(ValueError) as err:
+        FixedSpeedProblem().evaluate(x)
+    assert "speed=100.0 is outside its bounds [0.1, 3.5]" in str(err.value) and "np.float64" not in str(err.value)

@@ -57,8 +57,9 @@ def test_report_plots_the_feasible_gaits(finished_job, server, source, tmp_path)
     walk = min(rows, key=lambda row: abs(float(row["speed"]) - 0.3))
     assert float(walk["period"]) == pytest.approx(1.0, abs=0.05)  # the reference walk: one stride per second
     assert float(walk["stance_FL"]) + float(walk["swing_FL"]) == pytest.approx(float(walk["period"]))
-    for name in ("phases.png", "stride.png"):
+    for name in ("phases.png", "stride.png", "front.png"):
         assert Image.open(tmp_path / name).size[0] > 400
+    assert all(float(row["torque"]) > 0 for row in rows)  # the front's torque, drawn over the thesis's points
 
 
 def test_report_refuses_other_problems_and_unknown_jobs(finished_job, server, tmp_path):
