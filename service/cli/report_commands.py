@@ -1,9 +1,9 @@
 """`catgait report`: thesis-style figures of a fixed-speed job's final population.
 
 Fig. 12: time spent in stance and swing per cycle against attained speed, absolute (s) and as a
-fraction of the cycle; Fig. 13: stride length against attained speed; `front.png`: the torque objective
-against speed over the thesis's digitised Fig. 10c (eq. 11 and per joint, docs/science.md §3). Each feasible survivor of the
-latest committed generation is one point, from the metrics its rollout stored (realised duty factors
+fraction of the cycle; Fig. 13: stride length against attained speed; `front.png`: the torque
+objective against speed over the thesis's digitised Fig. 10c (eq. 11 and per joint, docs/science.md
+§3). Each feasible survivor of the latest committed generation is one point, from the metrics its rollout stored (realised duty factors
 from toe contacts, stride frequency, mean speed), so nothing is re-simulated. Also writes the points
 as CSV. Asks the server (`--server`, like every client command); `--db` reads an existing database
 directly instead and never creates one.
@@ -34,7 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"API base URL (default $CATGAIT_SERVER or {DEFAULT_SERVER})")
     p.add_argument("--db", default=None, help="read an existing database directly instead of asking a server "
                    "(never creates one)")
-    p.add_argument("--out", required=True, metavar="DIR", help="directory for phases.png, stride.png, front.png, points.csv")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="directory for phases.png, stride.png, front.png, points.csv")
     p.set_defaults(func=cmd_report)
 
 

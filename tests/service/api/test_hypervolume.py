@@ -31,12 +31,15 @@ def test_only_feasible_points_inside_the_reference_count() -> None:
 def test_fixed_speed_reference_comes_from_force_limit_and_speed_bound() -> None:
     d = make_problem("fixed-speed").describe()
     ref = hv.static_reference("fixed-speed", d)
-    assert ref.ideal.tolist() == [0.0, -2.0] and ref.reference.tolist() == [12 * 3.0**2, 0.0]
+    assert ref.ideal.tolist() == [0.0, -3.5] and ref.reference.tolist() == [12 * 10.0**2, 0.0]
     d["config"]["sim"]["force_limit"] = 2.0
     assert hv.static_reference("fixed-speed", d).reference[0] == 48.0
-    # the reference walk (torque ~8.3, 0.3 m/s) alone: (1 - 8.3/108) * (0.3/2)
-    value = hv.hypervolume(np.array([[8.3, -0.3]]), np.array([0.0]), ref)
-    assert math.isclose(value, (1 - 8.3 / 108) * 0.15, rel_tol=1e-12)
+    # a walk of torque ~9.75 at 0.3 m/s alone: (1 - 9.75/1200) * (0.3/3.5)
+    value = hv.hypervolume(np.array([[9.75, -0.3]]), np.array([0.0]), ref)
+    assert math.isclose(value, (1 - 9.75 / 1200) * 0.3 / 3.5, rel_tol=1e-12)
+    # a job pinned to a speed window takes the window's upper bound as its ideal speed
+    pinned = hv.static_reference("fixed-speed", make_problem("fixed-speed", speed_max=1.2).describe())
+    assert pinned.ideal.tolist() == [0.0, -1.2]
 
 
 def test_first_generation_rule_and_cache() -> None:
