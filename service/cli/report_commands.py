@@ -3,8 +3,9 @@
 Fig. 12: time spent in stance and swing per cycle against attained speed, absolute (s) and as a
 fraction of the cycle; Fig. 13: stride length against attained speed; `front.png`: the torque
 objective against speed over the thesis's digitised Fig. 10c (eq. 11 and per joint, docs/science.md
-§3). Each feasible survivor of the latest committed generation is one point, from the metrics its rollout stored (realised duty factors
-from toe contacts, stride frequency, mean speed), so nothing is re-simulated. Also writes the points
+§3). Each feasible survivor of the latest committed generation is one point, from the metrics its
+rollout stored (realised duty factors from toe contacts, stride frequency, mean speed), so nothing is
+re-simulated. Also writes the points
 as CSV. Asks the server (`--server`, like every client command); `--db` reads an existing database
 directly instead and never creates one.
 """
