@@ -14,7 +14,7 @@ from sqlalchemy import func, select
 from service.storage import queries
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
-from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow
+from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -70,7 +70,9 @@ def test_individual_genomes_read_by_row_equal_the_stored_arrays(db_url: str) -> 
         pop_x, origin = unpack(rows[7].pop_x), unpack(rows[7].pop_origin)  # the newest population
         for k, (g, i) in enumerate(origin):
             assert queries.get_individual(s, job_id=job_id, gen=int(g), index=int(i)).x.tobytes() == pop_x[k].tobytes()
-        lost = queries.get_individual(s, job_id=job_id, gen=6, index=0)  # pruned, unless archived
+        lost = queries.get_individual(s, job_id=job_id, gen=6, index=0)  # pruned, unless archived or on a front
         archived = s.scalar(select(func.count()).where(ArchiveRow.job_id == job_id, ArchiveRow.gen == 6,
                                                        ArchiveRow.idx == 0))
-        assert (lost.x is None) == (archived == 0)
+        fronted = s.scalar(select(func.count()).where(FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen == 6,
+                                                      FrontGenomeRow.idx == 0))
+        assert (lost.x is None) == (archived == 0 and fronted == 0)
