@@ -49,21 +49,27 @@ def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool
         outcomes = [first, *rest]
         assert_identical(outcomes, reference)  # the property: nothing lost, nothing changed
         wait_until_dead(victim["pid"])
-        # While `first` was with us the evaluator dispatched nothing new, so the victim held exactly
-        # `tasks_per_worker` evaluations: those it finished before its node went are kept; of the rest,
-        # the running one cost an attempt and the queued ones were requeued as they were; the survivor
-        # did everything else. How many it finished in time is a race, and not asserted.
+        # What the victim finished before its node went is kept; of what it still held, only the running
+        # evaluation cost an attempt (queued ones were requeued as they were); the survivor did the rest.
+        # How much the victim finished in time is a race (the stream keeps refilling workers while it
+        # buffers results), and not asserted.
         from_victim = [o for o in outcomes if pid_of(o) == victim["pid"]]
         redone = [o for o in outcomes if o.attempts == 2]
-        assert len(from_victim) + len(redone) <= ev.tasks_per_worker and len(redone) <= 1, (from_victim, redone)
-        assert len(redone) == 1 or len(from_victim) == ev.tasks_per_worker  # unfinished: the running one retried
+        assert len(redone) <= 1, redone
         assert all(pid_of(o) == survivor["pid"] for o in outcomes if o not in from_victim)
         assert max(o.attempts for o in outcomes) <= 2
 
         _wait_for_cpus(1)
         cluster.add_worker_node()
         _wait_for_cpus(2)
-        now = ev.wait_for_workers()  # the pool grows back to one actor per CPU
+        # the pool grows back to one actor per CPU, on live nodes only; an actor of the dead node may be
+        # listed until the pool notices it is gone, so this waits for that instead of racing it
+        deadline = time.monotonic() + 60
+        while True:
+            now = ev.wait_for_workers()
+            if victim["node_id"] not in {w["node_id"] for w in now} or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
         assert len(now) == 2 and len({w["node_id"] for w in now}) == 2
         assert victim["node_id"] not in {w["node_id"] for w in now}
         again = list(ev.evaluate(FIXED_SPEED, tasks))
