@@ -134,7 +134,14 @@ class RayEvaluator:
         return _Worker(actor=actor, ready_ref=actor.info.remote())
 
     def _reconcile(self) -> None:
-        """Grow the pool to the cluster's CPU count; drop actors that cannot start any more."""
+        """Grow the pool to the cluster's CPU count; drop actors that cannot start any more, and actors
+        whose node has left the cluster (one that got no work since its node died would otherwise be
+        listed, and sent work, as if alive)."""
+        alive = {n["NodeID"] for n in ray.nodes() if n.get("Alive")}
+        lost = [w for w in self._workers
+                if w.ready and not w.inflight and "node_id" in w.info and w.info["node_id"] not in alive]
+        for w in lost:
+            self._drop(w)
         target = self.target_workers()
         surplus = len(self._workers) - target
         for w in [w for w in self._workers if not w.ready][: max(surplus, 0)]:
