@@ -1,4 +1,4 @@
-"""Bezier gait trajectories (thesis eq. 1, SPEC §2): genome -> 12 joint targets at every 1 ms step.
+"""Bezier gait trajectories (thesis eq. 1, Table 3, Fig. 2): genome -> 12 joint targets at every 1 ms step.
 
 Per leg the toe position (x, z) and the absolute foot-link angle psi are planned in the leg's *level*
 hip frame (origin at the hip, x forward, z up, not pitched), then turned into the body frame (pitched

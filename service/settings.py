@@ -25,7 +25,7 @@ class Settings(BaseSettings):
     cpus: int | None = Field(None, ge=1, description="CPUs for local evaluation (None: all)")
     keep_every_k: int = Field(50, ge=1, description="default genome retention for new jobs")
     runner_id: str | None = Field(None, description="lease owner name (None: host:pid:random)")
-    # REST API (issue 5)
+    # REST API
     cors_origins: list[str] = Field(
         default_factory=list, description="origins allowed by CORS (JSON list); empty: no CORS headers at all"
     )

@@ -33,7 +33,8 @@ from catgait_core.cpg.matsuoka import DT
 LEGS: tuple[str, ...] = ("FL", "FR", "HL", "HR")
 N_PHASE = 4
 N_NEURONS = 12
-# Lateral-sequence walk: touchdown order FL 0, HR 0.25, FR 0.5, HL 0.75 (SPEC §7).
+# Lateral-sequence walk: touchdown order FL 0, HR 0.25, FR 0.5, HL 0.75 (the diagonal sequence rolled
+# this narrow rover over).
 LATERAL_SEQUENCE: tuple[int, ...] = (0, 3, 1, 2)
 LATERAL_SEQUENCE_PHASES: tuple[float, ...] = (0.0, 0.5, 0.75, 0.25)  # per leg FL, FR, HL, HR
 OFF_DIAGONAL: tuple[tuple[int, int], ...] = tuple((i, j) for i in range(4) for j in range(4) if i != j)

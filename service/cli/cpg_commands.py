@@ -1,4 +1,4 @@
-"""`catgait init-cpg`: a 2407-gene CPG+GRU genome initialised from two fixed-speed gaits (issue 7, §3.2.2)."""
+"""`catgait init-cpg`: a 2407-gene CPG+GRU genome initialised from two fixed-speed gaits (thesis §3.2.2)."""
 
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ log = logging.getLogger("catgait.serve")
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     _register_serve(subparsers)
-    worker = globals().get("_register_worker")  # the Ray worker node command (issue 4) lives here too
+    worker = globals().get("_register_worker")  # the Ray worker node command lives here too
     if worker is not None:
         worker(subparsers)
 
@@ -168,7 +168,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
-# ------------------------------------------------------------------------------------------ worker (issue 4)
+# --------------------------------------------------------------------------------------------------- worker
 
 
 def _register_worker(subparsers: argparse._SubParsersAction) -> None:

@@ -53,5 +53,5 @@ def test_fixed_speed_trial_seconds_becomes_problem_seconds() -> None:
 
 def test_population_defaults_per_problem():
     assert parse_spec({"problem": "fixed-speed"}).pop_size == 100
-    assert parse_spec({"problem": "cpg-gru"}).pop_size == 1000  # issue 7: the 2407-parameter run
+    assert parse_spec({"problem": "cpg-gru"}).pop_size == 1000  # the 2407-parameter run (thesis §3.2.3)
     assert parse_spec({"problem": "cpg-gru", "pop_size": 8}).pop_size == 8
