@@ -25,13 +25,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import getpass
 import os
 import shutil
 import sys
 import tempfile
 import time
-import uuid
 from collections import defaultdict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -39,6 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import select, text
+
+from service.storage.scratch import scratch_postgres
 
 DATA = Path(__file__).resolve().parent / "data"
 PROBLEM_BY_GENES = {43: "fixed-speed", 2407: "cpg-gru"}
@@ -65,27 +65,9 @@ class Timers:
         return lambda: setattr(owner, attr, original)
 
 
-@contextlib.contextmanager
-def postgres_db(keep: bool = False) -> Iterator[str]:
+def postgres_db(keep: bool = False) -> contextlib.AbstractContextManager[str]:
     """A fresh database on the local PostgreSQL, migrated to head; dropped afterwards unless `keep`."""
-    import psycopg
-
-    from service.storage.engine import dispose_engines
-    from service.storage.migrate import upgrade
-
-    name = f"catgait_scale_{uuid.uuid4().hex[:8]}"
-    admin = dict(host="127.0.0.1", port=5432, user=getpass.getuser(), dbname="test", autocommit=True)
-    with psycopg.connect(**admin, connect_timeout=3) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    url = f"postgresql+psycopg://{getpass.getuser()}@127.0.0.1:5432/{name}"
-    try:
-        upgrade(url)
-        yield url
-    finally:
-        dispose_engines()
-        if not keep:
-            with psycopg.connect(**admin) as conn:
-                conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+    return scratch_postgres("catgait_scale", keep=keep)
 
 
 def job_spec(problem: str, pop: int, generations: int, seed: int, batch: int | None = None) -> dict[str, Any]:

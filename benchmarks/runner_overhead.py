@@ -17,9 +17,8 @@ import statistics
 import sys
 import tempfile
 import time
-import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ from service.storage import repository as repo
 from service.storage.engine import dispose_engines, get_engine, session_factory
 from service.storage.migrate import upgrade
 from service.storage.models import GenerationRow
+from service.storage.scratch import scratch_postgres
 from workers.local import SerialEvaluator
 
 
@@ -45,24 +45,8 @@ def sqlite_db() -> Iterator[str]:
         dispose_engines()
 
 
-@contextmanager
-def postgres_db() -> Iterator[str]:
-    import getpass
-
-    import psycopg
-
-    name = f"catgait_bench_{uuid.uuid4().hex[:8]}"
-    admin = dict(host="127.0.0.1", port=5432, user=getpass.getuser(), dbname="test", autocommit=True)
-    with psycopg.connect(**admin, connect_timeout=3) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    url = f"postgresql+psycopg://{getpass.getuser()}@127.0.0.1:5432/{name}"
-    try:
-        upgrade(url)
-        yield url
-    finally:
-        dispose_engines()
-        with psycopg.connect(**admin) as conn:
-            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+def postgres_db() -> AbstractContextManager[str]:
+    return scratch_postgres("catgait_bench")
 
 
 def pymoo_only_overhead(spec_data: dict, generations: int) -> float:

@@ -56,10 +56,17 @@ def _smoothed_share(sim: dict) -> tuple[float, float, float]:
     return full, 1.0 - float((smooth**2).sum(axis=1).mean()) / full, float(trace.end_position[0] / 5.0)
 
 
+_PROBLEMS: dict[str, FixedSpeedProblem] = {}  # per worker process: one PyBullet client per setting
+
+
 def _ladder_member(args: tuple[dict, np.ndarray]) -> tuple[bool, float, float]:
     sim, x = args
+    key = repr(sorted(sim.items()))
+    if key not in _PROBLEMS:
+        _PROBLEMS[key] = FixedSpeedProblem(sim=sim)
+    problem = _PROBLEMS[key]
     t0 = time.process_time()
-    ev = FixedSpeedProblem(sim=sim).evaluate(x)
+    ev = problem.evaluate(x)
     return ev.feasible, float(-ev.objectives[1]), time.process_time() - t0
 
 

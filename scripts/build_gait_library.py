@@ -38,6 +38,16 @@ def _evaluate(x: np.ndarray) -> dict:
             "constraints": [float(v) for v in ev.constraints], "metrics": ev.metrics}
 
 
+def _entry(name: str, x: np.ndarray, res: dict, source: str) -> dict:
+    """One library entry: the genome, what it measured under the library's settings, where it came from."""
+    m = res["metrics"]
+    duty = [m.get(f"duty_{leg}") for leg in ("FL", "FR", "HL", "HR")]
+    m["duty_mean"] = float(np.mean(duty)) if all(d is not None for d in duty) else None
+    return {"name": name, "speed": res["speed"], "torque": res["torque"], "x": [float(v) for v in x],
+            "problem_config": FixedSpeedProblem().config, "source": source, "constraints": res["constraints"],
+            "metrics": m}
+
+
 def candidates(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     """Feasible genomes of one export (rows with a kept genome, and the archive), with (torque, speed)."""
     data = np.load(path, allow_pickle=False)
@@ -87,12 +97,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             for i, res in zip(idx, pool.map(_evaluate, X[idx]), strict=True):
                 if res["feasible"] and abs(res["speed"] - c) <= BIN_WIDTH / 2:
-                    m = res["metrics"]
-                    duty = [m.get(f"duty_{leg}") for leg in ("FL", "FR", "HL", "HR")]
-                    m["duty_mean"] = float(np.mean(duty)) if all(d is not None for d in duty) else None
-                    gaits.append({"name": f"v{c:.2f}", "speed": res["speed"], "torque": res["torque"],
-                                  "x": [float(v) for v in X[i]], "problem_config": FixedSpeedProblem().config,
-                                  "source": src[i], "constraints": res["constraints"], "metrics": m})
+                    gaits.append(_entry(f"v{c:.2f}", X[i], res, src[i]))
                     print(f"bin {c:.2f}: {res['speed']:.3f} m/s, torque {res['torque']:.2f}", file=sys.stderr)
                     break
             else:
@@ -102,12 +107,8 @@ def main(argv: list[str] | None = None) -> int:
         order = np.argsort(F[:, 1], kind="stable")[:TRIES_PER_BIN]
         for i, res in zip(order, pool.map(_evaluate, X[order]), strict=True):
             if res["feasible"] and res["speed"] > max((g["speed"] for g in gaits), default=0.0):
-                m = res["metrics"]
-                m["duty_mean"] = float(np.mean([m[f"duty_{leg}"] for leg in ("FL", "FR", "HL", "HR")]))
-                gaits.append({"name": "fastest" if "fastest" not in named else f"fastest-{res['speed']:.2f}",
-                              "speed": res["speed"], "torque": res["torque"], "x": [float(v) for v in X[i]],
-                              "problem_config": FixedSpeedProblem().config, "source": src[i],
-                              "constraints": res["constraints"], "metrics": m})
+                name = "fastest" if "fastest" not in named else f"fastest-{res['speed']:.2f}"
+                gaits.append(_entry(name, X[i], res, src[i]))
                 print(f"fastest: {res['speed']:.3f} m/s, torque {res['torque']:.2f}", file=sys.stderr)
                 break
     from catgait_core.problems.base import jsonable

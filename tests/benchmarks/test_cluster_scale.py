@@ -4,13 +4,10 @@ populations are exactly those of an in-memory NSGA-II run evaluating the same me
 
 from __future__ import annotations
 
-import importlib.util
 import re
 import shutil
-import sys
 import tempfile
 from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,21 +20,16 @@ from service.storage import repository as repo
 from service.storage.arrays import unpack
 from service.storage.engine import get_engine, session_factory
 from service.storage.models import EvaluationRow, GenerationRow
+from tests.benchmarks.loader import load
 from workers.cluster import connect_ray
 from workers.simulated import load_records, pick
 
 pytestmark = [pytest.mark.postgres, pytest.mark.timeout(240)]
 
-REPO = Path(__file__).resolve().parents[2]
 
 
 def _module():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("cluster_scale", REPO / "benchmarks" / "cluster_scale.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["cluster_scale"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load("benchmarks/cluster_scale.py")
 
 
 @pytest.fixture(scope="module")

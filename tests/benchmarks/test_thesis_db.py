@@ -3,10 +3,6 @@ layer, retention applied exactly as the runner applies it, rows readable by the 
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from sqlalchemy import func, select
@@ -15,19 +11,14 @@ from service.storage import queries
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
 from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow
+from tests.benchmarks.loader import load
 
 pytestmark = pytest.mark.timeout(120)
 
-REPO = Path(__file__).resolve().parents[2]
 
 
 def _builder():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("build_thesis_db", REPO / "scripts" / "build_thesis_db.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["build_thesis_db"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load("scripts/build_thesis_db.py")
 
 
 def test_toy_thesis_db_has_the_runner_retention(db_url: str) -> None:

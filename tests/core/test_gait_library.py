@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -56,4 +55,3 @@ def test_unknown_gait_name_is_a_clean_error() -> None:
     assert res.returncode == 2 and "no gait 'no-such-gait'" in res.stderr and "Traceback" not in res.stderr
     with pytest.raises(KeyError):
         library_gait("no-such-gait")
-    assert sys.executable
