@@ -44,6 +44,12 @@ class InitConfig:
     learning_rate: float = 3e-2  # Adam, cosine-decayed to 5 % over the budget
     seed: int = 0
     velocity_weight: float = 1e-3  # s²: weight of the joint-velocity error in the fitted loss (docs/cpg.md §7)
+    # weight of a leg's joints while its target is in stance (swing: 1); the stance legs close chains
+    # through the ground, so their errors are what makes the PD fight itself (docs/cpg.md §7)
+    stance_weight: float = 1.0
+    # fitted gaits between the anchors: the two 43-vectors interpolated at these fractions, each at its
+    # own constant speed, so the PT-RNN also sees the blended patterns it meets between the anchors
+    between: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,7 @@ class FixedSpeedGait:
     duty: np.ndarray  # (4,)
     joints: np.ndarray  # (n, 12) θ*(t + time_shift), URDF joint angles
     time_shift: float = 0.0  # s: joints[i] is the gait's pose at i dt + time_shift
+    stance: np.ndarray | None = None  # (n, 4) planned stance of each leg at the same samples
 
 
 def fixed_speed_gait(genome43: np.ndarray, seconds: float, lag: float = 0.0) -> FixedSpeedGait:
@@ -68,7 +75,13 @@ def fixed_speed_gait(genome43: np.ndarray, seconds: float, lag: float = 0.0) -> 
     start = int(round(np.mod(-lag, 1.0) * p.cycle_period / DT))
     trajectory = joint_trajectory(p, (n + start + 1) * DT)
     return FixedSpeedGait(
-        p.speed, p.cycle_period, np.asarray(p.phase), np.asarray(p.duty), trajectory.q[start : start + n], start * DT
+        p.speed,
+        p.cycle_period,
+        np.asarray(p.phase),
+        np.asarray(p.duty),
+        trajectory.q[start : start + n],
+        start * DT,
+        trajectory.stance[start : start + n],
     )
 
 
@@ -131,7 +144,7 @@ def _fold_output_scaling(model: PTRNN, mean: torch.Tensor, std: torch.Tensor) ->
 
 
 def fit_ptrnn(
-    patterns: np.ndarray, targets: np.ndarray, config: InitConfig
+    patterns: np.ndarray, targets: np.ndarray, config: InitConfig, sample_weight: np.ndarray | None = None
 ) -> tuple[PTRNN, list[tuple[float, int, float]], float]:
     """Adam on eq. 17 over the whole trial; returns (model, history, seconds).
 
@@ -141,7 +154,8 @@ def fit_ptrnn(
     truncated back-propagation whose boundary states converge along with the weights, so an update
     costs one short batched sequence instead of 8000 sequential steps. The learning rate decays on a
     cosine over `max_epochs`. The result is reproducible (one thread, seeded) as long as the epoch
-    limit, not the CPU-time cap, ends the fit.
+    limit, not the CPU-time cap, ends the fit. `sample_weight` (K, n, 12) weights each joint sample
+    in the fitted loss (the reported eq. 17 loss stays unweighted).
     """
     K, n_steps, _ = patterns.shape
     seg = config.chunk_steps
@@ -151,7 +165,10 @@ def fit_ptrnn(
     y = torch.as_tensor(np.pad(targets, ((0, 0), (0, pad), (0, 0)), mode="edge"), dtype=torch.float32)
     weight = torch.ones(K, n_seg * seg, 1)
     weight[:, n_steps:] = 0.0  # padding does not count
-    x, y, weight = (t.reshape(K * n_seg, seg, -1) for t in (x, y, weight))
+    fit_weight = weight.expand(K, n_seg * seg, targets.shape[2]).clone()
+    if sample_weight is not None:
+        fit_weight[:, :n_steps] = torch.as_tensor(sample_weight, dtype=torch.float32)
+    x, y, weight, fit_weight = (t.reshape(K * n_seg, seg, -1) for t in (x, y, weight, fit_weight))
     dy = y[:, 1:] - y[:, :-1]
     with torch.random.fork_rng():  # a seeded initialisation without touching the caller's RNG
         torch.manual_seed(config.seed)
@@ -171,11 +188,12 @@ def fit_ptrnn(
         out1, end1 = model.gru1(x, h1)
         out2, end2 = model.gru2(out1, h2)
         theta = model.out(torch.tanh(model.dense(out2)))
-        position_loss = (((theta - y) ** 2) * weight).sum() / n_steps  # eq. 17
-        loss = position_loss
+        squared = (theta - y) ** 2
+        position_loss = (squared * weight).sum() / n_steps  # eq. 17
+        loss = position_loss if sample_weight is None else (squared * fit_weight).sum() / n_steps
         if config.velocity_weight > 0:  # the PD's velocity targets are this output's derivative
             dv = (theta[:, 1:] - theta[:, :-1] - dy) / DT
-            loss = loss + config.velocity_weight * ((dv**2) * weight[:, 1:]).sum() / n_steps
+            loss = loss + config.velocity_weight * ((dv**2) * fit_weight[:, 1:]).sum() / n_steps
         optimiser.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -235,20 +253,30 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     model = PeriodModel(speeds=(slow.speed, fast.speed), periods=(slow.period, fast.period))
     n_steps = slow.joints.shape[0]
     params = cg.decode_batch(np.concatenate([genes, np.zeros(cg.N_GENES - cg.N_CPG)])[None])[0]
-    both = CPGParams(*(np.repeat(np.asarray(a), 2, axis=0) for a in vars(params).values()))
-    speeds = np.stack([np.full(n_steps, slow.speed), np.full(n_steps, fast.speed)])
-    patterns = generate_pattern(both, speeds, model).pattern
+    # every fitted gait: the anchors, then any interpolated between them (43-vectors blended linearly)
+    sources = [slow43, fast43] + [(1.0 - f) * slow43 + f * fast43 for f in config.between]
+    gaits = [slow, fast] + [fixed_speed_gait(g, horizon) for g in sources[2:]]
+    K = len(gaits)
+    many = CPGParams(*(np.repeat(np.asarray(a), K, axis=0) for a in vars(params).values()))
+    speeds = np.stack([np.full(n_steps, g.speed) for g in gaits])
+    patterns = generate_pattern(many, speeds, model).pattern
     if config.align_phase:  # settle: the square-wave start-up lasts three cycles
-        slow, fast = (
+        gaits = [
             fixed_speed_gait(g43, horizon, pattern_lag(patterns[k], gait, min(horizon / 2, 4 * gait.period)))
-            for k, (gait, g43) in enumerate(((slow, slow43), (fast, fast43)))
-        )
-    targets = np.stack([slow.joints, fast.joints])
+            for k, (gait, g43) in enumerate(zip(gaits, sources, strict=True))
+        ]
+    slow, fast = gaits[0], gaits[1]
+    targets = np.stack([g.joints for g in gaits])
+    weight = None
+    if config.stance_weight != 1.0:
+        stance = np.stack([cast(np.ndarray, g.stance) for g in gaits])  # (K, n, 4)
+        weight = np.where(np.repeat(stance, 3, axis=2), config.stance_weight, 1.0)
     remaining = max(1.0, config.time_budget - (time.process_time() - started))
     with torch_threads(1):
-        net, history, seconds = fit_ptrnn(patterns, targets, replace(config, time_budget=remaining))
+        net, history, seconds = fit_ptrnn(patterns, targets, replace(config, time_budget=remaining), weight)
     weights = np.clip(net.double().get_flat(), -cg.GRU_BOUND, cg.GRU_BOUND)
     genome = np.concatenate([genes, weights])
+    patterns, targets = patterns[:2], targets[:2]  # what is reported: the two anchors
     reproduced = batched_forward(np.repeat(weights[None], 2, axis=0), patterns).double().numpy()
     trial = int(round(config.warmup / DT))
     return InitResult(

@@ -39,6 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=1000, help="maximum fit epochs, the reproducible limit (default 1000)")
     p.add_argument("--trial-seconds", type=float, default=8.0,
                    help="length T of the fitted trajectories (eq. 17; default 8 s, the variable-speed trial)")
+    p.add_argument("--stance-weight", type=float, default=1.0, metavar="W",
+                   help="weight of a leg's joint errors while it is in stance (default 1; docs/cpg.md §7)")
+    p.add_argument("--between", type=float, nargs="*", default=[], metavar="F",
+                   help="also fit the two gaits interpolated at these fractions (0 < F < 1), each at its speed")
     p.add_argument("--out", required=True, metavar="FILE", help="where to write the cpg-gru genome (JSON)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.set_defaults(func=cmd_init_cpg)
@@ -103,6 +107,10 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
             raise CLIError(f"{name} must be a positive number, got {value}")
     if args.epochs < 1:
         raise CLIError(f"--epochs must be at least 1, got {args.epochs}")
+    if not (math.isfinite(args.stance_weight) and args.stance_weight > 0):
+        raise CLIError(f"--stance-weight must be a positive number, got {args.stance_weight}")
+    if not all(math.isfinite(f) and 0 < f < 1 for f in args.between):
+        raise CLIError(f"--between takes fractions strictly between 0 and 1, got {args.between}")
     if not all(math.isfinite(v) and v > 0 for v in args.speeds):
         raise CLIError(f"--speeds must be two positive numbers, got {args.speeds}")
     out = Path(args.out)
@@ -112,7 +120,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         a, b = (_fixed_speed_file(p) for p in args.genomes)
     else:
         a, b = pick_from_job(args.db, args.from_job, (args.speeds[0], args.speeds[1]))
-    config = InitConfig(seconds=args.trial_seconds, time_budget=args.seconds_budget, max_epochs=args.epochs)
+    config = InitConfig(seconds=args.trial_seconds, time_budget=args.seconds_budget, max_epochs=args.epochs,
+                        stance_weight=args.stance_weight, between=tuple(args.between))
     started_wall, started_cpu = time.monotonic(), time.process_time()
     try:
         result = initialise(a, b, config)

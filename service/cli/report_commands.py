@@ -1,4 +1,8 @@
-"""`catgait report`: thesis-style figures of a fixed-speed job's final population.
+"""`catgait report`: thesis-style figures of a job's final population.
+
+A cpg-gru job gets the thesis's Fig. 16 instead (`fig16.png`, `fig16.json`: target and achieved speed
+for the initialised genome and the best optimised member side by side; `service.cli.cpg_report`).
+For a fixed-speed job:
 
 Fig. 12: time spent in stance and swing per cycle against attained speed, absolute (s) and as a
 fraction of the cycle; Fig. 13: stride length against attained speed; `front.png`: the torque
@@ -29,14 +33,15 @@ LEGS = ("FL", "FR", "HL", "HR")
 def register(sub: argparse._SubParsersAction) -> None:
     from service.cli.client_commands import DEFAULT_SERVER
 
-    p = sub.add_parser("report", help="thesis Fig. 12/13 plots (phase durations, stride length vs speed) of a job")
+    p = sub.add_parser("report", help="thesis Fig. 12/13 plots (phase durations, stride length vs speed) of a job; "
+                       "Fig. 16 (speed tracking, initialised vs best) of a cpg-gru job")
     p.add_argument("job", type=int, metavar="ID")
     p.add_argument("--server", default=os.environ.get("CATGAIT_SERVER", DEFAULT_SERVER),
                    help=f"API base URL (default $CATGAIT_SERVER or {DEFAULT_SERVER})")
     p.add_argument("--db", default=None, help="read an existing database directly instead of asking a server "
                    "(never creates one)")
     p.add_argument("--out", required=True, metavar="DIR",
-                   help="directory for phases.png, stride.png, front.png, points.csv")
+                   help="directory for phases.png, stride.png, front.png, points.csv (cpg-gru: fig16.png, fig16.json)")
     p.set_defaults(func=cmd_report)
 
 
@@ -60,6 +65,10 @@ def points_from_server(server: str, job_id: int) -> list[dict[str, Any]]:
 
     with ApiClient(server, os.environ.get("CATGAIT_API_TOKEN") or None) as client:
         job = client.get(f"/api/jobs/{job_id}")
+        if job["problem"] == "cpg-gru":
+            if job["generation"] < 1:
+                raise CLIError(f"job {job_id} has no committed generation yet ({job['status']})")
+            raise _CpgJob(job)
         if job["problem"] != "fixed-speed":
             raise CLIError(f"job {job_id} is a {job['problem']!r} job; the report is for fixed-speed jobs")
         if job["generation"] < 1:
@@ -68,6 +77,14 @@ def points_from_server(server: str, job_id: int) -> list[dict[str, Any]]:
     rows = [_point(m["generation"], m["index"], m["cv"], m["metrics"] or {}, float(m["objectives"][0]))
             for m in members]
     return sorted((r for r in rows if r is not None), key=lambda r: r["speed"])
+
+
+class _CpgJob(Exception):
+    """Raised by the fixed-speed readers when the job turns out to be a cpg-gru job (Fig. 16 instead)."""
+
+    def __init__(self, job: dict[str, Any] | None = None) -> None:
+        super().__init__("cpg-gru job")
+        self.job = job
 
 
 def _existing_db(db_url: str) -> str:
@@ -95,6 +112,8 @@ def job_points(db_url: str, job_id: int) -> list[dict[str, Any]]:
     try:
         with session_factory(get_engine(_existing_db(db_url)))() as s:
             problem = repo.job_spec(repo.get_job(s, job_id=job_id)).problem
+            if problem == "cpg-gru":
+                raise _CpgJob()
             if problem != "fixed-speed":
                 raise CLIError(f"job {job_id} is a {problem!r} job; the report is for fixed-speed jobs")
             pop = queries.get_population(s, job_id=job_id)
@@ -103,7 +122,7 @@ def job_points(db_url: str, job_id: int) -> list[dict[str, Any]]:
         raise CLIError(str(exc).strip("'\"")) from None
     except LookupError as exc:  # no committed generation yet
         raise CLIError(f"job {job_id} has no committed generation yet ({exc})") from None
-    except CLIError:
+    except (CLIError, _CpgJob):
         raise
     except Exception as exc:  # noqa: BLE001 - a bad URL or an unmigrated database: one line
         raise CLIError(f"cannot read job {job_id}: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
@@ -113,15 +132,42 @@ def job_points(db_url: str, job_id: int) -> list[dict[str, Any]]:
     return sorted((r for r in rows if r is not None), key=lambda r: r["speed"])
 
 
-def cmd_report(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    rows = job_points(args.db, args.job) if args.db else points_from_server(args.server, args.job)
-    if not rows:
-        raise CLIError(f"job {args.job}: no feasible member with a measurable stride in its latest generation")
+def _mkdir(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CLIError(f"cannot create {out}: {exc.strerror or exc}") from None
+
+
+def _cpg_report(args: argparse.Namespace, job: dict[str, Any] | None) -> int:
+    from service.cli import cpg_report
+
+    out = Path(args.out)
+    if job is None:
+        runs = cpg_report.runs_from_db(args.db, args.job)
+    else:
+        runs = cpg_report.runs_from_server(args.server, args.job, job)
+    _mkdir(out)
+    trace = runs[0]["target"]
+    title = (f"job {args.job}: Fig. 16, speed tracking {trace[0]:g} → {trace[-1]:g} m/s, "
+             "initialised and best optimised")
+    path = cpg_report.plot_fig16(runs, out, title)
+    for line in cpg_report.summary(runs):
+        print(f"job {args.job}: {line}")
+    print(f"wrote {path}")
+    print(f"wrote {out / 'fig16.json'}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    try:
+        rows = job_points(args.db, args.job) if args.db else points_from_server(args.server, args.job)
+    except _CpgJob as cpg:
+        return _cpg_report(args, cpg.job)
+    if not rows:
+        raise CLIError(f"job {args.job}: no feasible member with a measurable stride in its latest generation")
+    _mkdir(out)
     with open(out / "points.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()

@@ -1,0 +1,101 @@
+"""Initialise a CPG+GRU genome from two fixed-speed gaits and check it walks at the anchors and between.
+
+    .venv/bin/python scripts/cpg_anchor_walks.py SLOW.json FAST.json [--epochs N] [--stance-weight W]
+        [--between F ...] [--velocity-weight W] [--out GENOME.json]
+    .venv/bin/python scripts/cpg_anchor_walks.py SLOW.json FAST.json --genome GENOME.json   # check only
+
+SLOW/FAST are fixed-speed genome files ({"x": [43 values]} or {"variables": {...}}). The fit is
+`catgait_core.cpg.init.initialise` with the given settings; the check runs the genome 8 s at each
+anchor's constant speed and at the speed midway, and prints per speed: fall, mean speed and Γ_T
+against the source gait's fixed-speed rollout (the midway against the interpolated 43-vector's).
+The numbers go to docs/cpg.md §7 with the command that produced them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from catgait_core import genome as fixed_genome
+from catgait_core import make_problem
+from catgait_core.cpg import genome as cg
+from catgait_core.cpg.init import InitConfig, initialise
+
+SECONDS = 8.0
+
+
+def load43(path: str) -> np.ndarray:
+    data = json.loads(Path(path).read_text())
+    if "variables" in data:
+        return fixed_genome.from_mapping(data["variables"])
+    return np.asarray(data["x"], dtype=np.float64)
+
+
+def check(x: np.ndarray, period_model: dict, slow43: np.ndarray, fast43: np.ndarray) -> list[dict]:
+    """8 s at the two anchors' speeds and midway: the genome against the source (or interpolated) gait."""
+    fixed = make_problem("fixed-speed", seconds=SECONDS)
+    rows = []
+    for name, g43 in (("slow", slow43), ("midway", 0.5 * (slow43 + fast43)), ("fast", fast43)):
+        v = float(fixed_genome.decode(g43).speed)
+        src = fixed.evaluate(g43)
+        problem = make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=SECONDS, period_model=period_model)
+        ev = problem.evaluate(x)
+        rows.append({
+            "at": name, "speed": v, "fell": bool(ev.metrics["fell"]), "fall_time": ev.metrics["fall_time"],
+            "feasible": bool(ev.feasible), "mean_speed": float(ev.metrics["mean_speed"]),
+            "torque": float(ev.objectives[0]), "source_speed": float(-src.objectives[1]),
+            "source_torque": float(src.objectives[0]), "source_feasible": bool(src.feasible),
+        })
+        r = rows[-1]
+        fall = "walks 8 s" if not r["fell"] else f"falls at {r['fall_time']:.2f} s"
+        print(f"  {name:6s} v {v:.3f}: {fall:16s} feasible {r['feasible']!s:5s} mean speed {r['mean_speed']:.3f}"
+              f" (source {r['source_speed']:.3f}, {100 * (r['mean_speed'] / r['source_speed'] - 1):+.0f} %)"
+              f"  Γ_T {r['torque']:.1f} (source {r['source_torque']:.1f}, ×{r['torque'] / r['source_torque']:.2f})",
+              flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("slow")
+    ap.add_argument("fast")
+    ap.add_argument("--genome", help="check this cpg-gru genome file instead of fitting")
+    ap.add_argument("--epochs", type=int, default=1000)
+    ap.add_argument("--stance-weight", type=float, default=1.0)
+    ap.add_argument("--velocity-weight", type=float, default=1e-3)
+    ap.add_argument("--learning-rate", type=float, default=3e-2)
+    ap.add_argument("--between", type=float, nargs="*", default=[])
+    ap.add_argument("--out", help="write the fitted genome here")
+    args = ap.parse_args()
+    slow43, fast43 = load43(args.slow), load43(args.fast)
+    if args.genome:
+        data = json.loads(Path(args.genome).read_text())
+        x, pm = cg.from_dict(data), data["period_model"]
+    else:
+        config = InitConfig(max_epochs=args.epochs, time_budget=1e9, stance_weight=args.stance_weight,
+                            velocity_weight=args.velocity_weight, learning_rate=args.learning_rate,
+                            between=tuple(args.between))
+        t0 = time.process_time()
+        result = initialise(slow43, fast43, config)
+        x = result.genome
+        pm = {"speeds": list(result.period_model.speeds), "periods": list(result.period_model.periods)}
+        print(f"fit: {args.epochs} epochs, ℓθ (anchors, trial) {result.loss:.4f}, last epoch (all fitted gaits)"
+              f" {result.history[-1][2]:.4f}, {time.process_time() - t0:.0f} CPU-s", flush=True)
+        if args.out:
+            Path(args.out).write_text(json.dumps({
+                **cg.to_dict(x), "period_model": pm,
+                "init_config": {"max_epochs": args.epochs, "velocity_weight": args.velocity_weight,
+                                "stance_weight": args.stance_weight, "between": list(args.between),
+                                "learning_rate": args.learning_rate, "warmup": config.warmup,
+                                "seconds": config.seconds, "align_phase": config.align_phase,
+                                "anchors": [Path(args.slow).name, Path(args.fast).name]},
+                "loss": result.loss}) + "\n")
+    check(x, pm, slow43, fast43)
+
+
+if __name__ == "__main__":
+    main()
