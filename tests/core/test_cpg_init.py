@@ -99,3 +99,31 @@ def test_targets_are_aligned_with_the_pattern(small_init) -> None:
         assert gait.time_shift == pytest.approx((1 - lag) * gait.period, abs=1e-3)
         residual = init.pattern_lag(result.patterns[k], gait, settle)
         assert min(residual, 1 - residual) < 1e-3 / gait.period + 1e-9
+
+
+def test_interpolated_gaits_sit_on_the_period_model() -> None:
+    """The gaits fitted between the anchors are the 43-vectors interpolated linearly; stride and speed
+    interpolate together, so each one's cycle period is the period model's at its speed."""
+    slow = replace(reference_params(), speed=0.6)
+    fast = replace(slow, speed=0.9, stride_length=0.4, duty=np.full(4, 0.7))
+    a, b = fixed_genome.encode(slow), fixed_genome.encode(fast)
+    from catgait_core.cpg.pgcpg import PeriodModel
+
+    model = PeriodModel(speeds=(0.6, 0.9), periods=(slow.cycle_period, fast.cycle_period))
+    for f in (0.25, 0.5, 0.75):
+        gait = init.fixed_speed_gait((1 - f) * a + f * b, 1.0)
+        assert gait.speed == pytest.approx(0.6 + 0.3 * f)
+        assert gait.period == pytest.approx(float(np.asarray(model.period(np.array([gait.speed])))[0]), rel=1e-12)
+
+
+def test_between_and_stance_weight_change_the_fit_and_stay_deterministic() -> None:
+    slow = replace(reference_params(), speed=0.6)
+    fast = replace(slow, speed=0.9, stride_length=0.4, duty=np.full(4, 0.7))
+    a, b = fixed_genome.encode(slow), fixed_genome.encode(fast)
+    base = init.InitConfig(seconds=1.0, max_epochs=3, time_budget=60.0)
+    plain = init.initialise(a, b, base).genome
+    for config in (replace(base, between=(0.5,)), replace(base, stance_weight=5.0)):
+        first, again = init.initialise(a, b, config), init.initialise(a, b, config)
+        np.testing.assert_array_equal(first.genome, again.genome)
+        assert not np.array_equal(first.genome, plain)
+        assert first.patterns is not None and first.patterns.shape[0] == 2  # reported: the two anchors
