@@ -180,25 +180,6 @@ class FixedSpeedProblem(SimulatedProblem):
                     bad = mid
             X[i] = _scaled_motion(row, ok, self.xl)
         return X
-        i_stride = self.var_names.index("stride_length")
-        lo = float(self.xl[i_stride])
-        for row in X:
-            if _cycle_reach(row) <= 0:
-                continue
-            ok, bad = lo, float(row[i_stride])
-            probe = row.copy()
-            probe[i_stride] = ok
-            if _cycle_reach(probe) > 0:
-                continue  # not a stride problem: leave it to the reachability constraint
-            for _ in range(REPAIR_BISECTIONS):
-                mid = 0.5 * (ok + bad)
-                probe[i_stride] = mid
-                if _cycle_reach(probe) <= 0:
-                    ok = mid
-                else:
-                    bad = mid
-            row[i_stride] = ok
-        return X
 
     def rollout(self, x: np.ndarray, *, record: bool = False, render_every: int = 0,
                 seconds: float | None = None) -> tuple[Evaluation, RolloutTrace | None]:
