@@ -134,6 +134,15 @@ class Problem:
         """
         return np.asarray(X, dtype=np.float64)
 
+    def vary(self, X: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Problem-specific variation of offspring (n, n_var) after the generic operators; identity by
+        default.
+
+        It must draw its randomness only from `rng` (the job's own generator) and draw nothing when it
+        does nothing, so jobs that do not use it stay bit-identical to the ones stored before it existed.
+        """
+        return np.asarray(X, dtype=np.float64)
+
     def describe(self) -> dict[str, Any]:
         """A JSON-able description (for the API and the job's recorded configuration)."""
         return {

@@ -90,6 +90,8 @@ class FixedSpeedProblem(SimulatedProblem):
         speed_min: float | None = None,
         speed_max: float | None = None,
         seeds: str = "reference",
+        speed_push: float = 0.0,
+        speed_push_step: float = 0.10,
         sim: dict[str, Any] | None = None,
         **extra: Any,
     ) -> None:
@@ -99,6 +101,9 @@ class FixedSpeedProblem(SimulatedProblem):
             raise ValueError(f"seconds must be a positive number, got {seconds!r}")
         if seeds not in SEED_SOURCES:
             raise ValueError(f"seeds must be one of {', '.join(SEED_SOURCES)}, got {seeds!r}")
+        for key, value, hi in (("speed_push", speed_push, 1.0), ("speed_push_step", speed_push_step, 1.0)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= hi:
+                raise ValueError(f"{key} must be a number in [0, {hi}], got {value!r}")
         self.settings = sim_settings(sim)
         xl, xu = genome.bounds(lateral_sequence)
         i_speed = genome.VAR_NAMES.index("speed")
@@ -122,6 +127,8 @@ class FixedSpeedProblem(SimulatedProblem):
             speed_min=None if speed_min is None else float(speed_min),
             speed_max=None if speed_max is None else float(speed_max),
             seeds=seeds, sim=self.settings.to_dict(),
+            # recorded only when used, so the description of every job stored before it existed is unchanged
+            **({"speed_push": float(speed_push), "speed_push_step": float(speed_push_step)} if speed_push else {}),
         )
         self.seconds = float(seconds)
         self.xl, self.xu = xl, xu
@@ -149,6 +156,26 @@ class FixedSpeedProblem(SimulatedProblem):
             gap = np.minimum(np.abs(X[:, i_speed] - self.xl[i_speed]), np.abs(X[:, i_speed] - self.xu[i_speed]))
             X = X[np.argsort(gap, kind="stable")[:2]]
             X[:, i_speed] = np.clip(X[:, i_speed], self.xl[i_speed], self.xu[i_speed])
+        return X
+
+    def vary(self, X: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Speed push: raise the target speed of a `speed_push` fraction of the offspring by up to
+        `speed_push_step` (relative), stride kept, so the cycle quickens.
+
+        The torque objective pulls a front towards slow gaits and a fast gait's neighbours mostly fall,
+        so the fast end of a front grows slowly; pinned searches one speed window above the last one
+        grew it (docs/science.md). The push does the same inside one job: the front's fastest members
+        win most tournaments (rank 0, infinite crowding), and some of their children try a little faster.
+        """
+        X = np.array(X, dtype=np.float64, copy=True).reshape(-1, self.n_var)
+        push = float(self.config.get("speed_push", 0.0))
+        if push <= 0.0 or len(X) == 0:
+            return X
+        step = float(self.config.get("speed_push_step", 0.10))
+        chosen = rng.random(len(X)) < push
+        factor = 1.0 + step * rng.random(len(X))
+        i_speed = self.var_names.index("speed")
+        X[chosen, i_speed] = np.minimum(X[chosen, i_speed] * factor[chosen], self.xu[i_speed])
         return X
 
     def _evaluate(self, x: np.ndarray) -> Evaluation:

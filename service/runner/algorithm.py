@@ -105,6 +105,8 @@ class Nsga2Driver:
                 span = self.problem.xu - self.problem.xl
                 noise = self.algorithm.random_state.normal(0.0, self.spec.seed_spread, size=base.shape) * span
                 X[len(seeds):] = np.clip(base + noise, self.problem.xl, self.problem.xu)
+        if gen > 1:
+            X = self.problem.vary(X, self.algorithm.random_state)
         X = np.clip(self.problem.repair(X), self.problem.xl, self.problem.xu)
         off.set("X", X)
         off.set("origin", np.column_stack([np.full(len(off), gen, dtype=np.int64), np.arange(len(off))]))

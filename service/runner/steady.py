@@ -72,6 +72,8 @@ class SteadyDriver(Nsga2Driver):
             if len(off) < m:
                 raise RuntimeError(f"NSGA-II mating produced {len(off)} of {m} offspring (duplicate elimination)")
             X = np.array(off.get("X"), dtype=np.float64).reshape(len(off), self.problem.n_var)
+            if gen > 1:
+                X = self.problem.vary(X, algo.random_state)
             off.set("X", np.clip(self.problem.repair(X), self.problem.xl, self.problem.xu))
         off.set("origin", np.column_stack([np.full(len(off), gen, dtype=np.int64), np.arange(len(off))]))
         self._off = off

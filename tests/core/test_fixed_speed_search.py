@@ -49,9 +49,28 @@ def test_speed_window_narrows_the_speed_bounds_and_keeps_seeds_inside() -> None:
     assert len(empty) == 1 and 0.11 <= empty[0, i] <= 0.12
 
 
+def test_speed_push_raises_some_target_speeds_within_the_window_and_draws_nothing_when_off() -> None:
+    i = genome.VAR_NAMES.index("speed")
+    X = np.vstack([speed_ladder()[:8]] * 4)
+    off = FixedSpeedProblem(speed_max=2.5)
+    rng = np.random.default_rng(3)
+    state = rng.bit_generator.state
+    assert off.vary(X, rng).tobytes() == X.tobytes() and rng.bit_generator.state == state
+    pushed = FixedSpeedProblem(speed_max=2.5, speed_push=0.5, speed_push_step=0.2)
+    Y = pushed.vary(X, np.random.default_rng(3))
+    assert Y.tobytes() == pushed.vary(X, np.random.default_rng(3)).tobytes()  # a function of the generator
+    raised = Y[:, i] > X[:, i]
+    assert 0 < raised.sum() < len(X)
+    assert np.all(Y[:, i] <= np.minimum(X[:, i] * 1.2, 2.5)) and np.all(Y[:, i] >= X[:, i])
+    others = np.arange(X.shape[1]) != i
+    assert Y[:, others].tobytes() == X[:, others].tobytes()
+    assert "speed_push" not in off.describe()["config"] and pushed.describe()["config"]["speed_push"] == 0.5
+
+
 @pytest.mark.parametrize(
     "config, message",
-    [({"speed_min": 9.0}, "speed_min"), ({"speed_min": 1.5, "speed_max": 1.0}, "must not exceed"),
+    [({"speed_min": 9.0}, "speed_min"), ({"speed_push": 1.5}, "speed_push"),
+     ({"speed_push_step": -1}, "speed_push_step"), ({"speed_min": 1.5, "speed_max": 1.0}, "must not exceed"),
      ({"seeds": "best"}, "seeds must be one of"), ({"speed_max": True}, "speed_max")],
 )
 def test_bad_search_options_are_rejected_with_their_name(config: dict, message: str) -> None:

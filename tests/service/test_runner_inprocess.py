@@ -281,9 +281,11 @@ def test_idle_runner_releases_its_workers_once_after_a_job(sessions) -> None:  #
 
 
 @pytest.mark.timeout(600)
-def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    """Ladder seeds in a speed window, noisy copies filling gen 1, repaired offspring: still bit-identical
-    after a stop and a resume, and gen 1 holds the seeds first, then distinct noisy copies of them."""
+@pytest.mark.parametrize("push", [{}, {"speed_push": 0.5}], ids=["plain", "speed-push"])
+def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path, push) -> None:  # type: ignore[no-untyped-def]
+    """Ladder seeds in a speed window, noisy copies filling gen 1, repaired (and speed-pushed)
+    offspring: still bit-identical after a stop and a resume, and gen 1 holds the seeds first, then
+    distinct noisy copies of them."""
     from catgait_core.problems.registry import make_problem
     from service.storage.engine import get_engine, session_factory
     from service.storage.migrate import upgrade
@@ -291,7 +293,7 @@ def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path) -> Non
     url = f"sqlite:///{tmp_path / 'spread.sqlite'}"
     upgrade(url)
     sessions = session_factory(get_engine(url))
-    config = {"seeds": "ladder", "speed_min": 0.4, "speed_max": 1.1}
+    config = {"seeds": "ladder", "speed_min": 0.4, "speed_max": 1.1, **push}
     spec = {"problem": "fixed-speed", "pop_size": 6, "generations": 2, "seed": 11, "trial_seconds": 0.2,
             "seed_with_reference": True, "seed_spread": 0.05, "crossover_prob": 0.9, "mutation_prob": 1.0,
             "problem_config": config}
