@@ -72,6 +72,20 @@ def plan_from_trajectory(p: genome.GaitParams, traj: JointTrajectory) -> Rollout
     )
 
 
+def _explicit_seeds(seeds: object) -> list[list[float]]:
+    """A job's own seed genomes (e.g. another job's front, to continue from it), checked and kept as
+    plain floats so they are recorded in the job's configuration and the job stays reproducible."""
+    try:
+        X = np.array(seeds, dtype=np.float64)
+    except (TypeError, ValueError):
+        X = np.empty(0)
+    if X.ndim != 2 or X.shape[1] != genome.N_VAR or len(X) == 0 or not np.all(np.isfinite(X)):
+        raise ValueError(
+            f"seeds given as genomes must be a non-empty list of lists of {genome.N_VAR} finite numbers"
+        )
+    return [[float(v) for v in row] for row in X]
+
+
 class FixedSpeedProblem(SimulatedProblem):
     """One genome -> one PyBullet rollout of `seconds`, in a fresh world on a kept client."""
 
@@ -89,7 +103,7 @@ class FixedSpeedProblem(SimulatedProblem):
         repair_stride: bool = True,
         speed_min: float | None = None,
         speed_max: float | None = None,
-        seeds: str = "reference",
+        seeds: str | list[list[float]] = "reference",
         speed_push: float = 0.0,
         speed_push_step: float = 0.10,
         sim: dict[str, Any] | None = None,
@@ -99,11 +113,14 @@ class FixedSpeedProblem(SimulatedProblem):
             raise ValueError(f"unknown fixed-speed option(s): {', '.join(sorted(extra))}")
         if not (isinstance(seconds, (int, float)) and np.isfinite(seconds) and seconds > 0):
             raise ValueError(f"seconds must be a positive number, got {seconds!r}")
-        if seeds not in SEED_SOURCES:
-            raise ValueError(f"seeds must be one of {', '.join(SEED_SOURCES)}, got {seeds!r}")
-        for key, value, hi in (("speed_push", speed_push, 1.0), ("speed_push_step", speed_push_step, 1.0)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= hi:
-                raise ValueError(f"{key} must be a number in [0, {hi}], got {value!r}")
+        if isinstance(seeds, str):
+            if seeds not in SEED_SOURCES:
+                raise ValueError(f"seeds must be one of {', '.join(SEED_SOURCES)} or a list of genomes, got {seeds!r}")
+        else:
+            seeds = _explicit_seeds(seeds)
+        for key, fraction in (("speed_push", speed_push), ("speed_push_step", speed_push_step)):
+            if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
+                raise ValueError(f"{key} must be a number in [0, 1], got {fraction!r}")
         self.settings = sim_settings(sim)
         xl, xu = genome.bounds(lateral_sequence)
         i_speed = genome.VAR_NAMES.index("speed")
@@ -139,10 +156,13 @@ class FixedSpeedProblem(SimulatedProblem):
         self.constraint_names = tuple(names)
 
     def seed_genomes(self) -> np.ndarray:
-        """Seeds for generation 1 (`seeds`): the reference walk, the speed ladder, or the gait library;
-        only those whose speed lies in the job's speed window (clipped into it when none does)."""
+        """Seeds for generation 1 (`seeds`): the reference walk, the speed ladder, the gait library or
+        the job's own list of genomes; only those whose speed lies in the job's speed window (the two
+        nearest, moved into it, when none does)."""
         source = self.config["seeds"]
-        if source == "reference":
+        if not isinstance(source, str):
+            X = np.array(source, dtype=np.float64).reshape(-1, self.n_var)
+        elif source == "reference":
             X = reference_genome()[None, :]
         elif source == "ladder":
             X = np.vstack([reference_genome()[None, :], speed_ladder()])

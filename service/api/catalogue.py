@@ -30,7 +30,8 @@ _OPTIONS: dict[str, tuple[str, str | None, float | None, float | None]] = {
                   "m/s", 0.1, 3.5),
     "speed_max": ("upper bound of the target speed (null: the genome's bound)", "m/s", 0.1, 3.5),
     "seeds": ("what --seed-reference puts in generation 1: reference | ladder (the reference scaled to "
-              "0.25-3 m/s) | library (the shipped gait library)", None, None, None),
+              "0.25-3 m/s) | library (the shipped gait library) | a list of 43-number genomes (e.g. another job's "
+              "front)", None, None, None),
     "speed_push": ("fraction of offspring whose target speed is raised by up to speed_push_step (grows the "
                    "fast end of a front inside one job; 0: off)", "-", 0.0, 1.0),
     "speed_push_step": ("largest relative raise of a pushed offspring's target speed", "-", 0.0, 1.0),

@@ -49,6 +49,18 @@ def test_speed_window_narrows_the_speed_bounds_and_keeps_seeds_inside() -> None:
     assert len(empty) == 1 and 0.11 <= empty[0, i] <= 0.12
 
 
+def test_explicit_seed_genomes_are_recorded_and_seeded_inside_the_window() -> None:
+    i = genome.VAR_NAMES.index("speed")
+    ladder = speed_ladder()
+    problem = FixedSpeedProblem(seeds=ladder.tolist(), speed_min=0.9, speed_max=1.6)
+    X = problem.seed_genomes()
+    assert problem.describe()["config"]["seeds"] == ladder.tolist()
+    assert X.tobytes() == ladder[(ladder[:, i] >= 0.9) & (ladder[:, i] <= 1.6)].tobytes()
+    for bad in ([], [[1.0, 2.0]], [[float("nan")] * 43], "best", [["a"] * 43]):
+        with pytest.raises(ValueError, match="seeds"):
+            FixedSpeedProblem(seeds=bad)
+
+
 def test_speed_push_raises_some_target_speeds_within_the_window_and_draws_nothing_when_off() -> None:
     i = genome.VAR_NAMES.index("speed")
     X = np.vstack([speed_ladder()[:8]] * 4)
