@@ -139,7 +139,10 @@ class PopulationOut(_Out):
     var_names: list[str]
     genomes: list[list[float]] | None = Field(description="null when retention pruned this generation's genomes")
     genomes_retained: bool
-    genome_note: str | None = Field(description="why genomes are missing (the retention policy)")
+    genome_note: str | None = Field(description="why genomes are missing (the retention policy, or genomes=false)")
+    gene_indices: list[int] | None = Field(
+        default=None, description="with `genes=`: the genome columns each row of `genomes` holds, in order"
+    )
     objectives: list[list[float]]
     constraints: list[list[float]]
     cv: list[float] = Field(description="constraint violation (0: feasible)")
@@ -157,6 +160,11 @@ class GenomesOut(_Out):
     generation: int
     var_names: list[str]
     genomes: list[list[float]]
+    offset: int = Field(default=0, description="population position of the first row of `genomes`")
+    total: int | None = Field(default=None, description="members in the population (rows beyond this page too)")
+    gene_indices: list[int] | None = Field(
+        default=None, description="with `genes=`: the genome columns each row holds, in order"
+    )
 
 
 class ObjectiveStats(_Out):

@@ -138,8 +138,19 @@ def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
 
 
 def population_out(
-    session: Session, job: JobRow, pop: queries.Population, cache_ns: str, positions: np.ndarray | None = None
+    session: Session,
+    job: JobRow,
+    pop: queries.Population,
+    cache_ns: str,
+    positions: np.ndarray | None = None,
+    *,
+    with_genomes: bool = True,
+    genes: np.ndarray | None = None,
+    stored: bool | None = None,
 ) -> PopulationOut:
+    """`pop` (or its members at `positions`) as the API returns it. `with_genomes=False`: no genomes
+    (`pop.X` may then be None although they are stored: `stored` says whether they are); `genes`:
+    only these genome columns, in this order."""
     d = job.problem_description or {}
     n_all = len(pop.F)
     sel = np.arange(n_all) if positions is None else np.asarray(positions, dtype=np.int64)
@@ -149,10 +160,22 @@ def population_out(
     n = len(sel)
     X = None if pop.X is None else pop.X.reshape(n_all, -1)[sel]
     origin = pop.origin.reshape(n_all, 2)[sel]
-    if X is None and n and positions is not None:  # a pruned generation's front: its genomes are kept
-        kept = queries.front_genomes(session, job_id=job.id, keys=origin)
-        if len(kept) == n:
-            X = np.array([kept[(int(g), int(i))] for g, i in origin], dtype=np.float64).reshape(n, -1)
+    retained = X is not None if stored is None else stored
+    if not retained and n and positions is not None:  # a pruned generation's front: its genomes are kept
+        if with_genomes:
+            kept = queries.front_genomes(session, job_id=job.id, keys=origin)
+            if len(kept) == n:
+                X = np.array([kept[(int(g), int(i))] for g, i in origin], dtype=np.float64).reshape(n, -1)
+                retained = True
+        else:
+            retained = api_reads.front_genomes_stored(session, job_id=job.id, keys=origin) == n
+    if X is not None and genes is not None:
+        X = X[:, genes]
+    if not with_genomes:
+        X = None
+    note = None
+    if X is None:
+        note = OMITTED_NOTE if retained and not with_genomes else retention_note(job, pop.gen)
     return PopulationOut(
         job_id=job.id,
         generation=pop.gen,
@@ -162,8 +185,9 @@ def population_out(
         constraint_names=list(d.get("constraint_names", [])),
         var_names=list(d.get("var_names", [])),
         genomes=None if X is None else _rows(X, n),
-        genomes_retained=X is not None,
-        genome_note=None if X is not None else retention_note(job, pop.gen),
+        genomes_retained=retained,
+        genome_note=note,
+        gene_indices=None if genes is None or X is None else [int(i) for i in genes],
         objectives=_rows(F[sel], n),
         constraints=_rows(pop.G.reshape(n_all, -1)[sel], n),
         cv=[float(v) for v in CV[sel]],
@@ -175,6 +199,29 @@ def population_out(
         wall_s=pop.wall_s,
         hypervolume=hv,
     )
+
+
+OMITTED_NOTE = "genomes left out at the request's asking (genomes=false); genomes_retained says whether they are stored"
+
+
+def parse_genes(text: str | None, n_var: int) -> np.ndarray | None:
+    """Gene columns from `i,j,a-b` (indices from 0, ranges inclusive), in the order given; None for
+    all. ValueError naming the first index outside 0..n_var-1 (the format is checked by the route)."""
+    if text is None:
+        return None
+    out: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        a, b = int(lo), int(hi or lo)
+        if b < a:
+            raise ValueError(f"gene range {part} is empty (write the lower index first)")
+        if b >= n_var:
+            raise ValueError(f"gene index {b} is out of range: genomes of this problem have {n_var} genes "
+                             f"(0..{n_var - 1})")
+        out.extend(range(a, b + 1))
+        if len(out) > 100_000:
+            raise ValueError("at most 100000 gene indices")
+    return np.asarray(out, dtype=np.int64)
 
 
 def first_front_positions(pop: queries.Population) -> np.ndarray:

@@ -37,7 +37,9 @@ async function population(gen) {
   const kind = showPop.checked ? "pop" : "front";
   const key = `${kind}:${gen}`;
   if (state.fronts.has(key)) return state.fronts.get(key);
-  const url = kind === "pop" ? `/api/jobs/${jobId}/generations/${gen}` : `/api/jobs/${jobId}/pareto?generation=${gen}`;
+  // the scatter needs objectives, ranks and origins only: a thesis-sized population's genomes are 46 MB
+  const url = kind === "pop" ? `/api/jobs/${jobId}/generations/${gen}?genomes=false`
+    : `/api/jobs/${jobId}/pareto?generation=${gen}&genomes=false`;
   const data = await api(url);
   state.fronts.set(key, data);
   while (state.fronts.size > 60) state.fronts.delete(state.fronts.keys().next().value);
@@ -98,7 +100,7 @@ async function drawFront() {
   plot.dataset.generation = String(gen);
   plot.dataset.points = String(current.objectives.length);
   showMembers(state.job, gen).catch((err) => showMessage("job-error", "error", `Cannot load the members of generation ${gen}: ${err.message}`));
-  showParcoords(state.job, gen, showPop.checked).catch((err) => {
+  showParcoords(state.job, gen, showPop.checked, current).catch((err) => {
     document.getElementById("parcoords-note").textContent = `· ${err.message}`;
   });
   const feasible = current.cv.filter((c) => c <= 0).length;
@@ -222,10 +224,13 @@ function drawHistory() {
     ? "No feasible member in any committed generation yet: the curves start with the first feasible one." : "");
 }
 
-// Per-generation summaries only, and only the new ones on each poll (`since`).
+// Per-generation summaries only: on the first load at most HISTORY_POINTS of them, evenly spread
+// (a 2000-generation job need not be scored in full to draw its curves), then only the new ones on
+// each poll (`since`).
+const HISTORY_POINTS = 1000;
 async function loadHistory() {
   const last = state.history.length ? state.history[state.history.length - 1].generation : 0;
-  const data = await api(`/api/jobs/${jobId}/history?since=${last + 1}`);
+  const data = await api(`/api/jobs/${jobId}/history?since=${last + 1}` + (last ? "" : `&max_points=${HISTORY_POINTS}`));
   state.historyMeta = data;
   state.history = state.history.concat(data.generations.filter((r) => r.generation > last));
   drawHistory();
@@ -308,8 +313,8 @@ for (const action of ["pause", "resume", "cancel"]) {
 
 document.getElementById("hv-zero").addEventListener("change", () => state.job && drawHistory());
 document.getElementById("conv-x").addEventListener("change", () => state.job && drawHistory());
-document.getElementById("parcoords-color").addEventListener("change", () => state.job && state.shown && showParcoords(state.job, state.shown, showPop.checked));
-document.getElementById("parcoords-genes").addEventListener("change", () => state.job && state.shown && showParcoords(state.job, state.shown, showPop.checked));
+document.getElementById("parcoords-color").addEventListener("change", () => state.job && state.shown && showParcoords(state.job, state.shown, showPop.checked, state.fronts.get(`${showPop.checked ? "pop" : "front"}:${state.shown}`)));
+document.getElementById("parcoords-genes").addEventListener("change", () => state.job && state.shown && showParcoords(state.job, state.shown, showPop.checked, state.fronts.get(`${showPop.checked ? "pop" : "front"}:${state.shown}`)));
 setupTables(() => state.job);
 setupHeader();
 refresh()

@@ -108,23 +108,31 @@ export async function showMembers(job, gen) {
   renderMembers();
 }
 
-// Genes of the generation's population (or, where retention pruned it, of its first front).
-export async function showParcoords(job, gen, wantPopulation) {
-  let pop = wantPopulation ? await api(`/api/jobs/${job.id}/generations/${gen}`) : null;
-  if (!pop || !pop.genomes) pop = await api(`/api/jobs/${job.id}/pareto?generation=${gen}`);
+// Genes of the generation's population (or, where retention pruned it, of its first front). `shown`
+// is the genome-less population or front the scatter drew (names, sizes, whether genomes are
+// kept); only the (at most 60) plotted gene columns are then asked for.
+export async function showParcoords(job, gen, wantPopulation, shown) {
+  const light = (kind) => api(kind === "pop" ? `/api/jobs/${job.id}/generations/${gen}?genomes=false`
+    : `/api/jobs/${job.id}/pareto?generation=${gen}&genomes=false`);
+  let kind = wantPopulation ? "pop" : "front";
+  let meta = shown && shown.generation === gen ? shown : await light(kind);
+  if (kind === "pop" && !meta.genomes_retained) {
+    kind = "front";
+    meta = await light("front");
+  }
   const note = document.getElementById("parcoords-note");
   const plot = document.getElementById("parcoords-plot");
   const select = document.getElementById("parcoords-color");
-  if (select.options.length !== pop.objective_names.length) {
-    select.replaceChildren(...pop.objective_names.map((n) => el("option", { value: n }, objectiveAxis(job.problem, n).title)));
+  if (select.options.length !== meta.objective_names.length) {
+    select.replaceChildren(...meta.objective_names.map((n) => el("option", { value: n }, objectiveAxis(job.problem, n).title)));
   }
-  if (!pop.genomes || !pop.size) {
-    note.textContent = `· generation ${gen}: ${pop.size ? pop.genome_note || "no genomes" : "no member on the first front yet"}`;
+  if (!meta.genomes_retained || !meta.size) {
+    note.textContent = `· generation ${gen}: ${meta.size ? meta.genome_note || "no genomes" : "no member on the first front yet"}`;
     Plotly.purge(plot);
     plot.dataset.dims = "0";
     return;
   }
-  const names = pop.var_names.length ? pop.var_names : pop.genomes[0].map((_, i) => `x${i}`);
+  const names = meta.var_names.length ? meta.var_names : Array.from({ length: job.n_var }, (_, i) => `x${i}`);
   const wanted = document.getElementById("parcoords-genes").value.split(",").map((s) => s.trim()).filter(Boolean);
   let idx = names.map((_, i) => i);
   if (wanted.length) {
@@ -135,6 +143,20 @@ export async function showParcoords(job, gen, wantPopulation) {
       .filter((i, k, a) => i < names.length && a.indexOf(i) === k);
   }
   idx = idx.slice(0, 60); // Plotly stays readable (and fast) up to a few dozen axes
+  if (!idx.length) {
+    note.textContent = `· generation ${gen}: no gene matches "${wanted.join(", ")}"`;
+    Plotly.purge(plot);
+    plot.dataset.dims = "0";
+    return;
+  }
+  const base = kind === "pop" ? `/api/jobs/${job.id}/generations/${gen}?` : `/api/jobs/${job.id}/pareto?generation=${gen}&`;
+  const pop = await api(`${base}genes=${idx.join(",")}`);
+  if (!pop.genomes) {
+    note.textContent = `· generation ${gen}: ${pop.genome_note || "no genomes"}`;
+    Plotly.purge(plot);
+    plot.dataset.dims = "0";
+    return;
+  }
   const colorName = select.value || pop.objective_names[0];
   const ax = objectiveAxis(job.problem, colorName);
   const ci = pop.objective_names.indexOf(colorName);
@@ -142,11 +164,11 @@ export async function showParcoords(job, gen, wantPopulation) {
   await Plotly.react(plot, [{
     type: "parcoords",
     line: { color, colorscale: "Viridis", showscale: true, colorbar: { title: { text: ax.title, side: "right" } } },
-    dimensions: idx.map((i) => ({ label: names[i], values: pop.genomes.map((x) => x[i]) })),
+    dimensions: idx.map((i, k) => ({ label: names[i], values: pop.genomes.map((x) => x[k]) })),
   }], layout({ margin: { l: 60, r: 80, t: 60, b: 30 } }), PLOT_CONFIG);
   plot.dataset.dims = String(idx.length);
   plot.dataset.lines = String(pop.genomes.length);
-  note.textContent = `· generation ${gen}, ${pop.positions.length === pop.size && wantPopulation && pop.genomes_retained ? "population" : "first front"}: ` +
+  note.textContent = `· generation ${gen}, ${kind === "pop" ? "population" : "first front"}: ` +
     `${pop.size} members × ${idx.length} genes, coloured by ${ax.title}`;
 }
 

@@ -11,8 +11,9 @@ import numpy as np
 from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session, defer
 
-from service.storage.arrays import unpack
-from service.storage.models import EvaluationRow, GenerationRow, JobRow
+from service.storage import queries
+from service.storage.arrays import MAX_HEADER, parse_header, unpack
+from service.storage.models import EvaluationRow, FrontGenomeRow, GenerationRow, JobRow
 from service.storage.queries import Population
 
 _COMMITTED = GenerationRow.state == "committed"
@@ -170,3 +171,83 @@ def search_jobs(session: Session, *, q: str | None, status: str | None, limit: i
 
 def count_search(session: Session, *, q: str | None, status: str | None) -> int:
     return int(session.execute(select(func.count()).select_from(JobRow).where(*_job_filter(q, status))).scalar_one())
+
+
+# ------------------------------------------------------------------ populations, genomes optional
+# A thesis-sized population is 1000 × 2407 float64 genes: 19 MB of blob and 46 MB of JSON. The
+# dashboard draws objectives and a few dozen genes, so a read can leave the genome blob in the
+# database (`with_x=False`), or take only some of its rows (`genome_rows`).
+
+
+def population(session: Session, *, job_id: int, gen: int | None, with_x: bool = True) -> tuple[Population, bool]:
+    """(committed generation `gen` (default: the latest), whether its genomes are stored). The
+    offspring blob is never read; the population's genome blob only when `with_x` (else X is None)."""
+    deferred = [defer(GenerationRow.offspring_x)] + ([] if with_x else [defer(GenerationRow.pop_x)])
+    q = (
+        select(GenerationRow, GenerationRow.pop_x.is_not(None).label("has_x"))
+        .options(*deferred)
+        .where(GenerationRow.job_id == job_id, _COMMITTED)
+    )
+    q = q.where(GenerationRow.gen == gen) if gen is not None else q.order_by(GenerationRow.gen.desc()).limit(1)
+    found = session.execute(q).first()
+    if found is None:
+        return queries.get_population(session, job_id=job_id, gen=gen), True  # raises the usual 404
+    row, has_x = found
+    F = unpack(row.pop_f)
+    n = len(F)
+    pop = Population(
+        gen=row.gen,
+        X=unpack(row.pop_x) if with_x else None,
+        F=F.reshape(n, -1),
+        G=unpack(row.pop_g).reshape(n, -1),
+        CV=unpack(row.pop_cv).reshape(-1),
+        rank=unpack(row.pop_rank).reshape(-1),
+        crowding=unpack(row.pop_crowding).reshape(-1),
+        origin=unpack(row.pop_origin).reshape(n, 2),
+        n_eval=int(row.n_eval or 0),
+        committed_at=float(row.committed_at or 0.0),
+        wall_s=row.wall_s,
+        eval_s=row.eval_s,
+        overhead_s=row.overhead_s,
+    )
+    session.expunge(row)
+    return pop, bool(has_x)
+
+
+def genome_rows(session: Session, *, job_id: int, gen: int, start: int, stop: int) -> tuple[np.ndarray, int] | None:
+    """(rows start..stop-1 of generation `gen`'s population genomes, number of rows), reading only
+    those rows' bytes; None where retention pruned them (or the generation is not committed)."""
+    where = (GenerationRow.job_id == job_id, GenerationRow.gen == gen, _COMMITTED)
+    head = session.execute(select(func.substr(GenerationRow.pop_x, 1, MAX_HEADER)).where(*where)).scalar_one_or_none()
+    if head is None:
+        return None
+    dtype, shape, offset = parse_header(bytes(head))
+    if len(shape) != 2:  # not the (n, n_var) layout every writer uses: read it whole
+        whole = unpack(session.execute(select(GenerationRow.pop_x).where(*where)).scalar_one())
+        assert whole is not None
+        whole = whole.reshape(len(whole), -1)
+        return whole[start:stop], len(whole)
+    n, width = shape[0], shape[1] * dtype.itemsize
+    start, stop = min(start, n), min(stop, n)
+    if stop <= start:
+        return np.empty((0, shape[1])), n
+    data = session.execute(
+        select(func.substr(GenerationRow.pop_x, offset + start * width + 1, (stop - start) * width)).where(*where)
+    ).scalar_one()
+    rows = np.frombuffer(bytes(data), dtype=dtype).astype(dtype.newbyteorder("="), copy=True)
+    return rows.reshape(stop - start, shape[1]), n
+
+
+def front_genomes_stored(session: Session, *, job_id: int, keys: np.ndarray) -> int:
+    """How many of the evaluations `keys` ((generation, index) rows) have a kept first-front genome
+    (counted, not read: a front of a thesis-sized job holds megabytes of genomes)."""
+    keys = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+    total = 0
+    for gen in np.unique(keys[:, 0]):
+        idx = [int(i) for i in keys[keys[:, 0] == gen, 1]]
+        total += int(session.execute(
+            select(func.count()).select_from(FrontGenomeRow).where(
+                FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen == int(gen), FrontGenomeRow.idx.in_(idx)
+            )
+        ).scalar_one())
+    return total

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
+import numpy as np
 from fastapi import APIRouter, Path, Query
+from fastapi.exceptions import RequestValidationError
 
 from service.api.deps import CacheNs, SessionDep
 from service.api.errors import READ
@@ -26,35 +28,78 @@ from service.api.views import (
     history_out,
     individual_out,
     members_out,
+    parse_genes,
     population_out,
     retention_note,
 )
-from service.storage import queries
+from service.storage import api_reads, queries
 from service.storage import repository as repo
+from service.storage.models import JobRow
 
 router = APIRouter(prefix="/api/jobs/{job_id}", tags=["results"])
 Gen = Annotated[int, Path(ge=1, le=INT32_MAX, description="generation (1 = initial population)")]
 
 
+WithGenomes = Annotated[
+    bool,
+    Query(description="false: leave the genomes out (objectives, ranks and origins only); a thesis-sized "
+                      "population's genomes are 46 MB of JSON, its objectives a few kB"),
+]
+Genes = Annotated[
+    str | None,
+    Query(pattern=r"^\d{1,9}(-\d{1,9})?(,\d{1,9}(-\d{1,9})?)*$", max_length=20_000,
+          description="only these genome columns, in this order: indices from 0 and inclusive ranges, e.g. 0-59,100"),
+]
+
+
+def _genes(job: JobRow, genes: str | None) -> np.ndarray | None:
+    """The parsed `genes` selection, or a 422 naming the query parameter."""
+    try:
+        return parse_genes(genes, len((job.problem_description or {}).get("xl", [])))
+    except ValueError as exc:
+        raise RequestValidationError(
+            [{"loc": ("query", "genes"), "msg": str(exc), "type": "value_error", "input": genes}]
+        ) from None
+
+
 @router.get("/generations/{generation}", response_model=PopulationOut, responses=READ)
-def get_generation(job_id: JobId, generation: Gen, session: SessionDep, ns: CacheNs) -> PopulationOut:
+def get_generation(
+    job_id: JobId, generation: Gen, session: SessionDep, ns: CacheNs, genomes: WithGenomes = True, genes: Genes = None
+) -> PopulationOut:
     """The population of a committed generation: objectives, constraints, rank, crowding and origin
-    always; genomes unless retention pruned them (then `genomes` is null and `genome_note` says why)."""
+    always; genomes unless retention pruned them (then `genomes` is null and `genome_note` says why)
+    or `genomes=false`; `genes=` keeps only some genome columns."""
     job = repo.get_job(session, job_id=job_id)
-    pop = queries.get_population(session, job_id=job_id, gen=generation)
-    return population_out(session, job, pop, ns)
+    cols = _genes(job, genes)
+    pop, stored = api_reads.population(session, job_id=job_id, gen=generation, with_x=genomes)
+    return population_out(session, job, pop, ns, with_genomes=genomes, genes=cols, stored=stored)
 
 
 @router.get("/generations/{generation}/genomes", response_model=GenomesOut, responses=READ)
-def get_generation_genomes(job_id: JobId, generation: Gen, session: SessionDep) -> GenomesOut:
-    """Just the genomes of a committed generation; 404 naming the retention policy if pruned."""
+def get_generation_genomes(
+    job_id: JobId,
+    generation: Gen,
+    session: SessionDep,
+    offset: Annotated[int, Query(ge=0, le=INT32_MAX, description="first population position returned")] = 0,
+    limit: Annotated[int | None, Query(ge=1, le=INT32_MAX, description="at most this many rows (default: all)")] = None,
+    genes: Genes = None,
+) -> GenomesOut:
+    """Just the genomes of a committed generation, optionally a page of rows (`offset`, `limit`:
+    only those rows are read) and some columns (`genes`); 404 naming the retention policy if pruned."""
     job = repo.get_job(session, job_id=job_id)
-    pop = queries.get_population(session, job_id=job_id, gen=generation)
-    if pop.X is None:
+    cols = _genes(job, genes)
+    stop = INT32_MAX if limit is None else offset + limit
+    got = api_reads.genome_rows(session, job_id=job_id, gen=generation, start=offset, stop=stop)
+    if got is None:
+        queries.get_population(session, job_id=job_id, gen=generation)  # 404 if not committed
         raise GenomesPruned(retention_note(job, generation))
+    X, total = got
+    if cols is not None:
+        X = X[:, cols]
     d = job.problem_description or {}
     return GenomesOut(job_id=job_id, generation=generation, var_names=list(d.get("var_names", [])),
-                      genomes=pop.X.reshape(len(pop.F), -1).tolist())
+                      genomes=X.tolist(), offset=offset, total=total,
+                      gene_indices=None if cols is None else [int(i) for i in cols])
 
 
 @router.get("/pareto", response_model=PopulationOut, responses=READ)
@@ -63,11 +108,16 @@ def get_pareto(
     session: SessionDep,
     ns: CacheNs,
     generation: Annotated[int | None, Query(ge=1, le=INT32_MAX, description="default: the latest")] = None,
+    genomes: WithGenomes = True,
+    genes: Genes = None,
 ) -> PopulationOut:
-    """The first front (rank 0, as NSGA-II ranked the population) of a committed generation."""
+    """The first front (rank 0, as NSGA-II ranked the population) of a committed generation;
+    `genomes` and `genes` as for the population."""
     job = repo.get_job(session, job_id=job_id)
-    pop = queries.get_population(session, job_id=job_id, gen=generation)
-    return population_out(session, job, pop, ns, positions=first_front_positions(pop))
+    cols = _genes(job, genes)
+    pop, stored = api_reads.population(session, job_id=job_id, gen=generation, with_x=genomes)
+    return population_out(session, job, pop, ns, positions=first_front_positions(pop), with_genomes=genomes,
+                          genes=cols, stored=stored)
 
 
 @router.get("/history", response_model=HistoryOut, responses=READ)

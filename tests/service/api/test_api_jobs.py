@@ -236,6 +236,62 @@ def test_pruned_genomes_name_the_retention_policy(client: httpx.Client, done_job
     assert kept.status_code == 200 and np.array(kept.json()["genomes"]).shape == (12, 30)
 
 
+def test_genomes_can_be_left_out_selected_by_column_and_paged(client: httpx.Client, done_job: dict) -> None:
+    """`genomes=false`, `genes=` and the genomes endpoint's pages give exactly the parts of the full
+    answer (the dashboard reads thesis-sized generations through them), retained or pruned."""
+    jid = done_job["id"]
+    hist = {g["generation"]: g for g in client.get(f"/api/jobs/{jid}/history").json()["generations"]}
+    cols = [2, 0, 5, 6, 7, 29]
+    for gen in range(1, 7):
+        for route in (f"/api/jobs/{jid}/generations/{gen}?", f"/api/jobs/{jid}/pareto?generation={gen}&"):
+            full = client.get(route).json()
+            light = client.get(route + "genomes=false").json()
+            picked = client.get(route + "genes=2,0,5-7,29").json()
+            same = {k: v for k, v in full.items() if k not in ("genomes", "genome_note", "gene_indices")}
+            assert {k: light[k] for k in same} == same and {k: picked[k] for k in same} == same
+            assert light["genomes"] is None and light["genomes_retained"] == full["genomes_retained"]
+            if "pareto" not in route:
+                assert full["genomes_retained"] == hist[gen]["genomes_retained"]
+            if full["genomes"] is None:
+                assert picked["genomes"] is None and "retention policy" in light["genome_note"]
+                continue
+            assert "genomes=false" in light["genome_note"]
+            assert picked["gene_indices"] == cols and full["gene_indices"] is None
+            assert picked["genomes"] == [[row[i] for i in cols] for row in full["genomes"]]
+    assert client.get(f"/api/jobs/{jid}/pareto?generation=3").json()["genomes"] is not None  # kept front
+
+    whole = client.get(f"/api/jobs/{jid}/generations/4/genomes").json()
+    assert whole["offset"] == 0 and whole["total"] == 12 and len(whole["genomes"]) == 12
+    pages = [client.get(f"/api/jobs/{jid}/generations/4/genomes?offset={o}&limit=5").json() for o in (0, 5, 10)]
+    assert [len(p["genomes"]) for p in pages] == [5, 5, 2] and all(p["total"] == 12 for p in pages)
+    assert [row for p in pages for row in p["genomes"]] == whole["genomes"]
+    page = client.get(f"/api/jobs/{jid}/generations/4/genomes?offset=3&limit=4&genes=29,1").json()
+    assert page["gene_indices"] == [29, 1] and page["genomes"] == [[r[29], r[1]] for r in whole["genomes"][3:7]]
+    past = client.get(f"/api/jobs/{jid}/generations/4/genomes?offset=12").json()
+    assert past["genomes"] == [] and past["total"] == 12
+    assert client.get(f"/api/jobs/{jid}/generations/3/genomes?offset=0&limit=2").status_code == 404  # pruned
+
+
+@pytest.mark.parametrize(
+    ("query", "words"),
+    [("genes=30", "gene index 30 is out of range"), ("genes=5-2", "gene range 5-2 is empty"),
+     ("genes=a", "genes"), ("genes=1,,2", "genes"), ("genes=", "genes"), ("genomes=maybe", "genomes")],
+)
+def test_bad_genome_selections_are_422_naming_the_parameter(
+    client: httpx.Client, done_job: dict, query: str, words: str
+) -> None:
+    jid = done_job["id"]
+    routes = (f"/api/jobs/{jid}/generations/6?", f"/api/jobs/{jid}/pareto?", f"/api/jobs/{jid}/generations/6/genomes?")
+    for route in routes:
+        if "genomes=" in query and route.endswith("/genomes?"):
+            continue  # the genomes endpoint has no `genomes` switch
+        r = client.get(route + query)
+        assert r.status_code == 422 and words in r.json()["detail"], (route, r.text)
+    for bad in ("offset=-1", "limit=0"):
+        r = client.get(f"/api/jobs/{jid}/generations/6/genomes?{bad}")
+        assert r.status_code == 422 and bad.split("=")[0] in r.json()["detail"]
+
+
 def test_exports_agree_with_the_api(client: httpx.Client, done_job: dict) -> None:
     jid = done_job["id"]
     r = client.get(f"/api/jobs/{jid}/export", params={"format": "csv"})

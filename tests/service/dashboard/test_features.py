@@ -67,6 +67,10 @@ def test_parallel_coordinates_history_plots_and_evaluations(page, server: Server
     page.fill("#parcoords-genes", "x0, x1, 7")
     page.locator("#parcoords-genes").dispatch_event("change")
     page.wait_for_selector('#parcoords-plot[data-dims="3"]')
+    # the page asks only for the plotted columns: each axis holds exactly that gene of the front
+    dims = page.evaluate("() => document.getElementById('parcoords-plot').data[0].dimensions"
+                         ".map(d => [d.label, Array.from(d.values)])")
+    assert dims == [[f"x{i}", [x[i] for x in front["genomes"]]] for i in (0, 1, 7)]
     page.wait_for_selector(f'#feasible-plot[data-points="{ZDT_SPEC["generations"]}"]')
     ys = page.evaluate("() => Array.from(document.getElementById('feasible-plot').data[0].y)")
     assert ys == [g["n_feasible"] for g in hist]
