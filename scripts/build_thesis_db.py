@@ -14,7 +14,16 @@ CV, rank, crowding, origin, counters, archive, retention) is shaped exactly like
         --generations 2000 --budget-s 1800
 
 With `--budget-s` the build stops after that many seconds at a generation boundary; the job is then
-left `paused` with what was committed (and the script says how far it got).
+left `paused` with what was committed (and the script says how far it got). `--resume JOB` carries
+on from the job's last committed generation: generation g's data depend only on (seed, g) (the
+drifting centre is replayed from its own stream), so a resumed build writes exactly what an
+uninterrupted one would have.
+
+Speed on PostgreSQL: the builder's session runs with `synchronous_commit = off` (a crash loses at
+most the last commits, which `--resume` redoes; nothing else reads the database meanwhile), and
+every `--vacuum-every` generations it VACUUMs the generations table, so the TOAST space of the
+genome blobs retention nulls is reused instead of growing the database by 2 × 19 MB per
+generation when autovacuum is off.
 """
 
 from __future__ import annotations
@@ -32,11 +41,15 @@ from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from sqlalchemy import delete, text, update  # noqa: E402
+from sqlalchemy.orm import Session  # noqa: E402
+
 from service.runner.algorithm import AlgorithmState  # noqa: E402
 from service.runner.archive import Archive  # noqa: E402
 from service.storage import repository as repo  # noqa: E402
 from service.storage.engine import get_engine, session_factory  # noqa: E402
 from service.storage.migrate import upgrade  # noqa: E402
+from service.storage.models import EvaluationRow, GenerationRow, JobRow  # noqa: E402
 
 OWNER = "thesis-db-builder"
 
@@ -66,31 +79,80 @@ def synthetic_generation(
     return X, F, G
 
 
-def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int, budget_s: float | None) -> int:
+def centres(seed: int, xl: np.ndarray, xu: np.ndarray, upto: int) -> np.ndarray:
+    """The drifting centre after generation `upto` (a random walk on its own stream, so any
+    generation's centre is reproducible without the generations before it being rebuilt)."""
+    rng = np.random.default_rng([seed, 0])
+    centre = xl + rng.random(len(xl)) * (xu - xl)
+    for _ in range(upto):
+        centre = np.clip(centre + 0.002 * (xu - xl) * rng.standard_normal(len(xl)), xl, xu)
+    return centre
+
+
+def _fast_session(s: Session) -> None:
+    """No wait for the disk on each commit: a crash loses at most the last commits (`--resume`)."""
+    dialect = s.get_bind().dialect.name
+    if dialect == "postgresql":
+        s.execute(text("SET synchronous_commit = off"))
+    elif dialect == "sqlite":
+        s.execute(text("PRAGMA synchronous = OFF"))
+    s.commit()
+
+
+def _vacuum(url: str) -> None:
+    """VACUUM the generations table (outside a transaction) so pruned genome TOAST is reused."""
+    engine = get_engine(url)
+    if engine.dialect.name != "postgresql":
+        return
+    with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
+        conn.execute(text("VACUUM generations"))
+
+
+def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int, budget_s: float | None,
+          resume: int | None = None, vacuum_every: int = 25, until: int | None = None) -> int:
     upgrade(url)
     sessions = session_factory(get_engine(url))
     records = json.loads((REPO / "benchmarks" / "data" / "rollouts_cpg-gru.json").read_text())["records"]
-    spec = {"problem": "cpg-gru", "pop_size": pop, "generations": generations, "seed": seed,
-            "keep_every_k": keep_every_k}
-    with sessions() as s:
-        job = repo.create_job(s, spec=spec, name=f"thesis-scale {generations}x{pop}")
-        job_id = job.id
-        assert repo.claim_job(s, owner=OWNER, lease_seconds=10 * 86400, job_id=job_id) is not None
     from catgait_core.problems.registry import make_problem
 
     problem = make_problem("cpg-gru")
     xl, xu = np.asarray(problem.xl, float), np.asarray(problem.xu, float)
-    rng = np.random.default_rng(seed)
-    centre = xl + rng.random(len(xl)) * (xu - xl)
-    archive = Archive.empty(problem.n_obj, problem.n_constr)
-    t_start = time.perf_counter()
-    done = 0
     with sessions() as s:
-        for gen in range(1, generations + 1):
-            if budget_s is not None and time.perf_counter() - t_start > budget_s:
+        if resume is None:
+            spec = {"problem": "cpg-gru", "pop_size": pop, "generations": generations, "seed": seed,
+                    "keep_every_k": keep_every_k}
+            job_id = repo.create_job(s, spec=spec, name=f"thesis-scale {generations}x{pop}").id
+            archive = Archive.empty(problem.n_obj, problem.n_constr)
+            first = 1
+        else:
+            job = repo.get_job(s, job_id=resume)
+            job_id, first = job.id, job.generations_done + 1
+            js = repo.job_spec(job)
+            generations, pop, keep_every_k, seed = js.generations, js.pop_size, js.keep_every_k, js.seed
+            # paused by --budget-s, or still leased to a builder that was killed: take it back
+            s.execute(update(JobRow).where(JobRow.id == job_id)
+                      .values(status="queued", lease_owner=None, lease_expires_at=None, finished_at=None))
+            s.execute(delete(GenerationRow).where(GenerationRow.job_id == job_id, GenerationRow.state == "pending"))
+            s.execute(delete(EvaluationRow).where(EvaluationRow.job_id == job_id, EvaluationRow.gen >= first))
+            s.commit()
+            keys, aF, aG = repo.load_archive_objectives(s, job_id=job_id)
+            archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
+        assert repo.claim_job(s, owner=OWNER, lease_seconds=10 * 86400, job_id=job_id) is not None
+    centre = centres(seed, xl, xu, first - 1)
+    walk = np.random.default_rng([seed, 0])
+    walk.random(len(xl))
+    for _ in range(first - 1):
+        walk.standard_normal(len(xl))
+    t_start = time.perf_counter()
+    done = first - 1
+    with sessions() as s:
+        _fast_session(s)
+        for gen in range(first, generations + 1):
+            if budget_s is not None and time.perf_counter() - t_start > budget_s or until is not None and gen > until:
                 break
             t0 = time.perf_counter()
-            centre = np.clip(centre + 0.002 * (xu - xl) * rng.standard_normal(len(xl)), xl, xu)
+            rng = np.random.default_rng([seed, gen])
+            centre = np.clip(centre + 0.002 * (xu - xl) * walk.standard_normal(len(xl)), xl, xu)
             X, F, G = synthetic_generation(rng, gen, centre, xl, xu, pop)
             keep = gen == 1 or gen % keep_every_k == 0
             repo.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=X, keep_genomes=keep)
@@ -116,13 +178,16 @@ def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int,
                 wall_s=time.perf_counter() - t0, eval_s=0.0,
             )
             done = gen
-            if gen % 50 == 0 or gen == 1:
+            if vacuum_every and gen % vacuum_every == 0:
+                _vacuum(url)
+            if gen % 50 == 0 or gen == first:
                 el = time.perf_counter() - t_start
                 print(f"gen {gen}: {time.perf_counter() - t0:.2f} s, {el:.0f} s total, "
-                      f"{el / gen:.2f} s/gen", flush=True)
+                      f"{el / (gen - first + 1):.2f} s/gen", flush=True)
         repo.release_job(s, job_id=job_id, owner=OWNER, status="completed" if done == generations else "paused")
     el = time.perf_counter() - t_start
-    print(f"job {job_id}: {done} generations of {generations} in {el:.0f} s ({el / max(done, 1):.2f} s/gen)")
+    print(f"job {job_id}: {done} generations of {generations} ({done - first + 1} in this run, {el:.0f} s, "
+          f"{el / max(done - first + 1, 1):.2f} s/gen)")
     return job_id
 
 
@@ -134,12 +199,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep-every-k", type=int, default=200, help="retention keyframe interval")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--budget-s", type=float, default=None, help="stop after this many seconds")
+    ap.add_argument("--resume", type=int, default=None, metavar="JOB",
+                    help="continue job JOB from its last committed generation (its spec wins)")
+    ap.add_argument("--until", type=int, default=None, metavar="GEN", help="stop after committing generation GEN")
+    ap.add_argument("--vacuum-every", type=int, default=25, help="PostgreSQL: VACUUM every N generations (0: never)")
     args = ap.parse_args(argv)
     if args.generations < 1 or args.pop < 4 or args.keep_every_k < 1:
         print("build_thesis_db: --generations >= 1, --pop >= 4, --keep-every-k >= 1", file=sys.stderr)
         return 2
-    build(args.db, generations=args.generations, pop=args.pop, keep_every_k=args.keep_every_k, seed=args.seed,
-          budget_s=args.budget_s)
+    try:
+        build(args.db, generations=args.generations, pop=args.pop, keep_every_k=args.keep_every_k, seed=args.seed,
+              budget_s=args.budget_s, resume=args.resume, vacuum_every=args.vacuum_every,
+              until=args.until)
+    except repo.JobNotFound as exc:
+        print(f"build_thesis_db: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

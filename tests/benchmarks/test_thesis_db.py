@@ -67,3 +67,40 @@ def test_individual_genomes_read_by_row_equal_the_stored_arrays(db_url: str) -> 
         fronted = s.scalar(select(func.count()).where(FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen == 6,
                                                       FrontGenomeRow.idx == 0))
         assert (lost.x is None) == (archived == 0 and fronted == 0)
+
+
+def test_a_resumed_build_writes_what_an_uninterrupted_one_writes(db_url: str) -> None:
+    """Stopped after generation 6 (as --budget-s or a kill would leave it) and resumed, the job's
+    committed rows equal those of a build that never stopped, byte for byte."""
+    b = _builder()
+    whole = b.build(db_url, generations=11, pop=8, keep_every_k=5, seed=3, budget_s=None)
+    part = b.build(db_url, generations=11, pop=8, keep_every_k=5, seed=3, budget_s=None, until=6)
+    sessions = session_factory(get_engine(db_url))
+    with sessions() as s:
+        assert repo.get_job(s, job_id=part).status == "paused" and repo.get_job(s, job_id=part).generations_done == 6
+    assert b.build(db_url, generations=1, pop=4, keep_every_k=1, seed=0, budget_s=None, resume=part) == part
+
+    def rows(job_id: int) -> tuple[list[tuple], list[tuple], list[tuple], list[tuple]]:
+        cols = [c for c in GenerationRow.__table__.columns
+                if c.name not in ("job_id", "created_at", "committed_at", "wall_s", "eval_s", "overhead_s")]
+        with sessions() as s:
+            gens = [tuple(r) for r in s.execute(select(*cols).where(GenerationRow.job_id == job_id)
+                                                .order_by(GenerationRow.gen))]
+            evs = [tuple(r) for r in s.execute(
+                select(EvaluationRow.gen, EvaluationRow.idx, EvaluationRow.status, EvaluationRow.f, EvaluationRow.g,
+                       EvaluationRow.metrics).where(EvaluationRow.job_id == job_id)
+                .order_by(EvaluationRow.gen, EvaluationRow.idx))]
+            arch = [tuple(r) for r in s.execute(
+                select(ArchiveRow.gen, ArchiveRow.idx, ArchiveRow.x, ArchiveRow.f, ArchiveRow.added_in_gen)
+                .where(ArchiveRow.job_id == job_id).order_by(ArchiveRow.gen, ArchiveRow.idx))]
+            front = [tuple(r) for r in s.execute(
+                select(FrontGenomeRow.gen, FrontGenomeRow.idx, FrontGenomeRow.x)
+                .where(FrontGenomeRow.job_id == job_id).order_by(FrontGenomeRow.gen, FrontGenomeRow.idx))]
+        return gens, evs, arch, front
+
+    a, c = rows(whole), rows(part)
+    assert len(a[0]) == 11 and len(a[1]) == 88
+    for x, y in zip(a, c, strict=True):
+        assert x == y
+    with sessions() as s:
+        assert repo.get_job(s, job_id=part).status == "completed"
