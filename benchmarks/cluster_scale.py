@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import cProfile
 import os
 import shutil
 import sys
@@ -134,6 +135,8 @@ def run_scale(
     hosts: int | None = None,
     seed: int = 1,
     batch: int | None = None,
+    chunk: int = 1,
+    profile: str | None = None,
 ) -> ScaleResult:
     """One simulated run on an already connected Ray (see the module docstring for the figures)."""
     import ray
@@ -152,7 +155,8 @@ def run_scale(
     sessions = session_factory(get_engine(url))
     with sessions() as s:
         job_id = repo.create_job(s, spec=job_spec(problem, pop, generations, seed, batch)).id
-    evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None)
+    evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None,
+                                     chunk_size=chunk)
     evaluator.wait_for_workers(timeout_s=120)
     timers = Timers()
     undo = [
@@ -167,8 +171,14 @@ def run_scale(
     ]
     try:
         job_runner = runner.JobRunner(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)
+        prof = cProfile.Profile() if profile else None
         cpu0, t0 = time.process_time(), time.perf_counter()
+        if prof is not None:
+            prof.enable()
         res = job_runner.run_forever(job_id=job_id, once=True)
+        if prof is not None:
+            prof.disable()
+            prof.dump_stats(profile)
         cpu, wall_total = time.process_time() - cpu0, time.perf_counter() - t0
     finally:
         for u in undo:
@@ -239,7 +249,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-scale", type=float, default=1.0, help="multiply every rollout duration")
     ap.add_argument("--db", default=None, help="PostgreSQL URL (default: a fresh database, dropped after)")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--chunk", type=int, default=1, help="evaluations per actor call at most (RayEvaluator chunk_size)")
+    ap.add_argument("--profile", default=None, metavar="PATH",
+                    help="cProfile the runner thread (ask, tell, commit, dispatch) into PATH (pstats format)")
     args = ap.parse_args(argv)
+    if args.chunk < 1:
+        print("cluster_scale: --chunk must be at least 1", file=sys.stderr)
+        return 2
     if args.batch is not None and not 1 <= args.batch <= args.pop:
         print("cluster_scale: --batch must be between 1 and --pop", file=sys.stderr)
         return 2
@@ -263,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
             hosts=args.hosts,
             seed=args.seed,
             batch=args.batch,
+            chunk=args.chunk,
+            profile=args.profile,
         )
     steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "

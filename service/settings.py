@@ -23,6 +23,9 @@ class Settings(BaseSettings):
     port: int = Field(8000, ge=0, le=65535)
     ray_address: str | None = Field(None, description="existing Ray cluster; None starts a local one")
     cpus: int | None = Field(None, ge=1, description="CPUs for local evaluation (None: all)")
+    ray_chunk_size: int = Field(
+        1, ge=1, description="Ray evaluator: at most this many evaluations per actor call (less driver time per result)"
+    )
     keep_every_k: int = Field(50, ge=1, description="default genome retention for new jobs")
     runner_id: str | None = Field(None, description="lease owner name (None: host:pid:random)")
     # REST API

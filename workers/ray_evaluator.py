@@ -55,11 +55,23 @@ class EvaluationActor:
     def evaluate(self, spec: ProblemSpec, index: int, x: np.ndarray) -> tuple:
         return run_task(spec, index, x)
 
+    def evaluate_many(self, spec: ProblemSpec, items: list[tuple[int, np.ndarray]]) -> list[tuple]:
+        """Several evaluations in one call, in order (one actor call's driver cost for all of them)."""
+        return [run_task(spec, index, x) for index, x in items]
+
 
 @dataclass
 class _Attempt:
     task: EvalTask
     attempt: int  # 1-based number of this try
+    solo: bool = False  # its chunk's actor was lost: from now on it goes alone (see `_lose`)
+
+
+@dataclass
+class _Call:
+    """One actor call: a chunk of evaluations (one unless `chunk_size` > 1) and its object ref."""
+
+    items: list[_Attempt]
     ref: Any = None
 
 
@@ -68,8 +80,8 @@ class _Worker:
     actor: Any
     ready_ref: Any  # the pending info() call until the actor has started, then None
     info: dict[str, Any] = field(default_factory=dict)
-    inflight: deque[_Attempt] = field(default_factory=deque)
-    head_started: float = 0.0  # when the evaluation at the head of `inflight` began (estimated)
+    inflight: deque[_Call] = field(default_factory=deque)
+    head_started: float = 0.0  # when the call at the head of `inflight` began (estimated)
 
     @property
     def ready(self) -> bool:
@@ -87,6 +99,17 @@ class RayEvaluator:
     Ray (then `close()` also disconnects); an existing connection is used as it is. `timeout_s`
     bounds one evaluation (None: unbounded); `startup_timeout_s` bounds how long a generation
     waits with no actor able to start before it raises `NoWorkersError`.
+
+    `chunk_size` > 1 sends up to that many evaluations per actor call (`evaluate_many`, the results
+    come back as one list): the coordinator's cost per actor call (argument pickling, Ray's
+    submission path, one ref to wait on and fetch) is then shared by the chunk. A dispatch cuts
+    the queue into equal chunks for the free worker slots (never more than `chunk_size`, never
+    fewer than one), so once the queue runs short evaluations go one per call again and the
+    generation's tail is not stretched. Outcomes, attempts and results are those of unchunked
+    dispatch: a chunk's results are settled one by one, `timeout_s` applies per evaluation (a
+    chunk may run `timeout_s` × its size), and when an actor dies under a chunk no attempt is
+    charged to the chunk's evaluations, they are requeued to run alone, so a genome that crashes
+    its worker is still the only one that uses up its attempts.
     """
 
     def __init__(
@@ -99,6 +122,7 @@ class RayEvaluator:
         tasks_per_worker: int = 2,
         startup_timeout_s: float = 120.0,
         max_workers: int | None = None,
+        chunk_size: int = 1,
     ) -> None:
         if max_attempts < 1:
             raise ValueError(f"max_attempts must be at least 1, got {max_attempts}")
@@ -106,6 +130,8 @@ class RayEvaluator:
             raise ValueError(f"timeout_s must be positive or None, got {timeout_s}")
         if tasks_per_worker < 1:
             raise ValueError(f"tasks_per_worker must be at least 1, got {tasks_per_worker}")
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be at least 1, got {chunk_size}")
         if max_workers is not None and max_workers < 1:
             raise ValueError(f"max_workers must be at least 1 or None, got {max_workers}")
         self.address, self.num_cpus, self.temp_dir = address, num_cpus, temp_dir
@@ -114,6 +140,7 @@ class RayEvaluator:
         self.tasks_per_worker = tasks_per_worker
         self.startup_timeout_s = startup_timeout_s
         self.max_workers = max_workers
+        self.chunk_size = chunk_size
         self._connection: RayConnection | None = None
         self._workers: list[_Worker] = []
         self._startup_failures = 0
@@ -205,39 +232,57 @@ class RayEvaluator:
 
     def _collect(
         self, ref: Any, queue: deque[_Attempt], owner: dict[Any, _Worker], fetched: dict[Any, Any] | None = None
-    ) -> EvalOutcome | None:
-        """Take one finished evaluation (its value from `fetched` when already there); an outcome when
-        its task is done for good."""
+    ) -> list[EvalOutcome]:
+        """Take one finished actor call (its value from `fetched` when already there); the outcomes of
+        its tasks that are done for good."""
         worker = owner.pop(ref)
-        item = next(a for a in worker.inflight if a.ref == ref)
+        call = next(c for c in worker.inflight if c.ref == ref)
         try:
-            result = fetched[ref] if fetched is not None and ref in fetched else ray.get(ref)
+            value = fetched[ref] if fetched is not None and ref in fetched else ray.get(ref)
+            results = value if len(call.items) > 1 else [value]
         except RayTaskError as exc:  # the actor method itself raised (run_task never does on its own)
-            result = (item.task.index, None, f"{type(exc).__name__}: {exc}", 0.0, worker.name)
+            err = f"{type(exc).__name__}: {exc}"
+            results = [(a.task.index, None, err, 0.0, worker.name) for a in call.items]
         except RayError as exc:  # the actor is gone: process killed, node lost, ...
-            return self._lose(worker, f"worker process died ({worker.name}): {_first_line(exc)}", queue, owner)
-        worker.inflight.remove(item)
+            lost = self._lose(worker, f"worker process died ({worker.name}): {_first_line(exc)}", queue, owner)
+            return [] if lost is None else [lost]
+        worker.inflight.remove(call)
         worker.head_started = time.monotonic()
-        return self._settle(item, result, queue)
+        out = [self._settle(a, r, queue) for a, r in zip(call.items, results, strict=True)]
+        return [o for o in out if o is not None]
+
+    def _chunk(self, queue: deque[_Attempt], free_slots: int) -> int:
+        """Evaluations per call for this dispatch: the queue shared equally over the free call slots,
+        at most `chunk_size` (so a short queue, the end of a generation, goes one per call)."""
+        if self.chunk_size == 1 or free_slots < 1:
+            return 1
+        return max(1, min(self.chunk_size, -(-len(queue) // free_slots)))
 
     def _dispatch(self, problem: Any, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> None:
-        """Top every started actor up to `tasks_per_worker` evaluations, least loaded first (in pool
-        order among equals): one pass per load level, so a dispatch costs O(workers), not per task."""
+        """Top every started actor up to `tasks_per_worker` calls, least loaded first (in pool order
+        among equals): one pass per load level, so a dispatch costs O(workers), not per task."""
         if not queue:
             return
         ready = [w for w in self._workers if w.ready]
+        size = self._chunk(queue, sum(max(0, self.tasks_per_worker - len(w.inflight)) for w in ready))
         for level in range(self.tasks_per_worker):
             for worker in ready:
                 if not queue:
                     return
                 if len(worker.inflight) != level:
                     continue
-                item = queue.popleft()
-                item.ref = worker.actor.evaluate.remote(problem, item.task.index, item.task.x)
+                items = [queue.popleft()]
+                while len(items) < size and queue and not items[0].solo and not queue[0].solo:
+                    items.append(queue.popleft())
+                call = _Call(items)
+                if len(items) == 1:
+                    call.ref = worker.actor.evaluate.remote(problem, items[0].task.index, items[0].task.x)
+                else:
+                    call.ref = worker.actor.evaluate_many.remote(problem, [(a.task.index, a.task.x) for a in items])
                 if not worker.inflight:
                     worker.head_started = time.monotonic()
-                worker.inflight.append(item)
-                owner[item.ref] = worker
+                worker.inflight.append(call)
+                owner[call.ref] = worker
 
     def _settle(self, item: _Attempt, result: tuple, queue: deque[_Attempt]) -> EvalOutcome | None:
         """An outcome when the task is finished (success or attempts used up), else requeue it."""
@@ -256,21 +301,29 @@ class RayEvaluator:
         self, worker: _Worker, error: str, queue: deque[_Attempt], owner: dict[Any, _Worker]
     ) -> EvalOutcome | None:
         """Drop a dead or hung actor: its running evaluation costs one attempt, the rest are requeued.
+        A running chunk of several costs none (which of them killed the actor is unknown): they are
+        requeued to run alone, where a culprit then uses up its own attempts.
 
         Returns the failed outcome of the running evaluation if that was its last attempt.
         """
         log.warning("%s", error)
-        pending = list(worker.inflight)
+        calls = list(worker.inflight)
         worker.inflight.clear()
-        for a in pending:
-            owner.pop(a.ref, None)
+        for c in calls:
+            owner.pop(c.ref, None)
         self._drop(worker)
-        for a in reversed(pending[1:]):
-            queue.appendleft(_Attempt(a.task, a.attempt))
+        for c in reversed(calls[1:]):
+            for a in reversed(c.items):
+                queue.appendleft(_Attempt(a.task, a.attempt, a.solo))
+        if calls and len(calls[0].items) > 1:
+            for a in reversed(calls[0].items):
+                queue.appendleft(_Attempt(a.task, a.attempt, solo=True))
+            calls = []
         self._reconcile()
-        if not pending:
+        if not calls:
             return None
-        return self._settle(pending[0], (pending[0].task.index, None, error, 0.0, worker.name), queue)
+        head = calls[0].items[0]
+        return self._settle(head, (head.task.index, None, error, 0.0, worker.name), queue)
 
     def _expire(self, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> list[EvalOutcome]:
         """Kill every actor whose running evaluation is past `timeout_s`; return the tasks that failed for good."""
@@ -278,17 +331,22 @@ class RayEvaluator:
             return []
         now = time.monotonic()
         failed = []
-        for w in [w for w in self._workers if w.inflight and now - w.head_started > self.timeout_s]:
+        for w in [w for w in self._workers if w.inflight and now - w.head_started > self._deadline(w)]:
             outcome = self._lose(w, f"evaluation timed out after {self.timeout_s:g} s on {w.name}", queue, owner)
             if outcome is not None:
                 failed.append(outcome)
         return failed
 
+    def _deadline(self, worker: _Worker) -> float:
+        """Seconds the call at the head of `worker.inflight` may run: `timeout_s` per evaluation."""
+        assert self.timeout_s is not None
+        return self.timeout_s * len(worker.inflight[0].items)
+
     def _wait_timeout(self) -> float:
         waits = [5.0]
         if self.timeout_s is not None:
             now = time.monotonic()
-            waits += [w.head_started + self.timeout_s - now for w in self._workers if w.inflight]
+            waits += [w.head_started + self._deadline(w) - now for w in self._workers if w.inflight]
         return max(0.01, min(waits))
 
     def release(self) -> None:
@@ -371,9 +429,7 @@ class RayStream:
                     continue
                 if ref not in owner:  # its actor died with an earlier ref of this batch: requeued
                     continue
-                outcome = ev._collect(ref, queue, owner, fetched)
-                if outcome is not None:
-                    self.ready.append(outcome)
+                self.ready.extend(ev._collect(ref, queue, owner, fetched))
             self.ready.extend(ev._expire(queue, owner))
         self.remaining -= 1
         return self.ready.popleft()

@@ -70,6 +70,18 @@ class SlotHost:
             ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
             return index, ev, None, dt, f"{self.name}/{slot}"
 
+    async def evaluate_many(self, slot: int, spec: Any, items: list[tuple[int, np.ndarray]]) -> list[tuple]:
+        lock = self.locks.setdefault(slot, asyncio.Lock())
+        out = []
+        async with lock:  # the chunk's evaluations one after another, as `EvaluationActor.evaluate_many`
+            for index, x in items:
+                rec = pick(self.records, x)
+                dt = float(rec["duration_s"]) * self.time_scale
+                await asyncio.sleep(dt)
+                ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
+                out.append((index, ev, None, dt, f"{self.name}/{slot}"))
+        return out
+
 
 class _Call:
     def __init__(self, host: Any, method: str, slot: int) -> None:
@@ -80,12 +92,13 @@ class _Call:
 
 
 class _SlotHandle:
-    """Looks like an `EvaluationActor` handle to `RayEvaluator`: `.info.remote()`, `.evaluate.remote(...)`."""
+    """Looks like an `EvaluationActor` handle to `RayEvaluator`: `.info`, `.evaluate`, `.evaluate_many`."""
 
     def __init__(self, host: Any, slot: int) -> None:
         self.host, self.slot = host, slot
         self.info = _Call(host, "info", slot)
         self.evaluate = _Call(host, "evaluate", slot)
+        self.evaluate_many = _Call(host, "evaluate_many", slot)
 
 
 class SimulatedRayEvaluator(RayEvaluator):

@@ -11,7 +11,8 @@ from service.cli import CLIError
 from service.settings import Settings
 
 
-def _evaluator(kind: str, workers: int | None, ray_address: str | None = None):  # type: ignore[no-untyped-def]
+def _evaluator(kind: str, workers: int | None, ray_address: str | None = None,  # type: ignore[no-untyped-def]
+               chunk_size: int = 1):
     from workers.local import ProcessPoolEvaluator, SerialEvaluator
 
     if kind == "serial":
@@ -23,7 +24,7 @@ def _evaluator(kind: str, workers: int | None, ray_address: str | None = None): 
             from workers.ray_evaluator import RayEvaluator  # type: ignore[import-not-found]
         except ImportError as exc:
             raise CLIError(f"the ray evaluator is not available: {exc}") from None
-        return RayEvaluator(address=ray_address)
+        return RayEvaluator(address=ray_address, chunk_size=chunk_size)
     raise CLIError(f"unknown evaluator {kind!r}")
 
 
@@ -66,7 +67,12 @@ def _run(args: argparse.Namespace) -> int:
                 raise CLIError(str(exc)) from None
     if args.ray_address is not None and args.evaluator != "ray":
         raise CLIError("--ray-address applies to --evaluator ray only")
-    evaluator = _evaluator(args.evaluator, args.workers, args.ray_address)
+    if args.ray_chunk is not None and args.evaluator != "ray":
+        raise CLIError("--ray-chunk applies to --evaluator ray only")
+    if args.ray_chunk is not None and args.ray_chunk < 1:
+        raise CLIError(f"--ray-chunk must be at least 1, got {args.ray_chunk}")
+    evaluator = _evaluator(args.evaluator, args.workers, args.ray_address,
+                           args.ray_chunk if args.ray_chunk is not None else settings.ray_chunk_size)
     runner = JobRunner(
         sessions=sessions,
         evaluator=evaluator,
@@ -103,6 +109,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, help="processes for the pool evaluator")
     p.add_argument("--ray-address", metavar="HOST:PORT",
                    help="with --evaluator ray: join this Ray cluster (default: start a private local Ray)")
+    p.add_argument("--ray-chunk", type=int, metavar="N",
+                   help="ray evaluator: up to N evaluations per actor call (default: CATGAIT_RAY_CHUNK_SIZE or 1)")
     p.add_argument("--lease-seconds", type=float)
     p.add_argument("--heartbeat-seconds", type=float)
     p.add_argument("--poll-seconds", type=float)

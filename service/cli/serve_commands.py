@@ -97,7 +97,7 @@ def build_evaluator(kind: str, settings: Settings) -> tuple[Any, list[Any]]:
                 first = (str(exc).splitlines() or [""])[0]
                 raise CLIError(f"cannot start or join {where}: {type(exc).__name__}: {first}") from None
             log.info("Ray: %s (%s)", conn.address, "local" if conn.started_local else "cluster")
-            evaluator = RayEvaluator()
+            evaluator = RayEvaluator(chunk_size=settings.ray_chunk_size)
             return evaluator, [evaluator, conn]
     evaluator = ProcessPoolEvaluator(processes=settings.cpus)
     return evaluator, [evaluator]

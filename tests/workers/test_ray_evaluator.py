@@ -9,11 +9,13 @@ from __future__ import annotations
 import os
 import signal
 import time
+from collections import deque
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
 import ray
+from sqlalchemy import select
 
 from tests.workers.helpers import (
     FIXED_SPEED,
@@ -165,3 +167,89 @@ def test_release_gives_the_cluster_cpus_back_and_evaluation_restarts(cluster: Lo
         assert ray.available_resources().get("CPU", 0) == 2  # the actors' CPUs are free again
         again = {o.index: o.evaluation.objectives.tobytes() for o in ev.evaluate(spec, tasks)}
     assert again == first
+
+
+# ------------------------------------------------------------------ chunked dispatch (chunk_size)
+
+
+def test_chunked_calls_give_the_serial_results_and_share_the_queue(cluster: LocalCluster) -> None:
+    tasks = fixed_speed_batch()
+    reference = serial_reference(FIXED_SPEED, tasks)
+    with RayEvaluator(chunk_size=4) as ev:
+        ev.wait_for_workers()
+        outcomes = list(ev.evaluate(FIXED_SPEED, tasks))
+        # 9 tasks over 2 actors × 2 calls: chunks of ceil(9 / 4) = 3
+        assert ev._chunk(deque(range(9)), 4) == 3
+        assert ev._chunk(deque(range(3)), 4) == 1  # a short queue: one per call
+    assert_identical(outcomes, reference)
+    assert all(o.attempts == 1 for o in outcomes)
+    with pytest.raises(ValueError, match="chunk_size"):
+        RayEvaluator(chunk_size=0)
+
+
+def test_chunked_quarantine_charges_only_the_failing_genome(cluster: LocalCluster) -> None:
+    spec = ProblemSpec("zdt1", {})
+    tasks = zdt_tasks(12, seed=5)
+    tasks[4] = EvalTask(4, np.where(np.arange(30) == 2, np.nan, tasks[4].x))
+    with RayEvaluator(max_attempts=3, chunk_size=3) as ev:
+        outcomes = {o.index: o for o in ev.evaluate(spec, tasks)}
+    assert sorted(outcomes) == list(range(12))
+    failed = outcomes.pop(4)
+    assert failed.failed and failed.attempts == 3 and "x2 is not finite" in failed.error
+    assert all(o.attempts == 1 for o in outcomes.values())
+    assert_identical(list(outcomes.values()), serial_by_index(spec, [t for t in tasks if t.index != 4]))
+
+
+def test_sigkilled_worker_under_a_chunk_loses_nothing_and_charges_no_attempt(cluster: LocalCluster) -> None:
+    spec = ProblemSpec("zdt1", {"eval_delay": 0.3})
+    tasks = zdt_tasks(12, seed=6)
+    with RayEvaluator(chunk_size=3) as ev:
+        before = ev.wait_for_workers()
+        list(ev.evaluate(spec, zdt_tasks(2, seed=7)))  # build the problem on both actors first
+        stream = ev.evaluate(spec, tasks)
+        first = next(stream)  # a whole chunk of 3 came back; every task was dispatched in chunks of 3
+        victim = next(w["pid"] for w in before if w["pid"] != pid_of(first))
+        os.kill(victim, signal.SIGKILL)
+        outcomes = [first, *stream]
+        after = ev.wait_for_workers()
+    assert_identical(outcomes, serial_by_index(spec, tasks))
+    # which evaluation of the chunk killed the actor is unknown, so none of them pays an attempt:
+    # they ran again alone (a culprit would then use up its own attempts)
+    assert all(o.attempts == 1 for o in outcomes)
+    assert victim not in {w["pid"] for w in after} and len(after) == 2
+
+
+def test_chunked_runner_commits_the_populations_of_the_unchunked_one(  # type: ignore[no-untyped-def]
+    cluster: LocalCluster, tmp_path
+) -> None:
+    """The runner over chunked Ray dispatch: every committed generation equals an uninterrupted
+    in-memory run (and so the unchunked evaluator's, which the runner tests hold to the same)."""
+    from service.runner.runner import JobRunner
+    from service.storage import repository as repo
+    from service.storage.arrays import unpack
+    from service.storage.engine import get_engine, session_factory
+    from service.storage.migrate import upgrade
+    from service.storage.models import GenerationRow
+    from tests.service.helpers import reference_run
+
+    spec = {"problem": "zdt1", "pop_size": 16, "generations": 4, "seed": 11, "keep_every_k": 1,
+            "problem_config": {"n_var": 8}}
+    ref = reference_run(spec)
+    for chunk in (1, 4):
+        url = f"sqlite:///{tmp_path / f'chunk{chunk}.sqlite'}"
+        upgrade(url)
+        sessions = session_factory(get_engine(url))
+        with sessions() as s:
+            job_id = repo.create_job(s, spec=spec).id
+        with RayEvaluator(chunk_size=chunk) as ev:
+            res = JobRunner(sessions=sessions, evaluator=ev, lease_seconds=60, heartbeat_seconds=5).run_forever(
+                job_id=job_id, once=True)
+        assert res and res[0].outcome == "completed"
+        with sessions() as s:
+            rows = s.scalars(select(GenerationRow).where(GenerationRow.job_id == job_id).order_by(GenerationRow.gen))
+            rows = list(rows)
+            assert [r.gen for r in rows] == [1, 2, 3, 4]
+            for r, st in zip(rows, ref, strict=True):
+                assert unpack(r.pop_x).tobytes() == st.X.tobytes(), (chunk, r.gen)
+                assert unpack(r.pop_f).tobytes() == st.F.tobytes()
+                assert unpack(r.pop_rank).tobytes() == st.rank.tobytes()
