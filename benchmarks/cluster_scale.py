@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import cProfile
+import json
 import os
 import shutil
 import sys
@@ -71,9 +72,12 @@ def postgres_db(keep: bool = False) -> contextlib.AbstractContextManager[str]:
     return scratch_postgres("catgait_scale", keep=keep)
 
 
-def job_spec(problem: str, pop: int, generations: int, seed: int, batch: int | None = None) -> dict[str, Any]:
+def job_spec(problem: str, pop: int, generations: int, seed: int, batch: int | None = None,
+             problem_config: dict[str, Any] | None = None) -> dict[str, Any]:
     """The job: `generations` generations' worth of evaluations (steady-state: in steps of `batch`)."""
     spec: dict[str, Any] = {"problem": problem, "pop_size": pop, "generations": generations, "seed": seed}
+    if problem_config:
+        spec["problem_config"] = dict(problem_config)
     if batch is not None:
         spec["steady_batch"] = batch
         spec["generations"] = 1 + -(-(generations - 1) * pop // batch)
@@ -137,6 +141,7 @@ def run_scale(
     batch: int | None = None,
     chunk: int = 1,
     profile: str | None = None,
+    problem_config: dict[str, Any] | None = None,
 ) -> ScaleResult:
     """One simulated run on an already connected Ray (see the module docstring for the figures)."""
     import ray
@@ -154,7 +159,7 @@ def run_scale(
     assert ray.is_initialized()
     sessions = session_factory(get_engine(url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec=job_spec(problem, pop, generations, seed, batch)).id
+        job_id = repo.create_job(s, spec=job_spec(problem, pop, generations, seed, batch, problem_config)).id
     evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None,
                                      chunk_size=chunk)
     evaluator.wait_for_workers(timeout_s=120)
@@ -252,7 +257,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--chunk", type=int, default=1, help="evaluations per actor call at most (RayEvaluator chunk_size)")
     ap.add_argument("--profile", default=None, metavar="PATH",
                     help="cProfile the runner thread (ask, tell, commit, dispatch) into PATH (pstats format)")
+    ap.add_argument("--problem-config", default=None, metavar="JSON",
+                    help='problem settings of the job, e.g. \'{"repair_stride": false}\' (the coordinator without '
+                         "the fixed-speed stride repair, which runs in NSGA-II's ask)")
     args = ap.parse_args(argv)
+    try:
+        problem_config = json.loads(args.problem_config) if args.problem_config else None
+    except json.JSONDecodeError as exc:
+        print(f"cluster_scale: --problem-config is not JSON: {exc}", file=sys.stderr)
+        return 2
     if args.chunk < 1:
         print("cluster_scale: --chunk must be at least 1", file=sys.stderr)
         return 2
@@ -281,6 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             batch=args.batch,
             chunk=args.chunk,
             profile=args.profile,
+            problem_config=problem_config,
         )
     steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "
