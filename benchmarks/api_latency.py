@@ -111,7 +111,9 @@ def export_memory(base: str, pid: int, job_id: int, fmt: str) -> tuple[float, in
     return dt, n, peak - before, first_half - before
 
 
-def page_load(base: str, job_id: int, last: int, repeats: int) -> list[float]:
+def page_load(base: str, job_id: int, last: int, repeats: int) -> list[tuple[float, float]]:
+    """Per fresh load: (seconds until the newest front is drawn, until the convergence plots and the
+    parallel coordinates are drawn too)."""
     from playwright.sync_api import sync_playwright
 
     out = []
@@ -123,7 +125,11 @@ def page_load(base: str, job_id: int, last: int, repeats: int) -> list[float]:
                 t = time.perf_counter()
                 page.goto(f"/jobs/{job_id}")
                 page.wait_for_selector(f'#front-plot[data-generation="{last}"]', timeout=120_000)
-                out.append(time.perf_counter() - t)
+                front = time.perf_counter() - t
+                page.wait_for_function("() => Number(document.getElementById('hv-plot').dataset.points) > 0"
+                                       " && Number(document.getElementById('parcoords-plot').dataset.dims) > 0",
+                                       timeout=120_000)
+                out.append((front, time.perf_counter() - t))
                 page.close()
         finally:
             browser.close()
@@ -154,29 +160,43 @@ def main(argv: list[str] | None = None) -> int:
         pruned = last - 1 if (last - 1) % keep_k else last - 2
         print(f"job {job_id}: {last} committed generations, pop {job.get('spec', {}).get('pop_size')}; "
               f"load {os.getloadavg()[0]:.1f}")
-        endpoints = [
-            ("/api/jobs", args.repeats),
-            (f"/api/jobs/{job_id}", args.repeats),
-            (f"/api/jobs/{job_id}/generations/{last}", args.heavy_repeats),  # newest: genomes kept
-            (f"/api/jobs/{job_id}/generations/{last - 1}", args.repeats),
-            (f"/api/jobs/{job_id}/pareto?generation={last}", args.repeats),
-            (f"/api/jobs/{job_id}/pareto?generation={last // 2}", args.repeats),
-            (f"/api/jobs/{job_id}/history?since={last}", args.repeats),
-            (f"/api/jobs/{job_id}/history?max_points=200", args.repeats),
-            (f"/api/jobs/{job_id}/history?max_points=1000", args.heavy_repeats),
-            (f"/api/jobs/{job_id}/history", args.heavy_repeats),
-            (f"/api/jobs/{job_id}/individuals/{last}/0", args.repeats),
-            (f"/api/jobs/{job_id}/individuals/{pruned}/3", args.repeats),
-            (f"/api/jobs/{job_id}/generations/{max(1, last // keep_k * keep_k)}/genomes", args.heavy_repeats),
-            ("/metrics", args.repeats),
-            ("/healthz", args.repeats),
-            (f"/jobs/{job_id}", args.repeats),
-            ("/static/job.js", args.repeats),
+        g, pg = f"/api/jobs/{job_id}/generations/{last}", f"/api/jobs/{job_id}/pareto?generation={last}"
+        d = "  [dashboard]"
+        endpoints = [  # (path, repeats, what it is); [dashboard]: what the job page requests
+            ("/api/jobs", args.repeats, d),
+            (f"/api/jobs/{job_id}", args.repeats, d),
+            ("/api/problems?brief=true", args.repeats, d),
+            ("/api/job-statuses", args.repeats, d),
+            ("/api/problems/cpg-gru", args.repeats, d),
+            (f"{pg}&genomes=false", args.repeats, d + " newest front, scatter"),
+            (f"{pg}&genes=0-59", args.repeats, d + " newest front, parallel coordinates"),
+            (f"{g}?genomes=false", args.repeats, d + " newest population, scatter"),
+            (f"{g}?genes=0-59", args.repeats, d + " newest population, parallel coordinates"),
+            (f"/api/jobs/{job_id}/generations/{last - 1}?genomes=false", args.repeats, d + " pruned"),
+            (f"/api/jobs/{job_id}/pareto?generation={last // 2}&genomes=false", args.repeats, d),
+            (f"{g}/members", args.repeats, d + " members table"),
+            (f"/api/jobs/{job_id}/evaluations", args.repeats, d + " evaluations card"),
+            (f"/api/jobs/{job_id}/history?max_points=1000", args.heavy_repeats, d + " first load"),
+            (f"/api/jobs/{job_id}/history?since={last}", args.repeats, d + " poll"),
+            (f"/api/jobs/{job_id}/individuals/{last}/0", args.repeats, d + " individual page"),
+            (f"/api/jobs/{job_id}/individuals/{pruned}/3", args.repeats, d + " individual page, pruned"),
+            ("/metrics", args.repeats, ""),
+            ("/healthz", args.repeats, ""),
+            (f"/jobs/{job_id}", args.repeats, d),
+            ("/static/job.js", args.repeats, d),
+            # whole genomes, for comparison (API clients, not the dashboard)
+            (g, args.heavy_repeats, "  all genomes"),
+            (pg, args.repeats, "  all genomes"),
+            (f"/api/jobs/{job_id}/history?max_points=200", args.repeats, ""),
+            (f"/api/jobs/{job_id}/history", args.heavy_repeats, "  every generation"),
+            (f"{g}/genomes?offset=0&limit=50", args.repeats, "  a page of 50 genomes"),
+            (f"/api/jobs/{job_id}/generations/{max(1, last // keep_k * keep_k)}/genomes", args.heavy_repeats,
+             "  a keyframe's genomes"),
         ]
         print(f"{'endpoint':<58} {'first ms':>9} {'median ms':>10} {'p95 ms':>9} {'bytes':>11}")
-        for path, n in [] if args.no_endpoints else endpoints:
+        for path, n, what in [] if args.no_endpoints else endpoints:
             cold, med, p95, size = timed(client, path, n)
-            print(f"{path:<58} {1000 * cold:>9.1f} {1000 * med:>10.1f} {1000 * p95:>9.1f} {size:>11}", flush=True)
+            print(f"{path:<58} {1000 * cold:>9.1f} {1000 * med:>10.1f} {1000 * p95:>9.1f} {size:>11}{what}", flush=True)
         if not args.no_exports:
             print(f"{'export':<10} {'seconds':>8} {'MB':>9} {'MB/s':>7} {'peak RSS +MB':>13} {'first half':>11}")
             for fmt in ("csv", "json", "npz"):
@@ -185,8 +205,10 @@ def main(argv: list[str] | None = None) -> int:
                       f"{half / 1e6:>11.1f}", flush=True)
         if not args.no_browser:
             times = page_load(base, job_id, last, args.page_repeats)
-            print(f"job page in Chromium until the latest front is drawn: median {statistics.median(times):.2f} s "
-                  f"(runs: {', '.join(f'{t:.2f}' for t in times)})")
+            fronts, alls = [t[0] for t in times], [t[1] for t in times]
+            print(f"job page in Chromium until the latest front is drawn: median {statistics.median(fronts):.2f} s "
+                  f"(runs: {', '.join(f'{t:.2f}' for t in fronts)}); until history and parallel coordinates too: "
+                  f"median {statistics.median(alls):.2f} s (runs: {', '.join(f'{t:.2f}' for t in alls)})")
     finally:
         proc.terminate()
         try:

@@ -19,7 +19,9 @@ open the database. The actor pool follows the cluster's CPU count, checked at ev
 
 from __future__ import annotations
 
+import functools
 import logging
+import pickle
 import time
 from collections import deque
 from collections.abc import Iterator, Sequence
@@ -42,6 +44,25 @@ class NoWorkersError(EvaluatorUnavailable):
     """The cluster offers no CPU on which an evaluation actor can start."""
 
 
+def pack_spec(spec: ProblemSpec) -> bytes:
+    """A problem spec serialised once per stream: each actor call then carries plain bytes, which Ray
+    sends without pickling anything (a cpg-gru spec holds a 2407-value initial genome)."""
+    return pickle.dumps(spec, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+@functools.lru_cache(maxsize=16)
+def unpack_spec(blob: bytes) -> ProblemSpec:
+    """Inverse of `pack_spec` (only ever given bytes this package's coordinator packed), cached."""
+    spec = pickle.loads(blob)  # noqa: S301 - our own coordinator's ProblemSpec, never outside input
+    if not isinstance(spec, ProblemSpec):
+        raise TypeError(f"not a ProblemSpec: {type(spec).__name__}")
+    return spec
+
+
+def _spec(spec: ProblemSpec | bytes) -> ProblemSpec:
+    return unpack_spec(spec) if isinstance(spec, bytes) else spec
+
+
 @ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)
 class EvaluationActor:
     """One worker process; its problems (and their PyBullet clients) live as long as it does."""
@@ -52,12 +73,13 @@ class EvaluationActor:
 
         return {"pid": os.getpid(), "host": socket.gethostname(), "node_id": ray.get_runtime_context().get_node_id()}
 
-    def evaluate(self, spec: ProblemSpec, index: int, x: np.ndarray) -> tuple:
-        return run_task(spec, index, x)
+    def evaluate(self, spec: ProblemSpec | bytes, index: int, x: np.ndarray) -> tuple:
+        return run_task(_spec(spec), index, x)
 
-    def evaluate_many(self, spec: ProblemSpec, items: list[tuple[int, np.ndarray]]) -> list[tuple]:
+    def evaluate_many(self, spec: ProblemSpec | bytes, items: list[tuple[int, np.ndarray]]) -> list[tuple]:
         """Several evaluations in one call, in order (one actor call's driver cost for all of them)."""
-        return [run_task(spec, index, x) for index, x in items]
+        problem = _spec(spec)
+        return [run_task(problem, index, x) for index, x in items]
 
 
 @dataclass
@@ -374,7 +396,7 @@ class RayStream:
     """One open evaluation on a `RayEvaluator`'s actors: `submit` any time, `next` the next outcome."""
 
     def __init__(self, ev: RayEvaluator, problem: ProblemSpec) -> None:
-        self.ev, self.problem = ev, problem
+        self.ev, self.problem = ev, pack_spec(problem)
         self.queue: deque[_Attempt] = deque()
         self.owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
         self.ready: deque[EvalOutcome] = deque()

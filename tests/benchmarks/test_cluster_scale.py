@@ -88,8 +88,29 @@ def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -
     assert len(workers_gen1) == 6, workers_gen1
 
 
+def test_chunked_simulated_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -> None:
+    """12 evaluations on 2 simulated workers with up to 3 per actor call (the slot host's
+    `evaluate_many`): the same populations, generation by generation."""
+    cs = _module()
+    r = cs.run_scale(pg_db_url, workers=2, pop=12, genes=43, generations=3, time_scale=0.01, hosts=1, seed=6,
+                     chunk=3)
+    records = load_records(cs.DATA / "rollouts_fixed-speed.json", cs.PHASES["late"])
+    ref = _in_memory(cs.job_spec("fixed-speed", 12, 3, 6), records)
+    sessions = session_factory(get_engine(pg_db_url))
+    with sessions() as s:
+        rows = s.execute(select(GenerationRow.pop_x, GenerationRow.pop_f).where(GenerationRow.job_id == r.job_id)
+                         .order_by(GenerationRow.gen)).all()
+        assert len(rows) == 3
+        for (pop_x, pop_f), st in zip(rows, ref, strict=True):
+            assert unpack(pop_f).tobytes() == st.F.tobytes()
+            if pop_x is not None:
+                assert unpack(pop_x).tobytes() == st.X.tobytes()
+
+
 def test_bad_options_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     cs = _module()
     assert cs.main(["--genes", "44"]) == 2
     assert cs.main(["--workers", "0"]) == 2
+    assert cs.main(["--chunk", "0"]) == 2
+    assert cs.main(["--problem-config", "{not json"]) == 2
     assert "must" in capsys.readouterr().err
