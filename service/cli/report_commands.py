@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from catgait_core.thesis import figure_points
 from service.cli import CLIError
 
 LEGS = ("FL", "FR", "HL", "HR")
@@ -151,6 +152,8 @@ def _plot(rows: list[dict[str, Any]], out: Path, job_id: int) -> None:
         rel_ax.plot(v, [r[f"duty_{leg}"] for r in rows], "o", color=f"C{k}", label=f"{leg} stance")
         rel_ax.plot(v, [1 - r[f"duty_{leg}"] for r in rows], "x", color=f"C{k}", label=f"{leg} swing")
     abs_ax.set(xlabel="attained speed (m/s)", ylabel="duration per cycle (s)", title="(a) absolute duration")
+    duty = figure_points("fig12d")
+    rel_ax.plot(duty[:, 0], duty[:, 1], "s", color="0.6", ms=4, label="thesis Fig. 12d stance")
     rel_ax.set(xlabel="attained speed (m/s)", ylabel="fraction of the cycle (-)", title="(b) relative fraction")
     rel_ax.legend(fontsize=7, ncol=2)
     fig.suptitle(f"job {job_id}: time in each phase vs speed (thesis Fig. 12)")
@@ -159,7 +162,10 @@ def _plot(rows: list[dict[str, Any]], out: Path, job_id: int) -> None:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(v, [r["stride_length"] for r in rows], "o")
+    stride = figure_points("fig13")
+    ax.plot(stride[:, 0], stride[:, 1], "s", color="0.6", ms=4, label="thesis Fig. 13")
+    ax.plot(v, [r["stride_length"] for r in rows], "o", color="C0", label=f"job {job_id} (feasible)")
+    ax.legend(fontsize=8)
     ax.set(xlabel="attained speed (m/s)", ylabel="stride length (m)", title=f"job {job_id}: stride length vs speed "
            "(thesis Fig. 13)")
     fig.tight_layout()
