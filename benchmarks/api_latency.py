@@ -144,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--heavy-repeats", type=int, default=5, help="for the full (not downsampled) history")
     ap.add_argument("--page-repeats", type=int, default=3)
     ap.add_argument("--no-exports", action="store_true")
+    ap.add_argument("--export-formats", default="csv,json,npz", help="comma-separated subset of csv,json,npz")
     ap.add_argument("--no-browser", action="store_true")
     ap.add_argument("--no-endpoints", action="store_true")
     args = ap.parse_args(argv)
@@ -199,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{path:<58} {1000 * cold:>9.1f} {1000 * med:>10.1f} {1000 * p95:>9.1f} {size:>11}{what}", flush=True)
         if not args.no_exports:
             print(f"{'export':<10} {'seconds':>8} {'MB':>9} {'MB/s':>7} {'peak RSS +MB':>13} {'first half':>11}")
-            for fmt in ("csv", "json", "npz"):
+            for fmt in [f for f in args.export_formats.split(",") if f]:
                 dt, n, extra, half = export_memory(base, proc.pid, job_id, fmt)
                 print(f"{fmt:<10} {dt:>8.1f} {n / 1e6:>9.1f} {n / 1e6 / dt:>7.1f} {extra / 1e6:>13.1f} "
                       f"{half / 1e6:>11.1f}", flush=True)
