@@ -115,22 +115,58 @@ def evaluations_by_key(session: Session, *, job_id: int, keys: np.ndarray) -> di
     return out
 
 
-def failed_evaluations(session: Session, *, job_id: int, limit: int = 200) -> list[EvaluationRow]:
-    """Evaluations of a job that failed after the evaluator's retries, or were dispatched more than
-    once (a lost worker, a quarantined genome), newest first."""
+def _gens(lo: int | None, hi: int | None) -> list[object]:
+    """Conditions for generations lo < gen <= hi (either end open when None): a range of the
+    evaluations table's primary key, so a slice of a 2-million-row job costs only its own rows."""
+    cond: list[object] = []
+    if lo is not None:
+        cond.append(EvaluationRow.gen > lo)
+    if hi is not None:
+        cond.append(EvaluationRow.gen <= hi)
+    return cond
+
+
+def failed_evaluations(session: Session, *, job_id: int, limit: int = 200, gen_lo: int | None = None,
+                       gen_hi: int | None = None) -> list[EvaluationRow]:
+    """Evaluations of a job (in generations gen_lo < gen <= gen_hi when given) that failed after the
+    evaluator's retries, or were dispatched more than once (a lost worker, a quarantined genome),
+    newest first."""
     return list(
         session.scalars(
             select(EvaluationRow)
-            .where(EvaluationRow.job_id == job_id, (EvaluationRow.status == "failed") | (EvaluationRow.dispatches > 1))
+            .where(EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi),
+                   (EvaluationRow.status == "failed") | (EvaluationRow.dispatches > 1))
             .order_by(EvaluationRow.gen.desc(), EvaluationRow.idx)
             .limit(limit)
         )
     )
 
 
-def worker_throughput(session: Session, *, job_id: int) -> list[dict[str, object]]:
+def evaluation_counts(session: Session, *, job_id: int, gen_lo: int | None = None,
+                      gen_hi: int | None = None) -> dict[str, int]:
+    """Stored evaluations by status (in generations gen_lo < gen <= gen_hi when given)."""
+    rows = session.execute(
+        select(EvaluationRow.status, func.count())
+        .where(EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi))
+        .group_by(EvaluationRow.status)
+    ).all()
+    return {str(k): int(v) for k, v in rows}
+
+
+def oldest_pending_gen(session: Session, *, job_id: int, gen_lo: int | None, gen_hi: int | None) -> int | None:
+    """The oldest generation in gen_lo < gen <= gen_hi with an evaluation still pending, if any."""
+    got = session.execute(
+        select(func.min(EvaluationRow.gen)).where(
+            EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi), EvaluationRow.status == "pending")
+    ).scalar_one_or_none()
+    return None if got is None else int(got)
+
+
+def worker_throughput(session: Session, *, job_id: int, gen_lo: int | None = None,
+                      gen_hi: int | None = None) -> list[dict[str, object]]:
     """Per worker: evaluations done and failed, summed and mean evaluation seconds (from the stored
-    per-result durations, so it covers the whole job, committed or not)."""
+    per-result durations, so it covers the whole job, committed or not), in generations
+    gen_lo < gen <= gen_hi when given."""
     rows = session.execute(
         select(
             EvaluationRow.worker,
@@ -140,7 +176,7 @@ def worker_throughput(session: Session, *, job_id: int) -> list[dict[str, object
             func.min(EvaluationRow.finished_at),
             func.max(EvaluationRow.finished_at),
         )
-        .where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending")
+        .where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending", *_gens(gen_lo, gen_hi))
         .group_by(EvaluationRow.worker)
         .order_by(EvaluationRow.worker)
     ).all()

@@ -104,3 +104,48 @@ def test_a_resumed_build_writes_what_an_uninterrupted_one_writes(db_url: str) ->
         assert x == y
     with sessions() as s:
         assert repo.get_job(s, job_id=part).status == "completed"
+
+
+def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str) -> None:
+    """The API's evaluations summary (counts, problem evaluations, per-worker throughput) keeps the
+    aggregates of final generations between requests; at every stage of a growing job, with a
+    pending generation holding a failure and a re-dispatch, it equals one computed from scratch."""
+    from service.api.views import evaluations_out
+
+    b = _builder()
+    job_id = b.build(db_url, generations=9, pop=6, keep_every_k=5, seed=8, budget_s=None, until=3)
+    sessions = session_factory(get_engine(db_url))
+
+    def same(stage: str) -> None:
+        with sessions() as s:
+            warm = evaluations_out(s, job_id, "kept").model_dump()
+        with sessions() as s:
+            cold = evaluations_out(s, job_id, f"fresh-{stage}").model_dump()
+        assert warm == cold, stage
+        assert sum(cold["counts"].values()) == sum(w["evaluations"] for w in cold["workers"]) + cold["counts"].get(
+            "pending", 0)
+
+    same("3 committed")
+    b.build(db_url, generations=1, pop=4, keep_every_k=1, seed=0, budget_s=None, resume=job_id, until=5)
+    same("5 committed")
+    with sessions() as s:  # generation 6 in flight: two results stored (one failed), one dispatched twice
+        owner = "evaluations-test"
+        job = repo.get_job(s, job_id=job_id)
+        job.status, job.lease_owner, job.lease_expires_at = "queued", None, None
+        s.commit()
+        assert repo.claim_job(s, owner=owner, lease_seconds=600, job_id=job_id) is not None
+        repo.store_offspring(s, job_id=job_id, owner=owner, gen=6, x=np.zeros((6, 2407)), keep_genomes=False)
+        repo.mark_dispatched(s, job_id=job_id, gen=6, indices=range(6))
+        repo.mark_dispatched(s, job_id=job_id, gen=6, indices=[4])
+        repo.store_evaluations(s, [
+            {"job_id": job_id, "gen": 6, "index": 0, "f": [1.0, 2.0], "g": [0.0, 0.0, 0.0], "attempts": 1,
+             "duration_s": 0.5, "worker": "node9:1"},
+            {"job_id": job_id, "gen": 6, "index": 1, "f": [1e12, 1e12], "g": [1e12] * 3, "failed": True,
+             "error": "GenomeError: x5 is not finite", "attempts": 3, "duration_s": 0.0, "worker": "node9:1"},
+        ])
+    same("6 in flight")
+    with sessions() as s:
+        ev = evaluations_out(s, job_id, "kept")
+    assert ev.counts["pending"] == 4 and ev.counts["failed"] == 1
+    assert [(p.generation, p.index) for p in ev.problems] == [(6, 1), (6, 4)]
+    assert any(w.worker == "node9:1" and w.evaluations == 2 and w.failed == 1 for w in ev.workers)

@@ -158,8 +158,7 @@ def get_generation_members(job_id: JobId, generation: Gen, session: SessionDep) 
 
 
 @router.get("/evaluations", response_model=EvaluationsOut, responses=READ)
-def get_evaluations(job_id: JobId, session: SessionDep) -> EvaluationsOut:
+def get_evaluations(job_id: JobId, session: SessionDep, ns: CacheNs) -> EvaluationsOut:
     """Failed evaluations and those dispatched more than once (lost worker, quarantine), and per-worker
     throughput over the whole job."""
-    repo.get_job(session, job_id=job_id)
-    return evaluations_out(session, job_id)
+    return evaluations_out(session, job_id, ns)
