@@ -361,7 +361,11 @@ def individual_out(session: Session, job_id: int, gen: int, index: int) -> Indiv
     )
 
 
-def members_out(session: Session, job: JobRow, pop: queries.Population) -> MembersOut:
+def members_out(
+    session: Session, job: JobRow, pop: queries.Population, metric_keys: list[str] | None = None
+) -> MembersOut:
+    """Every member with its evaluation; `metric_keys`: only these metrics (a cpg-gru rollout's
+    metrics hold a 2 kB speed trace, 2.8 MB for a population of 1000; the table shows four numbers)."""
     d = job.problem_description or {}
     n = len(pop.F)
     origin = pop.origin.reshape(n, 2)
@@ -376,7 +380,7 @@ def members_out(session: Session, job: JobRow, pop: queries.Population) -> Membe
             position=k, generation=g, index=i, objectives=[float(v) for v in F[k]],
             constraints=[float(v) for v in G[k]], cv=float(CV[k]), rank=int(pop.rank.reshape(-1)[k]),
             crowding=crowd[k], status=ev.status if ev is not None else "done",
-            metrics=dict(ev.metrics or {}) if ev is not None else {},
+            metrics=_pick_metrics(ev.metrics, metric_keys) if ev is not None else {},
             duration_s=ev.duration_s if ev is not None else None, worker=ev.worker if ev is not None else None,
             attempts=ev.attempts if ev is not None else 0,
         ))
@@ -430,6 +434,11 @@ def _problem_out(r: Any) -> FailedEvaluationOut:
     return FailedEvaluationOut(generation=r.gen, index=r.idx, status=r.status, attempts=r.attempts,
                                dispatches=r.dispatches, error=(r.error or "").splitlines()[0] if r.error else None,
                                worker=r.worker)
+
+
+def _pick_metrics(metrics: dict[str, Any] | None, keys: list[str] | None) -> dict[str, Any]:
+    m = dict(metrics or {})
+    return m if keys is None else {k: m[k] for k in keys if k in m}
 
 
 def evaluations_out(session: Session, job_id: int, cache_ns: str = "") -> EvaluationsOut:

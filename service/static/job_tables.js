@@ -104,7 +104,8 @@ export async function showMembers(job, gen) {
   t.job = job;
   if (t.gen === gen && t.data) return;
   t.gen = gen;
-  t.data = await api(`/api/jobs/${job.id}/generations/${gen}/members`);
+  // only the metrics the table shows (a cpg-gru member's metrics hold a 2 kB speed trace)
+  t.data = await api(`/api/jobs/${job.id}/generations/${gen}/members?metrics=${KEY_METRICS.join(",")}`);
   renderMembers();
 }
 

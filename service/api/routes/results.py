@@ -149,12 +149,21 @@ def get_individual(
 
 
 @router.get("/generations/{generation}/members", response_model=MembersOut, responses=READ)
-def get_generation_members(job_id: JobId, generation: Gen, session: SessionDep) -> MembersOut:
+def get_generation_members(
+    job_id: JobId,
+    generation: Gen,
+    session: SessionDep,
+    metrics: Annotated[
+        str | None,
+        Query(pattern=r"^[A-Za-z0-9_.]{1,100}(,[A-Za-z0-9_.]{1,100})*$", max_length=5000,
+              description="only these metrics of each member, comma-separated (default: all of them)"),
+    ] = None,
+) -> MembersOut:
     """Every member of a committed generation with its evaluation's metrics, status, worker and
     duration (one request for a table of the population, not one per individual)."""
     job = repo.get_job(session, job_id=job_id)
-    pop = queries.get_population(session, job_id=job_id, gen=generation)
-    return members_out(session, job, pop)
+    pop, _ = api_reads.population(session, job_id=job_id, gen=generation, with_x=False)
+    return members_out(session, job, pop, None if metrics is None else metrics.split(","))
 
 
 @router.get("/evaluations", response_model=EvaluationsOut, responses=READ)

@@ -71,6 +71,13 @@ def test_members_and_evaluations_summaries(app_states) -> None:  # type: ignore[
     for m in members:
         ind = client.get(f"/api/jobs/{jid}/individuals/{m['generation']}/{m['index']}").json()
         assert m["metrics"] == ind["metrics"] and m["worker"] == ind["worker"] and m["status"] == ind["status"]
+    key = sorted(members[0]["metrics"])[0]  # one of the stored metrics, and one that does not exist
+    some = client.get(f"/api/jobs/{jid}/generations/3/members?metrics={key},no_such_metric").json()["members"]
+    assert [{k: v for k, v in m.items() if k != "metrics"} for m in some] == \
+        [{k: v for k, v in m.items() if k != "metrics"} for m in members]
+    assert [m["metrics"] for m in some] == [{key: m["metrics"][key]} for m in members]
+    r = client.get(f"/api/jobs/{jid}/generations/3/members?metrics=a,,b")
+    assert r.status_code == 422 and "metrics" in r.json()["detail"]
     ev = client.get(f"/api/jobs/{jid}/evaluations").json()
     assert ev["counts"] == {"done": 3 * POP} and ev["problems"] == []
     assert sum(w["evaluations"] for w in ev["workers"]) == 3 * POP and len(ev["workers"]) == 2
