@@ -72,6 +72,20 @@ def plan_from_trajectory(p: genome.GaitParams, traj: JointTrajectory) -> Rollout
     )
 
 
+def _explicit_seeds(seeds: object) -> list[list[float]]:
+    """A job's own seed genomes (e.g. another job's front, to continue from it), checked and kept as
+    plain floats so they are recorded in the job's configuration and the job stays reproducible."""
+    try:
+        X = np.array(seeds, dtype=np.float64)
+    except (TypeError, ValueError):
+        X = np.empty(0)
+    if X.ndim != 2 or X.shape[1] != genome.N_VAR or len(X) == 0 or not np.all(np.isfinite(X)):
+        raise ValueError(
+            f"seeds given as genomes must be a non-empty list of lists of {genome.N_VAR} finite numbers"
+        )
+    return [[float(v) for v in row] for row in X]
+
+
 class FixedSpeedProblem(SimulatedProblem):
     """One genome -> one PyBullet rollout of `seconds`, in a fresh world on a kept client."""
 
@@ -89,7 +103,9 @@ class FixedSpeedProblem(SimulatedProblem):
         repair_stride: bool = True,
         speed_min: float | None = None,
         speed_max: float | None = None,
-        seeds: str = "reference",
+        seeds: str | list[list[float]] = "reference",
+        speed_push: float = 0.0,
+        speed_push_step: float = 0.10,
         sim: dict[str, Any] | None = None,
         **extra: Any,
     ) -> None:
@@ -97,8 +113,14 @@ class FixedSpeedProblem(SimulatedProblem):
             raise ValueError(f"unknown fixed-speed option(s): {', '.join(sorted(extra))}")
         if not (isinstance(seconds, (int, float)) and np.isfinite(seconds) and seconds > 0):
             raise ValueError(f"seconds must be a positive number, got {seconds!r}")
-        if seeds not in SEED_SOURCES:
-            raise ValueError(f"seeds must be one of {', '.join(SEED_SOURCES)}, got {seeds!r}")
+        if isinstance(seeds, str):
+            if seeds not in SEED_SOURCES:
+                raise ValueError(f"seeds must be one of {', '.join(SEED_SOURCES)} or a list of genomes, got {seeds!r}")
+        else:
+            seeds = _explicit_seeds(seeds)
+        for key, fraction in (("speed_push", speed_push), ("speed_push_step", speed_push_step)):
+            if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
+                raise ValueError(f"{key} must be a number in [0, 1], got {fraction!r}")
         self.settings = sim_settings(sim)
         xl, xu = genome.bounds(lateral_sequence)
         i_speed = genome.VAR_NAMES.index("speed")
@@ -122,6 +144,8 @@ class FixedSpeedProblem(SimulatedProblem):
             speed_min=None if speed_min is None else float(speed_min),
             speed_max=None if speed_max is None else float(speed_max),
             seeds=seeds, sim=self.settings.to_dict(),
+            # recorded only when used, so the description of every job stored before it existed is unchanged
+            **({"speed_push": float(speed_push), "speed_push_step": float(speed_push_step)} if speed_push else {}),
         )
         self.seconds = float(seconds)
         self.xl, self.xu = xl, xu
@@ -132,10 +156,13 @@ class FixedSpeedProblem(SimulatedProblem):
         self.constraint_names = tuple(names)
 
     def seed_genomes(self) -> np.ndarray:
-        """Seeds for generation 1 (`seeds`): the reference walk, the speed ladder, or the gait library;
-        only those whose speed lies in the job's speed window (clipped into it when none does)."""
+        """Seeds for generation 1 (`seeds`): the reference walk, the speed ladder, the gait library or
+        the job's own list of genomes; only those whose speed lies in the job's speed window (the two
+        nearest, moved into it, when none does)."""
         source = self.config["seeds"]
-        if source == "reference":
+        if not isinstance(source, str):
+            X = np.array(source, dtype=np.float64).reshape(-1, self.n_var)
+        elif source == "reference":
             X = reference_genome()[None, :]
         elif source == "ladder":
             X = np.vstack([reference_genome()[None, :], speed_ladder()])
@@ -149,6 +176,26 @@ class FixedSpeedProblem(SimulatedProblem):
             gap = np.minimum(np.abs(X[:, i_speed] - self.xl[i_speed]), np.abs(X[:, i_speed] - self.xu[i_speed]))
             X = X[np.argsort(gap, kind="stable")[:2]]
             X[:, i_speed] = np.clip(X[:, i_speed], self.xl[i_speed], self.xu[i_speed])
+        return X
+
+    def vary(self, X: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Speed push: raise the target speed of a `speed_push` fraction of the offspring by up to
+        `speed_push_step` (relative), stride kept, so the cycle quickens.
+
+        The torque objective pulls a front towards slow gaits and a fast gait's neighbours mostly fall,
+        so the fast end of a front grows slowly; pinned searches one speed window above the last one
+        grew it (docs/science.md). The push does the same inside one job: the front's fastest members
+        win most tournaments (rank 0, infinite crowding), and some of their children try a little faster.
+        """
+        X = np.array(X, dtype=np.float64, copy=True).reshape(-1, self.n_var)
+        push = float(self.config.get("speed_push", 0.0))
+        if push <= 0.0 or len(X) == 0:
+            return X
+        step = float(self.config.get("speed_push_step", 0.10))
+        chosen = rng.random(len(X)) < push
+        factor = 1.0 + step * rng.random(len(X))
+        i_speed = self.var_names.index("speed")
+        X[chosen, i_speed] = np.minimum(X[chosen, i_speed] * factor[chosen], self.xu[i_speed])
         return X
 
     def _evaluate(self, x: np.ndarray) -> Evaluation:
@@ -179,25 +226,6 @@ class FixedSpeedProblem(SimulatedProblem):
                 else:
                     bad = mid
             X[i] = _scaled_motion(row, ok, self.xl)
-        return X
-        i_stride = self.var_names.index("stride_length")
-        lo = float(self.xl[i_stride])
-        for row in X:
-            if _cycle_reach(row) <= 0:
-                continue
-            ok, bad = lo, float(row[i_stride])
-            probe = row.copy()
-            probe[i_stride] = ok
-            if _cycle_reach(probe) > 0:
-                continue  # not a stride problem: leave it to the reachability constraint
-            for _ in range(REPAIR_BISECTIONS):
-                mid = 0.5 * (ok + bad)
-                probe[i_stride] = mid
-                if _cycle_reach(probe) <= 0:
-                    ok = mid
-                else:
-                    bad = mid
-            row[i_stride] = ok
         return X
 
     def rollout(self, x: np.ndarray, *, record: bool = False, render_every: int = 0,

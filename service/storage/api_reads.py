@@ -11,8 +11,9 @@ import numpy as np
 from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session, defer
 
-from service.storage.arrays import unpack
-from service.storage.models import EvaluationRow, GenerationRow, JobRow
+from service.storage import queries
+from service.storage.arrays import MAX_HEADER, parse_header, unpack
+from service.storage.models import EvaluationRow, FrontGenomeRow, GenerationRow, JobRow
 from service.storage.queries import Population
 
 _COMMITTED = GenerationRow.state == "committed"
@@ -114,22 +115,58 @@ def evaluations_by_key(session: Session, *, job_id: int, keys: np.ndarray) -> di
     return out
 
 
-def failed_evaluations(session: Session, *, job_id: int, limit: int = 200) -> list[EvaluationRow]:
-    """Evaluations of a job that failed after the evaluator's retries, or were dispatched more than
-    once (a lost worker, a quarantined genome), newest first."""
+def _gens(lo: int | None, hi: int | None) -> list[object]:
+    """Conditions for generations lo < gen <= hi (either end open when None): a range of the
+    evaluations table's primary key, so a slice of a 2-million-row job costs only its own rows."""
+    cond: list[object] = []
+    if lo is not None:
+        cond.append(EvaluationRow.gen > lo)
+    if hi is not None:
+        cond.append(EvaluationRow.gen <= hi)
+    return cond
+
+
+def failed_evaluations(session: Session, *, job_id: int, limit: int = 200, gen_lo: int | None = None,
+                       gen_hi: int | None = None) -> list[EvaluationRow]:
+    """Evaluations of a job (in generations gen_lo < gen <= gen_hi when given) that failed after the
+    evaluator's retries, or were dispatched more than once (a lost worker, a quarantined genome),
+    newest first."""
     return list(
         session.scalars(
             select(EvaluationRow)
-            .where(EvaluationRow.job_id == job_id, (EvaluationRow.status == "failed") | (EvaluationRow.dispatches > 1))
+            .where(EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi),
+                   (EvaluationRow.status == "failed") | (EvaluationRow.dispatches > 1))
             .order_by(EvaluationRow.gen.desc(), EvaluationRow.idx)
             .limit(limit)
         )
     )
 
 
-def worker_throughput(session: Session, *, job_id: int) -> list[dict[str, object]]:
+def evaluation_counts(session: Session, *, job_id: int, gen_lo: int | None = None,
+                      gen_hi: int | None = None) -> dict[str, int]:
+    """Stored evaluations by status (in generations gen_lo < gen <= gen_hi when given)."""
+    rows = session.execute(
+        select(EvaluationRow.status, func.count())
+        .where(EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi))
+        .group_by(EvaluationRow.status)
+    ).all()
+    return {str(k): int(v) for k, v in rows}
+
+
+def oldest_pending_gen(session: Session, *, job_id: int, gen_lo: int | None, gen_hi: int | None) -> int | None:
+    """The oldest generation in gen_lo < gen <= gen_hi with an evaluation still pending, if any."""
+    got = session.execute(
+        select(func.min(EvaluationRow.gen)).where(
+            EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi), EvaluationRow.status == "pending")
+    ).scalar_one_or_none()
+    return None if got is None else int(got)
+
+
+def worker_throughput(session: Session, *, job_id: int, gen_lo: int | None = None,
+                      gen_hi: int | None = None) -> list[dict[str, object]]:
     """Per worker: evaluations done and failed, summed and mean evaluation seconds (from the stored
-    per-result durations, so it covers the whole job, committed or not)."""
+    per-result durations, so it covers the whole job, committed or not), in generations
+    gen_lo < gen <= gen_hi when given."""
     rows = session.execute(
         select(
             EvaluationRow.worker,
@@ -139,7 +176,7 @@ def worker_throughput(session: Session, *, job_id: int) -> list[dict[str, object
             func.min(EvaluationRow.finished_at),
             func.max(EvaluationRow.finished_at),
         )
-        .where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending")
+        .where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending", *_gens(gen_lo, gen_hi))
         .group_by(EvaluationRow.worker)
         .order_by(EvaluationRow.worker)
     ).all()
@@ -170,3 +207,83 @@ def search_jobs(session: Session, *, q: str | None, status: str | None, limit: i
 
 def count_search(session: Session, *, q: str | None, status: str | None) -> int:
     return int(session.execute(select(func.count()).select_from(JobRow).where(*_job_filter(q, status))).scalar_one())
+
+
+# ------------------------------------------------------------------ populations, genomes optional
+# A thesis-sized population is 1000 × 2407 float64 genes: 19 MB of blob and 46 MB of JSON. The
+# dashboard draws objectives and a few dozen genes, so a read can leave the genome blob in the
+# database (`with_x=False`), or take only some of its rows (`genome_rows`).
+
+
+def population(session: Session, *, job_id: int, gen: int | None, with_x: bool = True) -> tuple[Population, bool]:
+    """(committed generation `gen` (default: the latest), whether its genomes are stored). The
+    offspring blob is never read; the population's genome blob only when `with_x` (else X is None)."""
+    deferred = [defer(GenerationRow.offspring_x)] + ([] if with_x else [defer(GenerationRow.pop_x)])
+    q = (
+        select(GenerationRow, GenerationRow.pop_x.is_not(None).label("has_x"))
+        .options(*deferred)
+        .where(GenerationRow.job_id == job_id, _COMMITTED)
+    )
+    q = q.where(GenerationRow.gen == gen) if gen is not None else q.order_by(GenerationRow.gen.desc()).limit(1)
+    found = session.execute(q).first()
+    if found is None:
+        return queries.get_population(session, job_id=job_id, gen=gen), True  # raises the usual 404
+    row, has_x = found
+    F = unpack(row.pop_f)
+    n = len(F)
+    pop = Population(
+        gen=row.gen,
+        X=unpack(row.pop_x) if with_x else None,
+        F=F.reshape(n, -1),
+        G=unpack(row.pop_g).reshape(n, -1),
+        CV=unpack(row.pop_cv).reshape(-1),
+        rank=unpack(row.pop_rank).reshape(-1),
+        crowding=unpack(row.pop_crowding).reshape(-1),
+        origin=unpack(row.pop_origin).reshape(n, 2),
+        n_eval=int(row.n_eval or 0),
+        committed_at=float(row.committed_at or 0.0),
+        wall_s=row.wall_s,
+        eval_s=row.eval_s,
+        overhead_s=row.overhead_s,
+    )
+    session.expunge(row)
+    return pop, bool(has_x)
+
+
+def genome_rows(session: Session, *, job_id: int, gen: int, start: int, stop: int) -> tuple[np.ndarray, int] | None:
+    """(rows start..stop-1 of generation `gen`'s population genomes, number of rows), reading only
+    those rows' bytes; None where retention pruned them (or the generation is not committed)."""
+    where = (GenerationRow.job_id == job_id, GenerationRow.gen == gen, _COMMITTED)
+    head = session.execute(select(func.substr(GenerationRow.pop_x, 1, MAX_HEADER)).where(*where)).scalar_one_or_none()
+    if head is None:
+        return None
+    dtype, shape, offset = parse_header(bytes(head))
+    if len(shape) != 2:  # not the (n, n_var) layout every writer uses: read it whole
+        whole = unpack(session.execute(select(GenerationRow.pop_x).where(*where)).scalar_one())
+        assert whole is not None
+        whole = whole.reshape(len(whole), -1)
+        return whole[start:stop], len(whole)
+    n, width = shape[0], shape[1] * dtype.itemsize
+    start, stop = min(start, n), min(stop, n)
+    if stop <= start:
+        return np.empty((0, shape[1])), n
+    data = session.execute(
+        select(func.substr(GenerationRow.pop_x, offset + start * width + 1, (stop - start) * width)).where(*where)
+    ).scalar_one()
+    rows = np.frombuffer(bytes(data), dtype=dtype).astype(dtype.newbyteorder("="), copy=True)
+    return rows.reshape(stop - start, shape[1]), n
+
+
+def front_genomes_stored(session: Session, *, job_id: int, keys: np.ndarray) -> int:
+    """How many of the evaluations `keys` ((generation, index) rows) have a kept first-front genome
+    (counted, not read: a front of a thesis-sized job holds megabytes of genomes)."""
+    keys = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+    total = 0
+    for gen in np.unique(keys[:, 0]):
+        idx = [int(i) for i in keys[keys[:, 0] == gen, 1]]
+        total += int(session.execute(
+            select(func.count()).select_from(FrontGenomeRow).where(
+                FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen == int(gen), FrontGenomeRow.idx.in_(idx)
+            )
+        ).scalar_one())
+    return total

@@ -67,3 +67,85 @@ def test_individual_genomes_read_by_row_equal_the_stored_arrays(db_url: str) -> 
         fronted = s.scalar(select(func.count()).where(FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen == 6,
                                                       FrontGenomeRow.idx == 0))
         assert (lost.x is None) == (archived == 0 and fronted == 0)
+
+
+def test_a_resumed_build_writes_what_an_uninterrupted_one_writes(db_url: str) -> None:
+    """Stopped after generation 6 (as --budget-s or a kill would leave it) and resumed, the job's
+    committed rows equal those of a build that never stopped, byte for byte."""
+    b = _builder()
+    whole = b.build(db_url, generations=11, pop=8, keep_every_k=5, seed=3, budget_s=None)
+    part = b.build(db_url, generations=11, pop=8, keep_every_k=5, seed=3, budget_s=None, until=6)
+    sessions = session_factory(get_engine(db_url))
+    with sessions() as s:
+        assert repo.get_job(s, job_id=part).status == "paused" and repo.get_job(s, job_id=part).generations_done == 6
+    assert b.build(db_url, generations=1, pop=4, keep_every_k=1, seed=0, budget_s=None, resume=part) == part
+
+    def rows(job_id: int) -> tuple[list[tuple], list[tuple], list[tuple], list[tuple]]:
+        cols = [c for c in GenerationRow.__table__.columns
+                if c.name not in ("job_id", "created_at", "committed_at", "wall_s", "eval_s", "overhead_s")]
+        with sessions() as s:
+            gens = [tuple(r) for r in s.execute(select(*cols).where(GenerationRow.job_id == job_id)
+                                                .order_by(GenerationRow.gen))]
+            evs = [tuple(r) for r in s.execute(
+                select(EvaluationRow.gen, EvaluationRow.idx, EvaluationRow.status, EvaluationRow.f, EvaluationRow.g,
+                       EvaluationRow.metrics).where(EvaluationRow.job_id == job_id)
+                .order_by(EvaluationRow.gen, EvaluationRow.idx))]
+            arch = [tuple(r) for r in s.execute(
+                select(ArchiveRow.gen, ArchiveRow.idx, ArchiveRow.x, ArchiveRow.f, ArchiveRow.added_in_gen)
+                .where(ArchiveRow.job_id == job_id).order_by(ArchiveRow.gen, ArchiveRow.idx))]
+            front = [tuple(r) for r in s.execute(
+                select(FrontGenomeRow.gen, FrontGenomeRow.idx, FrontGenomeRow.x)
+                .where(FrontGenomeRow.job_id == job_id).order_by(FrontGenomeRow.gen, FrontGenomeRow.idx))]
+        return gens, evs, arch, front
+
+    a, c = rows(whole), rows(part)
+    assert len(a[0]) == 11 and len(a[1]) == 88
+    for x, y in zip(a, c, strict=True):
+        assert x == y
+    with sessions() as s:
+        assert repo.get_job(s, job_id=part).status == "completed"
+
+
+def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str) -> None:
+    """The API's evaluations summary (counts, problem evaluations, per-worker throughput) keeps the
+    aggregates of final generations between requests; at every stage of a growing job, with a
+    pending generation holding a failure and a re-dispatch, it equals one computed from scratch."""
+    from service.api.views import evaluations_out
+
+    b = _builder()
+    job_id = b.build(db_url, generations=9, pop=6, keep_every_k=5, seed=8, budget_s=None, until=3)
+    sessions = session_factory(get_engine(db_url))
+
+    def same(stage: str) -> None:
+        with sessions() as s:
+            warm = evaluations_out(s, job_id, "kept").model_dump()
+        with sessions() as s:
+            cold = evaluations_out(s, job_id, f"fresh-{stage}").model_dump()
+        assert warm == cold, stage
+        assert sum(cold["counts"].values()) == sum(w["evaluations"] for w in cold["workers"]) + cold["counts"].get(
+            "pending", 0)
+
+    same("3 committed")
+    b.build(db_url, generations=1, pop=4, keep_every_k=1, seed=0, budget_s=None, resume=job_id, until=5)
+    same("5 committed")
+    with sessions() as s:  # generation 6 in flight: two results stored (one failed), one dispatched twice
+        owner = "evaluations-test"
+        job = repo.get_job(s, job_id=job_id)
+        job.status, job.lease_owner, job.lease_expires_at = "queued", None, None
+        s.commit()
+        assert repo.claim_job(s, owner=owner, lease_seconds=600, job_id=job_id) is not None
+        repo.store_offspring(s, job_id=job_id, owner=owner, gen=6, x=np.zeros((6, 2407)), keep_genomes=False)
+        repo.mark_dispatched(s, job_id=job_id, gen=6, indices=range(6))
+        repo.mark_dispatched(s, job_id=job_id, gen=6, indices=[4])
+        repo.store_evaluations(s, [
+            {"job_id": job_id, "gen": 6, "index": 0, "f": [1.0, 2.0], "g": [0.0, 0.0, 0.0], "attempts": 1,
+             "duration_s": 0.5, "worker": "node9:1"},
+            {"job_id": job_id, "gen": 6, "index": 1, "f": [1e12, 1e12], "g": [1e12] * 3, "failed": True,
+             "error": "GenomeError: x5 is not finite", "attempts": 3, "duration_s": 0.0, "worker": "node9:1"},
+        ])
+    same("6 in flight")
+    with sessions() as s:
+        ev = evaluations_out(s, job_id, "kept")
+    assert ev.counts["pending"] == 4 and ev.counts["failed"] == 1
+    assert [(p.generation, p.index) for p in ev.problems] == [(6, 1), (6, 4)]
+    assert any(w.worker == "node9:1" and w.evaluations == 2 and w.failed == 1 for w in ev.workers)
