@@ -150,7 +150,7 @@ def _cpg_report(args: argparse.Namespace, job: dict[str, Any] | None) -> int:
         runs = cpg_report.runs_from_server(args.server, args.job, job)
     _mkdir(out)
     trace = runs[0]["target"]
-    title = (f"job {args.job}: Fig. 16, speed tracking {trace[0]:g} → {trace[-1]:g} m/s, "
+    title = (f"job {args.job}: Fig. 16, speed tracking {trace[0]:.2f} → {trace[-1]:.2f} m/s, "
              "initialised and best optimised")
     path = cpg_report.plot_fig16(runs, out, title)
     for line in cpg_report.summary(runs):
