@@ -2,8 +2,10 @@
 
 Two fixed-speed gaits (the reference walk at 0.3 m/s and a 0.5 m/s variant, λ 0.4 m, β 0.7; both
 feasible 8 s walks under the default simulation settings) and the 2407-gene genome initialised from
-them (`init_0.30_0.50.json`, its `init_config` says how). They let tests and users check the
-initialised controller without the minutes-long fit; docs/cpg.md §7 has what it does and does not do.
+them (`init_0.30_0.50.json`, its `init_config` says how), and the best feasible member NSGA-II found
+from it on the 0.3 -> 0.5 m/s ramp (`optimised_ramp_0.30_0.50.json`, docs/cpg.md §5.1). They let
+tests and users check the initialised controller without the minutes-long fit; docs/cpg.md §7 has
+what it does and does not do.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import numpy as np
 
 PACKAGE = "catgait_core.data.cpg_anchors"
 SLOW, FAST, INITIALISED = "walk_0.30.json", "walk_0.50.json", "init_0.30_0.50.json"
+# the first feasible member of a 24 × 12 cpg-gru job seeded with INITIALISED on the 0.3 -> 0.5 m/s ramp
+OPTIMISED_RAMP = "optimised_ramp_0.30_0.50.json"
 
 
 def load(name: str) -> dict[str, Any]:
@@ -30,7 +34,7 @@ def anchor_gaits() -> tuple[np.ndarray, np.ndarray]:
     return slow, fast
 
 
-def initialised() -> tuple[np.ndarray, dict[str, list[float]]]:
-    """The initialised 2407-gene genome and its period model."""
-    data = load(INITIALISED)
+def initialised(name: str = INITIALISED) -> tuple[np.ndarray, dict[str, list[float]]]:
+    """A shipped 2407-gene genome (default: the initialised one) and its period model."""
+    data = load(name)
     return np.asarray(data["x"], dtype=np.float64), data["period_model"]

@@ -59,3 +59,14 @@ def test_initialised_genome_walks_the_slow_anchor(sources) -> None:
     assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
     assert ev.feasible
     assert ev.metrics["mean_speed"] == pytest.approx(sources[0]["speed"], rel=0.10)  # measured −4 %
+
+
+def test_optimised_genome_walks_the_ramp_the_initialised_one_falls_on() -> None:
+    """The shipped optimised member (a seeded cpg-gru job on the 0.3 -> 0.5 m/s ramp, docs/cpg.md §5.1)
+    walks the whole ramp, feasibly, tracking it far better than the genome it started from."""
+    x, period_model = anchors.initialised(anchors.OPTIMISED_RAMP)
+    assert period_model == anchors.initialised()[1]  # the same anchors' period model as the seed
+    problem = make_problem("cpg-gru", speed_start=0.3, speed_end=0.5, seconds=SECONDS, period_model=period_model)
+    ev = problem.evaluate(x)
+    assert ev.feasible and not ev.metrics["fell"]
+    assert ev.objectives[1] < 0.17  # RMS speed error, measured 0.161 m/s (the initialised genome: 0.329, falls)
