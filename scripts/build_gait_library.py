@@ -9,6 +9,7 @@ noisy neighbourhood must walk the full trial. The fastest feasible gait found en
 when no bin's gait is as fast: it is the speed record and the seed the next pinned search climbs from.
 
     python scripts/build_gait_library.py job1.npz job2.npz ... --out catgait_core/data/gaits/library.json
+    python scripts/build_gait_library.py --library catgait_core/data/gaits/library.json job7.npz --out new.json
 """
 
 from __future__ import annotations
@@ -68,14 +69,32 @@ def candidates(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     return np.vstack(X), np.vstack(F), source
 
 
+def library_candidates(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The gaits of an existing library file as candidates, each keeping its own source, so a new
+    build adds to a library instead of needing every job export it was ever built from."""
+    gaits = json.loads(path.read_text())["gaits"]
+    X = np.array([g["x"] for g in gaits], dtype=np.float64).reshape(-1, 43)
+    F = np.array([[g["torque"], -g["speed"]] for g in gaits], dtype=np.float64).reshape(-1, 2)
+    return X, F, [g["source"] for g in gaits]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("exports", nargs="+", type=Path)
+    ap.add_argument("exports", nargs="*", type=Path)
+    ap.add_argument("--library", type=Path, action="append", default=[],
+                    help="an existing library file whose gaits are candidates too (repeatable)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--max-speed", type=float, default=3.5)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
+    if not args.exports and not args.library:
+        ap.error("give job exports, --library files, or both")
     pool_X, pool_F, pool_src = [], [], []
+    for lib in args.library:
+        X, F, sources = library_candidates(lib)
+        pool_X.append(X)
+        pool_F.append(F)
+        pool_src += sources
     for path in args.exports:
         X, F, src = candidates(path)
         pool_X.append(X)
