@@ -49,6 +49,12 @@ def _entry(name: str, x: np.ndarray, res: dict, source: str) -> dict:
             "metrics": m}
 
 
+def _summary(config: dict) -> dict:
+    """The job's problem config for a gait's source line, with a list of seed genomes as its count."""
+    seeds = config.get("seeds")
+    return {**config, "seeds": f"{len(seeds)} genomes"} if isinstance(seeds, list) else dict(config)
+
+
 def candidates(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     """Feasible genomes of one export (rows with a kept genome, and the archive), with (torque, speed)."""
     data = np.load(path, allow_pickle=False)
@@ -65,7 +71,7 @@ def candidates(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     spec = job["spec"]
     source = (f"job {job['id']} ({job.get('name') or 'unnamed'}): pop {spec['pop_size']}, seed {spec['seed']}, "
               f"{job['generations_done']} generations, pc {spec['crossover_prob']}, pm {spec['mutation_prob']}, "
-              f"config {json.dumps({k: v for k, v in spec['problem_config'].items()})}")
+              f"config {json.dumps(_summary(spec['problem_config']))}")
     return np.vstack(X), np.vstack(F), source
 
 
