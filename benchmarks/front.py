@@ -17,7 +17,7 @@ Configurations:
   its speed ladder (`seeds=ladder`: scaled copies of the reference, one per 0.25 m/s), gen 1 filled
   with noisy copies (`seed_spread` 0.02), repaired offspring, SBX 0.9 / PM 1.0;
 - `catgait-push`: the same plus the speed push (`speed_push` 0.25: a quarter of the offspring try a
-  target speed up to 10 % above their own), the best configuration measured (docs/science.md);
+  target speed up to 10 % above their own); docs/science.md has what it did at two budgets;
 - `catgait-reference`: `catgait` with the reference walk as the only seed;
 - `catgait-thesis`: the reference seed only, with the thesis's operators (pc 0.3, pm 0.1);
 - `pymoo`: plain pymoo NSGA-II with its defaults, no seeds, no repair, same problem, evaluated by a
@@ -44,9 +44,9 @@ from catgait_core.thesis import N_JOINTS, fig10c_torque_at
 
 SPEEDS = (0.5, 1.0, 1.5, 2.0)
 CONFIGS: dict[str, dict[str, Any]] = {
+    "catgait": {"seeds": "ladder", "seed_spread": 0.02, "crossover_prob": 0.9, "mutation_prob": 1.0},
     "catgait-push": {"seeds": "ladder", "seed_spread": 0.02, "crossover_prob": 0.9, "mutation_prob": 1.0,
                      "problem_config": {"speed_push": 0.25}},
-    "catgait": {"seeds": "ladder", "seed_spread": 0.02, "crossover_prob": 0.9, "mutation_prob": 1.0},
     "catgait-reference": {"seeds": "reference", "seed_spread": 0.02, "crossover_prob": 0.9, "mutation_prob": 1.0},
     "catgait-thesis": {"seeds": "reference", "seed_spread": 0.0, "crossover_prob": 0.3, "mutation_prob": 0.1},
 }
@@ -154,7 +154,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--configs", default="catgait-push,catgait,catgait-reference,catgait-thesis,pymoo")
+    ap.add_argument("--configs", default="catgait,catgait-push,catgait-reference,catgait-thesis,pymoo")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
     force_limit = FixedSpeedProblem().settings.force_limit
