@@ -20,7 +20,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	bash scripts/ensure-system-deps.sh
 	$(BIN)/ruff check .
-	$(BIN)/mypy catgait_core
+	$(BIN)/mypy catgait_core workers service/jobs
 	$(BIN)/python -m pytest -q -ra
 
 lint: $(STAMP)

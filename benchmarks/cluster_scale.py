@@ -38,6 +38,7 @@ from typing import Any
 
 from sqlalchemy import select, text
 
+from service.jobs.spec import validate_job
 from service.storage.scratch import scratch_postgres
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -139,6 +140,7 @@ def run_scale(
     import ray
 
     from service.runner import algorithm, runner, steady
+    from service.storage import generations as gen_store
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
     from service.storage.models import EvaluationRow, GenerationRow
@@ -151,7 +153,7 @@ def run_scale(
     assert ray.is_initialized()
     sessions = session_factory(get_engine(url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec=job_spec(problem, pop, generations, seed, batch)).id
+        job_id = repo.create_job(s, job=validate_job(job_spec(problem, pop, generations, seed, batch))).id
     evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None)
     evaluator.wait_for_workers(timeout_s=120)
     timers = Timers()
@@ -161,9 +163,9 @@ def run_scale(
         timers.wrap(steady.SteadyDriver, "ask_step", "ask"),
         timers.wrap(steady.SteadyDriver, "tell_step", "tell"),
         timers.wrap(runner.Archive, "update", "archive"),
-        timers.wrap(repo, "store_offspring", "store_offspring"),
-        timers.wrap(repo, "mark_dispatched", "mark_dispatched"),
-        timers.wrap(repo, "commit_generation", "commit"),
+        timers.wrap(gen_store, "store_offspring", "store_offspring"),
+        timers.wrap(gen_store, "mark_dispatched", "mark_dispatched"),
+        timers.wrap(gen_store, "commit_generation", "commit"),
     ]
     try:
         job_runner = runner.JobRunner(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)

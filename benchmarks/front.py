@@ -39,6 +39,7 @@ import numpy as np
 
 from catgait_core.problems.fixed_speed import FixedSpeedProblem
 from catgait_core.thesis import N_JOINTS, fig10c_torque_at
+from service.jobs.spec import validate_job
 
 SPEEDS = (0.5, 1.0, 1.5, 2.0)
 CONFIGS: dict[str, dict[str, Any]] = {
@@ -51,6 +52,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
 def run_catgait(name: str, pop: int, generations: int, seconds: float, workers: int, seed: int) -> dict[str, Any]:
     """One job through the service's own runner and storage; returns the feasible (F) it kept."""
     from service.runner.runner import JobRunner
+    from service.storage import generations as gen_store
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
     from service.storage.migrate import upgrade
@@ -66,7 +68,7 @@ def run_catgait(name: str, pop: int, generations: int, seconds: float, workers: 
         upgrade(url)
         sessions = session_factory(get_engine(url))
         with sessions() as s:
-            job_id = repo.create_job(s, spec=spec, name=name).id
+            job_id = repo.create_job(s, job=validate_job(spec), name=name).id
         evaluator = ProcessPoolEvaluator(processes=workers)
         t0 = time.perf_counter()
         try:
@@ -75,8 +77,8 @@ def run_catgait(name: str, pop: int, generations: int, seconds: float, workers: 
             evaluator.close()
         wall = time.perf_counter() - t0
         with sessions() as s:
-            final = repo.load_latest_generation(s, job_id=job_id)
-            _, aF, aG = repo.load_archive_objectives(s, job_id=job_id)
+            final = gen_store.load_latest_generation(s, job_id=job_id)
+            _, aF, aG = gen_store.load_archive_objectives(s, job_id=job_id)
     assert final is not None
     n_obj = final.F.shape[1]
     F = np.vstack([final.F, aF.reshape(-1, n_obj)])

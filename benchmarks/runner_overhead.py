@@ -25,9 +25,9 @@ import numpy as np
 from sqlalchemy import select
 
 from catgait_core.problems.registry import make_problem
+from service.jobs.spec import validate_job
 from service.runner.algorithm import Nsga2Driver
 from service.runner.runner import JobRunner
-from service.runner.spec import parse_spec
 from service.storage import repository as repo
 from service.storage.engine import dispose_engines, get_engine, session_factory
 from service.storage.migrate import upgrade
@@ -51,7 +51,7 @@ def postgres_db() -> AbstractContextManager[str]:
 
 def pymoo_only_overhead(spec_data: dict, generations: int) -> float:
     """Median seconds per generation of ask + tell with no storage (F from a cheap stand-in)."""
-    spec = parse_spec(spec_data)
+    spec = validate_job(spec_data).spec
     problem = make_problem(spec.problem, **spec.problem_kwargs())
     d = Nsga2Driver(spec, problem)
     rng = np.random.default_rng(0)
@@ -71,7 +71,7 @@ def pymoo_only_overhead(spec_data: dict, generations: int) -> float:
 def run(url: str, spec_data: dict) -> list[tuple[float, float, float]]:
     sessions = session_factory(get_engine(url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec_data).id
+        job_id = repo.create_job(s, job=validate_job(spec_data)).id
     runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=60, heartbeat_seconds=5)
     res = runner.run_forever(job_id=job_id, once=True)
     if res[0].outcome != "completed":

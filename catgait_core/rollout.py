@@ -14,6 +14,7 @@ integrates is the applied motor torque read back at every step. The gain set and
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import tempfile
@@ -104,10 +105,8 @@ class Simulator:
         self.client = None
 
     def __del__(self) -> None:  # pragma: no cover - best effort
-        try:
+        with contextlib.suppress(Exception):  # at interpreter exit pybullet may be half torn down
             self.close()
-        except Exception:
-            pass
 
     def _fresh_world(self, plan: RolloutPlan) -> tuple[int, int]:
         c, s = self.client, self.settings

@@ -32,8 +32,10 @@ from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from service.runner.algorithm import AlgorithmState  # noqa: E402
+from service.jobs.spec import validate_job  # noqa: E402
+from service.jobs.state import AlgorithmState  # noqa: E402
 from service.runner.archive import Archive  # noqa: E402
+from service.storage import generations as gen_store  # noqa: E402
 from service.storage import repository as repo  # noqa: E402
 from service.storage.engine import get_engine, session_factory  # noqa: E402
 from service.storage.migrate import upgrade  # noqa: E402
@@ -73,7 +75,7 @@ def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int,
     spec = {"problem": "cpg-gru", "pop_size": pop, "generations": generations, "seed": seed,
             "keep_every_k": keep_every_k}
     with sessions() as s:
-        job = repo.create_job(s, spec=spec, name=f"thesis-scale {generations}x{pop}")
+        job = repo.create_job(s, job=validate_job(spec), name=f"thesis-scale {generations}x{pop}")
         job_id = job.id
         assert repo.claim_job(s, owner=OWNER, lease_seconds=10 * 86400, job_id=job_id) is not None
     from catgait_core.problems.registry import make_problem
@@ -93,8 +95,8 @@ def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int,
             centre = np.clip(centre + 0.002 * (xu - xl) * rng.standard_normal(len(xl)), xl, xu)
             X, F, G = synthetic_generation(rng, gen, centre, xl, xu, pop)
             keep = gen == 1 or gen % keep_every_k == 0
-            repo.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=X, keep_genomes=keep)
-            repo.mark_dispatched(s, job_id=job_id, gen=gen, indices=range(pop))
+            gen_store.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=X, keep_genomes=keep)
+            gen_store.mark_dispatched(s, job_id=job_id, gen=gen, indices=range(pop))
             picks = rng.integers(0, len(records), pop)
             items = [
                 {"job_id": job_id, "gen": gen, "index": i, "f": F[i], "g": G[i],
@@ -102,7 +104,7 @@ def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int,
                  "duration_s": float(records[int(picks[i])]["duration_s"]), "worker": f"node{i % 64}:{1000 + i % 16}"}
                 for i in range(pop)
             ]
-            repo.store_evaluations(s, items)
+            gen_store.store_evaluations(s, items)
             CV = np.maximum(G, 0.0).sum(axis=1, keepdims=True)
             rank, crowd = rank_and_crowding(F)
             state = AlgorithmState(
@@ -111,7 +113,7 @@ def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int,
                 rng_state=rng.bit_generator.state, n_iter=gen + 1, n_eval=gen * pop,
             )
             change = archive.update(gen=gen, X=X, F=F, G=G, cap=pop, failed=CV.reshape(-1) > 0)
-            repo.commit_generation(
+            gen_store.commit_generation(
                 s, job_id=job_id, owner=OWNER, state=state, archive=change,
                 wall_s=time.perf_counter() - t0, eval_s=0.0,
             )

@@ -17,12 +17,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from catgait_core import make_problem  # noqa: E402
-from catgait_core.cpg import anchors  # noqa: E402
-from catgait_core.cpg import genome as cg  # noqa: E402
+from catgait_core import make_problem
+from catgait_core.cpg import anchors
+from catgait_core.cpg import genome as cg
 
 
 def speed_trace(x: np.ndarray, period_model: dict, start: float, end: float, seconds: float) -> dict:

@@ -19,12 +19,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from catgait_core.cpg import matsuoka as mo  # noqa: E402
-from catgait_core.cpg.calibration import calibrate_gait, read_gait  # noqa: E402
-from catgait_core.cpg.pgcpg import LEGS, CPGParams, PeriodModel, generate_pattern  # noqa: E402
+from catgait_core.cpg import matsuoka as mo
+from catgait_core.cpg.calibration import calibrate_gait, read_gait
+from catgait_core.cpg.pgcpg import LEGS, CPGParams, PeriodModel, generate_pattern
 
 FIG4_SKEWS = {"b": 0.0, "c": 0.5, "d": 0.75}  # δ giving phase ratios 0.5, 0.6, 0.65 (Fig. 5a)
 FIG4_WINDOWS = {"b": (0.0, 2.0), "c": (2.0, 4.0), "d": (2.0, 4.0)}  # s, the thesis's time axes

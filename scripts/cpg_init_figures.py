@@ -20,13 +20,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from catgait_core import genome as fixed_genome  # noqa: E402
-from catgait_core.cpg import genome as cg  # noqa: E402
-from catgait_core.cpg.init import InitConfig, InitResult, initialise  # noqa: E402
-from catgait_core.reference import reference_params  # noqa: E402
+from catgait_core import genome as fixed_genome
+from catgait_core.cpg import genome as cg
+from catgait_core.cpg.init import InitConfig, InitResult, initialise
+from catgait_core.reference import reference_params
 
 JOINTS = ("hip", "knee", "ankle")
 THESIS_GA_LOSS = 0.5  # Fig. 14: ≈ 0.5 after 10 000 GA generations (≈ 10 min)

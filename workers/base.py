@@ -49,6 +49,29 @@ class EvalOutcome:
         return self.evaluation is None
 
 
+@dataclass(frozen=True)
+class TaskResult:
+    """What one evaluation attempt sends back from the process that ran it: plain data (the
+    evaluation as `Evaluation.to_dict()`), so it crosses process pools and Ray unchanged."""
+
+    index: int
+    evaluation: dict[str, Any] | None  # None exactly when `error` is set
+    error: str | None
+    duration_s: float
+    worker: str
+
+    def outcome(self, attempts: int, error: str | None = None) -> EvalOutcome:
+        """The runner's view of this attempt (`error` replaces the attempt's own message)."""
+        return EvalOutcome(
+            index=self.index,
+            evaluation=Evaluation.from_dict(self.evaluation) if self.evaluation is not None else None,
+            error=self.error if error is None else error,
+            attempts=attempts,
+            duration_s=self.duration_s,
+            worker=self.worker,
+        )
+
+
 class EvaluatorUnavailable(RuntimeError):
     """The evaluator cannot evaluate anything right now (e.g. no worker can start): the job is not at
     fault, so the runner puts it back in the queue instead of failing it."""

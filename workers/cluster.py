@@ -30,6 +30,7 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import ray
 
@@ -70,10 +71,11 @@ class RayConnection:
 def _refresh_ray_config() -> None:
     """Make Ray's cached C++ config re-read RAY_AUTH_MODE (it caches it at first use)."""
     try:
-        from ray._raylet import AuthenticationTokenLoader, Config
+        import ray._raylet
 
-        Config.initialize("")
-        AuthenticationTokenLoader.instance().reset_cache()
+        raylet: Any = ray._raylet  # private and untyped: read through Any
+        raylet.Config.initialize("")
+        raylet.AuthenticationTokenLoader.instance().reset_cache()
     except Exception:  # noqa: BLE001 - private API; a stale cache only matters for a later local ray.init
         pass
 
@@ -152,7 +154,8 @@ def connect_ray(
         conn = RayConnection(address="", started_local=True, temp_dir=tmp, owns_temp_dir=owned, _saved_env=saved)
         conn.close()
         raise
-    gcs = context.address_info.get("gcs_address") or context.address_info.get("address", "")
+    info: dict[str, Any] = context.address_info  # type: ignore[attr-defined]  # a local init: a RayContext
+    gcs = info.get("gcs_address") or info.get("address", "")
     return RayConnection(address=gcs, started_local=True, temp_dir=tmp, owns_temp_dir=owned, _saved_env=saved)
 
 

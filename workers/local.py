@@ -12,9 +12,9 @@ from concurrent.futures.process import BrokenProcessPool
 from functools import lru_cache
 from typing import Any
 
-from catgait_core.problems.base import Evaluation, Problem
+from catgait_core.problems.base import Problem
 from catgait_core.problems.registry import make_problem
-from workers.base import EvalOutcome, EvalTask, ProblemSpec
+from workers.base import EvalOutcome, EvalTask, ProblemSpec, TaskResult
 
 
 @lru_cache(maxsize=8)
@@ -35,27 +35,15 @@ def _worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def run_task(spec: ProblemSpec, index: int, x: Any) -> tuple[int, dict[str, Any] | None, str | None, float, str]:
+def run_task(spec: ProblemSpec, index: int, x: Any) -> TaskResult:
     """Evaluate one task in the current process; never raises (errors come back as text)."""
     t0 = time.perf_counter()
     try:
         ev = problem_from_spec(spec).evaluate(x)
-        return index, ev.to_dict(), None, time.perf_counter() - t0, _worker_name()
+        return TaskResult(index, ev.to_dict(), None, time.perf_counter() - t0, _worker_name())
     except Exception as exc:  # noqa: BLE001 - a failing rollout must never kill the evaluator
         msg = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}"
-        return index, None, msg, time.perf_counter() - t0, _worker_name()
-
-
-def _outcome(result: tuple[int, dict[str, Any] | None, str | None, float, str], attempts: int) -> EvalOutcome:
-    index, ev, err, dt, worker = result
-    return EvalOutcome(
-        index=index,
-        evaluation=Evaluation.from_dict(ev) if ev is not None else None,
-        error=err,
-        attempts=attempts,
-        duration_s=dt,
-        worker=worker,
-    )
+        return TaskResult(index, None, msg, time.perf_counter() - t0, _worker_name())
 
 
 class SerialEvaluator:
@@ -68,8 +56,8 @@ class SerialEvaluator:
         for task in tasks:
             for attempt in range(1, self.max_attempts + 1):
                 result = run_task(problem, task.index, task.x)
-                if result[2] is None or attempt == self.max_attempts:
-                    yield _outcome(result, attempt)
+                if result.error is None or attempt == self.max_attempts:
+                    yield result.outcome(attempt)
                     break
 
 
@@ -90,7 +78,7 @@ class ProcessPoolEvaluator:
 
     def evaluate(self, problem: ProblemSpec, tasks: Sequence[EvalTask]) -> Iterator[EvalOutcome]:
         pool = self._executor()
-        pending: dict[Future, tuple[EvalTask, int]] = {
+        pending: dict[Future[TaskResult], tuple[EvalTask, int]] = {
             pool.submit(run_task, problem, t.index, t.x): (t, 1) for t in tasks
         }
         try:
@@ -100,7 +88,7 @@ class ProcessPoolEvaluator:
                 fut.cancel()
 
     def _drain(
-        self, problem: ProblemSpec, pool: ProcessPoolExecutor, pending: dict[Future, tuple[EvalTask, int]]
+        self, problem: ProblemSpec, pool: ProcessPoolExecutor, pending: dict[Future[TaskResult], tuple[EvalTask, int]]
     ) -> Iterator[EvalOutcome]:
         while pending:
             done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
@@ -111,16 +99,16 @@ class ProcessPoolEvaluator:
                 try:
                     result = fut.result()
                 except BrokenProcessPool as exc:  # a pool process died (e.g. SIGKILL): new pool, retry
-                    result = (task.index, None, f"worker process died: {exc}", 0.0, "")
+                    result = TaskResult(task.index, None, f"worker process died: {exc}", 0.0, "")
                     self.close()
                     pool = self._executor()
                     survivors = list(pending.values())
                     pending.clear()  # in place: the caller's dict is what gets cancelled on close
                     pending.update({pool.submit(run_task, problem, t.index, t.x): (t, a) for t, a in survivors})
-                if result[2] is not None and attempt < self.max_attempts:
+                if result.error is not None and attempt < self.max_attempts:
                     pending[pool.submit(run_task, problem, task.index, task.x)] = (task, attempt + 1)
                 else:
-                    yield _outcome(result, attempt)
+                    yield result.outcome(attempt)
 
     def close(self) -> None:
         if self._pool is not None:

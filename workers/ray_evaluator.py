@@ -30,8 +30,7 @@ import numpy as np
 import ray
 from ray.exceptions import RayError, RayTaskError
 
-from catgait_core.problems.base import Evaluation
-from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec
+from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec, TaskResult
 from workers.cluster import RayConnection, connect_ray
 from workers.local import run_task
 
@@ -52,7 +51,7 @@ class EvaluationActor:
 
         return {"pid": os.getpid(), "host": socket.gethostname(), "node_id": ray.get_runtime_context().get_node_id()}
 
-    def evaluate(self, spec: ProblemSpec, index: int, x: np.ndarray) -> tuple:
+    def evaluate(self, spec: ProblemSpec, index: int, x: np.ndarray) -> TaskResult:
         return run_task(spec, index, x)
 
 
@@ -130,7 +129,7 @@ class RayEvaluator:
         return min(cpus, self.max_workers) if self.max_workers is not None else cpus
 
     def _spawn(self) -> _Worker:
-        actor = EvaluationActor.remote()
+        actor = EvaluationActor.remote()  # type: ignore[attr-defined]  # added by @ray.remote
         return _Worker(actor=actor, ready_ref=actor.info.remote())
 
     def _reconcile(self) -> None:
@@ -213,7 +212,7 @@ class RayEvaluator:
         try:
             result = fetched[ref] if fetched is not None and ref in fetched else ray.get(ref)
         except RayTaskError as exc:  # the actor method itself raised (run_task never does on its own)
-            result = (item.task.index, None, f"{type(exc).__name__}: {exc}", 0.0, worker.name)
+            result = TaskResult(item.task.index, None, f"{type(exc).__name__}: {exc}", 0.0, worker.name)
         except RayError as exc:  # the actor is gone: process killed, node lost, ...
             return self._lose(worker, f"worker process died ({worker.name}): {_first_line(exc)}", queue, owner)
         worker.inflight.remove(item)
@@ -239,18 +238,16 @@ class RayEvaluator:
                 worker.inflight.append(item)
                 owner[item.ref] = worker
 
-    def _settle(self, item: _Attempt, result: tuple, queue: deque[_Attempt]) -> EvalOutcome | None:
+    def _settle(self, item: _Attempt, result: TaskResult, queue: deque[_Attempt]) -> EvalOutcome | None:
         """An outcome when the task is finished (success or attempts used up), else requeue it."""
-        index, ev, err, dt, name = result
+        err = result.error
         if err is not None and item.attempt < self.max_attempts:
-            log.info("evaluation %d failed (attempt %d/%d): %s", index, item.attempt, self.max_attempts, err)
+            log.info("evaluation %d failed (attempt %d/%d): %s", result.index, item.attempt, self.max_attempts, err)
             queue.appendleft(_Attempt(item.task, item.attempt + 1))
             return None
         if err is not None:
             err = f"failed after {item.attempt} attempt(s): {err}"
-        evaluation = Evaluation.from_dict(ev) if ev is not None else None
-        return EvalOutcome(index=index, evaluation=evaluation, error=err, attempts=item.attempt, duration_s=dt,
-                           worker=name)
+        return result.outcome(item.attempt, error=err)
 
     def _lose(
         self, worker: _Worker, error: str, queue: deque[_Attempt], owner: dict[Any, _Worker]
@@ -270,7 +267,7 @@ class RayEvaluator:
         self._reconcile()
         if not pending:
             return None
-        return self._settle(pending[0], (pending[0].task.index, None, error, 0.0, worker.name), queue)
+        return self._settle(pending[0], TaskResult(pending[0].task.index, None, error, 0.0, worker.name), queue)
 
     def _expire(self, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> list[EvalOutcome]:
         """Kill every actor whose running evaluation is past `timeout_s`; return the tasks that failed for good."""

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import ray
 
+from workers.base import TaskResult
 from workers.ray_evaluator import RayEvaluator, _Worker
 
 
@@ -61,14 +62,14 @@ class SlotHost:
     async def info(self, slot: int) -> dict[str, Any]:
         return {"pid": os.getpid(), "host": socket.gethostname(), "slot": slot, "sim_host": self.host_index}
 
-    async def evaluate(self, slot: int, spec: Any, index: int, x: np.ndarray) -> tuple:
+    async def evaluate(self, slot: int, spec: Any, index: int, x: np.ndarray) -> TaskResult:
         lock = self.locks.setdefault(slot, asyncio.Lock())
         async with lock:  # one evaluation at a time per simulated worker, like a real actor
             rec = pick(self.records, x)
             dt = float(rec["duration_s"]) * self.time_scale
             await asyncio.sleep(dt)
             ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
-            return index, ev, None, dt, f"{self.name}/{slot}"
+            return TaskResult(index, ev, None, dt, f"{self.name}/{slot}")
 
 
 class _Call:
@@ -116,7 +117,10 @@ class SimulatedRayEvaluator(RayEvaluator):
         if not self._hosts:
             ref = ray.put(self.records)
             self._hosts = [
-                SlotHost.options(max_concurrency=100_000).remote(ref, self.time_scale, i) for i in range(self.n_hosts)
+                SlotHost.options(  # type: ignore[attr-defined]  # added by @ray.remote
+                    max_concurrency=100_000
+                ).remote(ref, self.time_scale, i)
+                for i in range(self.n_hosts)
             ]
         slot = self._next_slot
         self._next_slot += 1

@@ -29,8 +29,9 @@ import numpy as np
 import numpy.typing as npt
 
 from catgait_core.cpg.matsuoka import DT
+from catgait_core.rover import LEG_NAMES
 
-LEGS: tuple[str, ...] = ("FL", "FR", "HL", "HR")
+LEGS: tuple[str, ...] = LEG_NAMES  # one neuron per leg, in the rover's leg order
 N_PHASE = 4
 N_NEURONS = 12
 # Lateral-sequence walk: touchdown order FL 0, HR 0.25, FR 0.5, HL 0.75 (the diagonal sequence rolled

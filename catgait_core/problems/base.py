@@ -9,8 +9,9 @@ must be a pure function of (config, genome): bit-identical in any process, any n
 from __future__ import annotations
 
 import math
+from collections.abc import Sized
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -65,18 +66,14 @@ class GenomeError(ValueError):
     """A genome that cannot be evaluated: wrong shape, non-finite or out of bounds."""
 
 
-class Problem:
-    """Base class: subclasses set the attributes below and implement `_evaluate`."""
+class Sizes:
+    """Numbers of variables, objectives and constraints, read from the bounds and the names: a problem
+    and the description recorded of it answer them alike."""
 
-    name: str = ""
-    var_names: tuple[str, ...] = ()
-    objective_names: tuple[str, ...] = ()
-    constraint_names: tuple[str, ...] = ()
-    xl: np.ndarray
-    xu: np.ndarray
-
-    def __init__(self, **config: Any) -> None:
-        self.config: dict[str, Any] = dict(config)
+    if TYPE_CHECKING:  # declared for the type checker only: pydantic must not take them for fields
+        xl: Sized
+        objective_names: Sized
+        constraint_names: Sized
 
     @property
     def n_var(self) -> int:
@@ -89,6 +86,20 @@ class Problem:
     @property
     def n_constr(self) -> int:
         return len(self.constraint_names)
+
+
+class Problem(Sizes):
+    """Base class: subclasses set the attributes below and implement `_evaluate`."""
+
+    name: str = ""
+    var_names: tuple[str, ...] = ()
+    objective_names: tuple[str, ...] = ()
+    constraint_names: tuple[str, ...] = ()
+    xl: np.ndarray
+    xu: np.ndarray
+
+    def __init__(self, **config: Any) -> None:
+        self.config: dict[str, Any] = dict(config)
 
     def check_genome(self, x: Any) -> np.ndarray:
         """Return x as a float64 vector or raise GenomeError naming what is wrong."""

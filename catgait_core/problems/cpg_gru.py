@@ -28,7 +28,7 @@ from catgait_core.cpg.pgcpg import PeriodModel, generate_pattern
 from catgait_core.cpg.ptrnn import batched_forward
 from catgait_core.metrics import rollout_metrics
 from catgait_core.problems.base import Evaluation, GenomeError
-from catgait_core.problems.simulated import SimulatedProblem, sim_settings
+from catgait_core.problems.simulated import RolloutProblem, fall_constraint, limit_constraints, sim_settings
 from catgait_core.rollout import RolloutPlan, RolloutTrace
 from catgait_core.rover import ROVER
 
@@ -103,7 +103,7 @@ def body_speed(trace: RolloutTrace, window_s: float) -> np.ndarray:
     return np.convolve(padded, np.ones(w) / w, mode="valid")
 
 
-class CpgGruProblem(SimulatedProblem):
+class CpgGruProblem(RolloutProblem):
     """One 2407-gene genome -> its open-loop joint targets for v(t) -> one PyBullet rollout."""
 
     name = "cpg-gru"
@@ -148,6 +148,7 @@ class CpgGruProblem(SimulatedProblem):
         if isinstance(seed_count, bool) or not isinstance(seed_count, int) or seed_count < 1:
             raise ValueError(f"seed_count must be a positive whole number, got {seed_count!r}")
         self.settings = sim_settings(sim)
+        self.seconds = self.profile.seconds
         super().__init__(
             speed_start=self.profile.start,
             speed_end=self.profile.end,
@@ -233,14 +234,15 @@ class CpgGruProblem(SimulatedProblem):
         speed[: trace.steps] = measured[samples] if measured.size else 0.0
         speed_error = float(np.sqrt(np.mean((speed - target) ** 2)))
         fell = trace.fall_time is not None
-        fall = max((seconds - t_actual) / seconds, 1e-6) if fell else min(trace.fall_margin, 0.0)
         g = [
-            fall,
+            fall_constraint(trace, seconds),
             trace.max_abs_y - self.config["max_lateral_drift"],
-            trace.saturated_fraction - self.config["max_saturated_fraction"],
+            *limit_constraints(
+                trace,
+                max_saturated_fraction=self.config["max_saturated_fraction"],
+                joint_speed_limit=self.config["joint_speed_limit"],
+            ),
         ]
-        if self.config["joint_speed_limit"] is not None:
-            g.append(trace.peak_joint_speed - float(self.config["joint_speed_limit"]))
         every = max(1, int(round(TRACE_EVERY_S / dt)))
         metrics = rollout_metrics(trace, seconds)
         metrics.update(

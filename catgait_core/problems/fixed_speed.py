@@ -22,7 +22,7 @@ from catgait_core import genome
 from catgait_core.gaits import gait_library, speed_ladder
 from catgait_core.metrics import rollout_metrics
 from catgait_core.problems.base import Evaluation
-from catgait_core.problems.simulated import SimulatedProblem, sim_settings
+from catgait_core.problems.simulated import RolloutProblem, fall_constraint, limit_constraints, sim_settings
 from catgait_core.reference import reference_genome
 from catgait_core.rollout import RolloutPlan, RolloutTrace
 from catgait_core.rover import ROVER
@@ -72,7 +72,7 @@ def plan_from_trajectory(p: genome.GaitParams, traj: JointTrajectory) -> Rollout
     )
 
 
-class FixedSpeedProblem(SimulatedProblem):
+class FixedSpeedProblem(RolloutProblem):
     """One genome -> one PyBullet rollout of `seconds`, in a fresh world on a kept client."""
 
     name = "fixed-speed"
@@ -107,12 +107,12 @@ class FixedSpeedProblem(SimulatedProblem):
         self.settings = sim_settings(sim)
         xl, xu = genome.bounds(lateral_sequence)
         i_speed = genome.VAR_NAMES.index("speed")
-        for key, value in (("speed_min", speed_min), ("speed_max", speed_max)):
-            if value is not None and not (
-                isinstance(value, (int, float)) and not isinstance(value, bool)
-                and xl[i_speed] <= value <= xu[i_speed]
+        for key, bound in (("speed_min", speed_min), ("speed_max", speed_max)):
+            if bound is not None and not (
+                isinstance(bound, (int, float)) and not isinstance(bound, bool)
+                and xl[i_speed] <= bound <= xu[i_speed]
             ):
-                raise ValueError(f"{key} must be a number in [{xl[i_speed]}, {xu[i_speed]}] m/s, got {value!r}")
+                raise ValueError(f"{key} must be a number in [{xl[i_speed]}, {xu[i_speed]}] m/s, got {bound!r}")
         if speed_min is not None:
             xl[i_speed] = float(speed_min)
         if speed_max is not None:
@@ -227,17 +227,14 @@ class FixedSpeedProblem(SimulatedProblem):
         torque = trace.torque_sq_sum * trace.dt / t_actual
         distance = float(trace.end_position[0] - trace.start_position[0])
         speed_obj = -distance / seconds
-        fall = (seconds - t_actual) / seconds if trace.fall_time is not None else min(trace.fall_margin, 0.0)
-        if trace.fall_time is not None:
-            fall = max(fall, 1e-6)
         g = [
-            fall,
+            fall_constraint(trace, seconds),
             trace.max_abs_y - self.config["max_lateral_drift"] - self.config["drift_per_metre"] * max(distance, 0.0),
             reach,
-            trace.saturated_fraction - self.config["max_saturated_fraction"],
+            *limit_constraints(
+                trace, max_saturated_fraction=self.config["max_saturated_fraction"], joint_speed_limit=speed_limit
+            ),
         ]
-        if speed_limit is not None:
-            g.append(trace.peak_joint_speed - float(speed_limit))
         metrics = rollout_metrics(trace, seconds)
         metrics.update(simulated=True, reach_violation=reach, target_speed=p.speed)
         return Evaluation(objectives=np.array([torque, speed_obj]), constraints=np.array(g), metrics=metrics), trace

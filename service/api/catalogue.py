@@ -1,6 +1,7 @@
 """What a client needs to build and read jobs without reading the source: each problem's options
 (name, type, default, bounds, meaning, unit), its objectives (label, unit, display sign) and
-constraints, and the job status machine. The dashboard and `catgait problems` take all of it from here.
+constraints, and what the API refuses in a job's problem_config. `GET /api/problems` (routes/system.py)
+serves it; the dashboard and `catgait problems` take all of it from there.
 
 Types and defaults are read from the problem classes' signatures at run time, so they follow the
 science code; meanings, units and bounds are written here once. An option the science code gains
@@ -14,7 +15,13 @@ import typing
 from functools import cache
 from typing import Any
 
-from service.api.schemas import MAX_CONFIG_EVAL_DELAY, MAX_CONFIG_N_VAR, SERVER_ONLY_CONFIG
+from catgait_core.problems.registry import PROBLEM_NAMES, make_problem, problem_class
+
+# problem_config keys a client may not set through the API: they are hooks for trusted local code
+# (ZDT's `eval_log` makes the evaluating process append to a file path of the caller's choosing)
+SERVER_ONLY_CONFIG = {"eval_log": "it makes the server write to a file of the caller's choosing"}
+MAX_CONFIG_N_VAR = 10_000  # a larger ZDT allocates gigabytes before any check could refuse it
+MAX_CONFIG_EVAL_DELAY = 10.0  # s per evaluation: a test/demo knob, not a way to park a runner for hours
 
 # option -> (meaning, unit, lower bound, upper bound); bounds None where open
 _OPTIONS: dict[str, tuple[str, str | None, float | None, float | None]] = {
@@ -82,23 +89,9 @@ def _type_name(annotation: Any) -> str:
             "str | None": "string | null"}.get(text, text)
 
 
-def _problem_class(name: str) -> type:
-    if name.startswith("zdt"):
-        from catgait_core.problems.zdt import ZDTProblem
-
-        return ZDTProblem
-    if name == "fixed-speed":
-        from catgait_core.problems.fixed_speed import FixedSpeedProblem
-
-        return FixedSpeedProblem
-    from catgait_core.problems.cpg_gru import CpgGruProblem
-
-    return CpgGruProblem
-
-
 def options(name: str) -> list[dict[str, Any]]:
     """The problem_config keys problem `name` accepts through the API, from its constructor."""
-    cls = _problem_class(name)
+    cls = problem_class(name)
     try:
         hints = typing.get_type_hints(cls.__init__)
     except Exception:  # noqa: BLE001 - unresolvable annotations: fall back to their text
@@ -120,8 +113,6 @@ def options(name: str) -> list[dict[str, Any]]:
 @cache
 def description(name: str) -> dict[str, Any]:
     """The default-configured problem's names (objectives, constraints, variables) and frozen config."""
-    from catgait_core.problems.registry import make_problem
-
     return make_problem(name).describe()
 
 
@@ -146,34 +137,20 @@ def config_help(name: str, unknown: list[str]) -> str:
     return f"unknown key(s) for {name}: {', '.join(sorted(unknown))}; valid keys: {valid}"
 
 
-def problem_entry(name: str, rule_for: Any, rollout_problems: tuple[str, ...]) -> Any:
-    """The full catalogue entry of one problem (builds it once: cpg-gru imports PyTorch, seconds)."""
-    from service.api.schemas import ProblemOut
-
-    d = description(name)
-    return ProblemOut(
-        name=name, rollout=name in rollout_problems, hypervolume_rule=rule_for(name), n_var=len(d.get("xl", [])),
-        options=options(name), objectives=objectives(list(d["objective_names"])),
-        constraints=constraints(list(d["constraint_names"])),
-        metric_units=METRIC_UNITS if name in rollout_problems else {},
-    )
-
-
-def problem_catalogue(rule_for: Any, rollout_problems: tuple[str, ...], *, brief: bool = False) -> list[Any]:
-    from catgait_core.problems.registry import PROBLEM_NAMES
-    from service.api.schemas import ProblemOut
-
-    if brief:
-        return [ProblemOut(name=n, rollout=n in rollout_problems, hypervolume_rule=rule_for(n)) for n in PROBLEM_NAMES]
-    return [problem_entry(n, rule_for, rollout_problems) for n in PROBLEM_NAMES]
-
-
-def status_machine() -> Any:
-    from service.api.schemas import StatusesOut, TransitionOut
-    from service.storage import repository as repo
-
-    return StatusesOut(
-        statuses=list(repo.JOB_STATUSES), terminal=list(repo.TERMINAL_STATUSES),
-        transitions=[TransitionOut(action=a, from_statuses=list(src), to=dst)
-                     for a, (src, dst, _noop) in repo._TRANSITIONS.items()],  # noqa: SLF001 - the one source
-    )
+def check_api_config(problem: str, config: dict[str, Any]) -> None:
+    """What the API refuses in a job's problem_config beyond the spec's own rules (ValueError names the
+    key): server-only hooks, sizes that would exhaust the server, keys the problem does not take."""
+    for key, why in SERVER_ONLY_CONFIG.items():
+        if key in config:
+            raise ValueError(f"problem_config.{key}: not accepted through the API ({why})")
+    n_var = config.get("n_var")
+    if isinstance(n_var, (int, float)) and not isinstance(n_var, bool) and abs(n_var) > MAX_CONFIG_N_VAR:
+        raise ValueError(f"problem_config.n_var: at most {MAX_CONFIG_N_VAR} through the API, got {n_var}")
+    if problem in PROBLEM_NAMES:
+        known = {o["name"] for o in options(problem)}
+        unknown = [k for k in config if k not in known]
+        if unknown:
+            raise ValueError(f"problem_config: {config_help(problem, unknown)}")
+    delay = config.get("eval_delay")
+    if isinstance(delay, (int, float)) and not isinstance(delay, bool) and delay > MAX_CONFIG_EVAL_DELAY:
+        raise ValueError(f"problem_config.eval_delay: at most {MAX_CONFIG_EVAL_DELAY} s via the API, got {delay}")

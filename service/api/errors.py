@@ -12,7 +12,7 @@ from fastapi.responses import JSONResponse
 
 from service.api.schemas import ErrorOut, ValidationErrorOut
 from service.api.views import GenomesPruned
-from service.runner.spec import SpecError
+from service.jobs.spec import SpecError
 from service.storage.repository import IllegalTransition, JobNotFound
 
 _WHERE = {"body": "", "query": "query parameter ", "path": "path parameter ", "header": "header "}

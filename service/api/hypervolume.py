@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 from pymoo.indicators.hv import HV
 
+from service.jobs.description import ProblemDescription
+
 ZDT_RULE = "bounds: ideal = objective lower bounds, reference = upper bounds + 10 % of the range"
 FIXED_SPEED_RULE = (
     "torque: ideal 0, reference 12 * force_limit^2 (every joint saturated all trial); "
@@ -59,17 +61,17 @@ def rule_for(problem: str) -> str:
     return FIRST_GEN_RULE
 
 
-def static_reference(problem: str, description: dict[str, Any]) -> HVReference | None:
+def static_reference(problem: str, description: ProblemDescription) -> HVReference | None:
     """The reference of a problem that has one from its bounds; None for the first-generation rule."""
     if problem in ("zdt1", "zdt2"):
         return HVReference(np.array([0.0, 0.0]), np.array([1.1, 11.0]), ZDT_RULE)
     if problem == "zdt3":
         return HVReference(np.array([0.0, -1.0]), np.array([1.1, 11.0]), ZDT_RULE)
     if problem == "fixed-speed":
-        sim = (description.get("config") or {}).get("sim") or {}
+        sim = description.config.get("sim") or {}
         force_limit = float(sim.get("force_limit", 3.0))
-        names = list(description.get("var_names") or [])
-        v_max = float(description["xu"][names.index("speed")]) if "speed" in names else 2.0
+        names = description.var_names
+        v_max = float(description.xu[names.index("speed")]) if "speed" in names else 2.0
         return HVReference(np.array([0.0, -v_max]), np.array([N_JOINTS * force_limit**2, 0.0]), FIXED_SPEED_RULE)
     return None
 

@@ -14,7 +14,6 @@ slow replay (≈ 50 ms per rendered frame) does not hold up the plots of another
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import math
 import os
@@ -28,13 +27,13 @@ from typing import Any
 import numpy as np
 
 from catgait_core.analysis import individual_report
-from catgait_core.problems.base import Problem, jsonable
+from catgait_core.problems.base import jsonable
 from catgait_core.problems.registry import make_problem
+from catgait_core.problems.simulated import RolloutProblem
+from catgait_core.replay import frames_to_gif, replay_render_every
 from catgait_core.rover import LEG_NAMES
 
 CACHE_VERSION = 1  # bump when the report layout or the replay rendering changes
-MAX_REPLAY_FRAMES = 150  # longer trials are rendered with fewer frames per simulated second
-BASE_RENDER_EVERY = 40  # physics steps per frame at 1 kHz: 25 frames per simulated second
 
 
 class NoRollout(Exception):
@@ -96,7 +95,7 @@ class AnalysisCache:
         self.cache_dir = Path(cache_dir) if cache_dir else None
         self.memory = ByteLRU(max_bytes)
         self._locks = {"report": threading.Lock(), "replay": threading.Lock()}
-        self._problems: dict[str, OrderedDict[str, Problem]] = {"report": OrderedDict(), "replay": OrderedDict()}
+        self._problems: dict[str, OrderedDict[str, RolloutProblem]] = {"report": OrderedDict(), "replay": OrderedDict()}
         self.computed = {"report": 0, "replay": 0}  # rollouts actually run (for tests and /metrics)
 
     # ------------------------------------------------------------------ public
@@ -116,7 +115,9 @@ class AnalysisCache:
 
     # ------------------------------------------------------------------ caching
 
-    def _cached(self, kind: str, subject: Subject, compute: Callable[[Problem, Subject], bytes]) -> tuple[bytes, str]:
+    def _cached(
+        self, kind: str, subject: Subject, compute: Callable[[RolloutProblem, Subject], bytes]
+    ) -> tuple[bytes, str]:
         key = subject.key(kind)
         hit = self.memory.get(key)
         if hit is not None:
@@ -159,16 +160,16 @@ class AnalysisCache:
         except OSError:
             pass  # the disk cache is an optimisation; a full or read-only disk must not fail a request
 
-    def _problem(self, kind: str, subject: Subject) -> Problem:
+    def _problem(self, kind: str, subject: Subject) -> RolloutProblem:
         """A built problem per (kind, problem config); a few are kept, each with its PyBullet client."""
         cache = self._problems[kind]
         pkey = json.dumps([subject.problem, subject.config], sort_keys=True, default=str)
         problem = cache.get(pkey)
         if problem is None:
-            problem = make_problem(subject.problem, **subject.config)
-            if not callable(getattr(problem, "rollout", None)):
+            built = make_problem(subject.problem, **subject.config)
+            if not isinstance(built, RolloutProblem):
                 raise NoRollout(f"problem {subject.problem!r} has no simulated rollout to analyse")
-            cache[pkey] = problem
+            cache[pkey] = problem = built
             while len(cache) > 4:
                 cache.popitem(last=False)
         cache.move_to_end(pkey)
@@ -177,9 +178,9 @@ class AnalysisCache:
     # ------------------------------------------------------------------ computations
 
     @staticmethod
-    def _compute_report(problem: Problem, subject: Subject) -> bytes:
+    def _compute_report(problem: RolloutProblem, subject: Subject) -> bytes:
         x = problem.check_genome(subject.x)
-        evaluation, trace = problem.rollout(x, record=True)  # type: ignore[attr-defined]
+        evaluation, trace = problem.rollout(x, record=True)
         target = evaluation.metrics.get("target_speed", float("nan"))
         report = individual_report(evaluation, trace, target)
         report["gait"] = realised_gait(evaluation.metrics, problem.var_names, x)
@@ -191,38 +192,13 @@ class AnalysisCache:
         return json.dumps(jsonable(report), separators=(",", ":")).encode()
 
     @staticmethod
-    def _compute_replay(problem: Problem, subject: Subject) -> bytes:
+    def _compute_replay(problem: RolloutProblem, subject: Subject) -> bytes:
         x = problem.check_genome(subject.x)
-        seconds = float(getattr(problem, "seconds", 5.0))
-        every = replay_render_every(seconds, getattr(getattr(problem, "settings", None), "dt", 1e-3))
-        _, trace = problem.rollout(x, record=False, render_every=every)  # type: ignore[attr-defined]
+        every = replay_render_every(problem.seconds, problem.settings.dt)
+        _, trace = problem.rollout(x, record=False, render_every=every)
         if trace is None or not trace.frames:
             raise NoRollout("this genome was not simulated (its trajectory is unreachable): nothing to replay")
-        dt = getattr(trace, "dt", 1e-3)
-        return frames_to_gif(trace.frames, frame_ms=every * dt * 1000.0)
-
-
-def replay_render_every(seconds: float, dt: float) -> int:
-    """Physics steps per replay frame: 25 fps of simulated time, fewer for long trials (cap on frames).
-
-    Kept a multiple of 10 ms so the GIF (whose delays are in centiseconds) plays at real time.
-    """
-    steps = int(math.ceil(seconds / dt))
-    every = max(BASE_RENDER_EVERY, int(math.ceil(steps / MAX_REPLAY_FRAMES)))
-    per_cs = max(1, int(round(0.01 / dt)))
-    return int(math.ceil(every / per_cs) * per_cs)
-
-
-def frames_to_gif(frames: list[np.ndarray], frame_ms: float) -> bytes:
-    """Encode RGB frames as a looping animated GIF (one adaptive palette per frame)."""
-    from PIL import Image
-
-    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)).quantize(colors=128, dither=Image.Dither.NONE)
-              for f in frames]
-    buf = io.BytesIO()
-    images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=int(round(frame_ms)),
-                   loop=0, disposal=1)
-    return buf.getvalue()
+        return frames_to_gif(trace.frames, frame_ms=every * trace.dt * 1000.0)
 
 
 def realised_gait(metrics: dict[str, Any], var_names: tuple[str, ...], x: np.ndarray) -> dict[str, Any]:

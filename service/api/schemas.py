@@ -14,16 +14,12 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from catgait_core.problems.registry import PROBLEM_NAMES
-from service.runner.spec import JobSpec
+from service.api.catalogue import check_api_config
+from service.jobs.spec import JobSpec, ValidJob, validate_job
 
 JobStatus = Literal["queued", "running", "paused", "cancelled", "completed", "failed"]
 INT32_MAX = 2**31 - 1  # ids and generation numbers are 32-bit integers in PostgreSQL
 
-# problem_config keys a client may not set through the API: they are hooks for trusted local code
-# (ZDT's `eval_log` makes the evaluating process append to a file path of the caller's choosing)
-SERVER_ONLY_CONFIG = {"eval_log": "it makes the server write to a file of the caller's choosing"}
-MAX_CONFIG_N_VAR = 10_000  # a larger ZDT allocates gigabytes before any check could refuse it
-MAX_CONFIG_EVAL_DELAY = 10.0  # s per evaluation: a test/demo knob, not a way to park a runner for hours
 
 
 class _Out(BaseModel):
@@ -48,8 +44,9 @@ class ValidationErrorOut(_Out):
 
 
 class JobCreate(JobSpec):
-    """A job spec (the runner's `JobSpec`, so the API accepts exactly what the runner can run) plus a
-    display name. `seed` defaults to a random one, which is then stored: every job is reproducible."""
+    """The request body: a job spec (`service.jobs.JobSpec`, so the API accepts exactly what a runner can
+    run) plus a display name, on the wire as one flat object. `seed` defaults to a random one, which is
+    then stored: every job is reproducible. `validated()` is the one step from a request to a job."""
 
     model_config = ConfigDict(
         extra="forbid",
@@ -62,26 +59,16 @@ class JobCreate(JobSpec):
 
     @model_validator(mode="after")
     def _api_safe_config(self) -> JobCreate:
-        for key, why in SERVER_ONLY_CONFIG.items():
-            if key in self.problem_config:
-                raise ValueError(f"problem_config.{key}: not accepted through the API ({why})")
-        n_var = self.problem_config.get("n_var")
-        if isinstance(n_var, (int, float)) and not isinstance(n_var, bool) and abs(n_var) > MAX_CONFIG_N_VAR:
-            raise ValueError(f"problem_config.n_var: at most {MAX_CONFIG_N_VAR} through the API, got {n_var}")
-        from service.api.catalogue import config_help, options
-
-        if self.problem in PROBLEM_NAMES:
-            known = {o["name"] for o in options(self.problem)}
-            unknown = [k for k in self.problem_config if k not in known]
-            if unknown:
-                raise ValueError(f"problem_config: {config_help(self.problem, unknown)}")
-        delay = self.problem_config.get("eval_delay")
-        if isinstance(delay, (int, float)) and not isinstance(delay, bool) and delay > MAX_CONFIG_EVAL_DELAY:
-            raise ValueError(f"problem_config.eval_delay: at most {MAX_CONFIG_EVAL_DELAY} s via the API, got {delay}")
+        check_api_config(self.problem, self.problem_config)
         return self
 
-    def to_spec(self) -> JobSpec:
-        return JobSpec.model_validate(self.model_dump(exclude={"name"}))
+    def validated(self, *, default_keep_every_k: int) -> ValidJob:
+        """The one step from a request to a job: the spec (the server's `keep_every_k` unless the
+        request set it) with its problem built once (`validate_job`; SpecError is a 400)."""
+        spec = JobSpec.model_validate(self.model_dump(exclude={"name"}))
+        if "keep_every_k" not in self.model_fields_set:
+            spec = spec.model_copy(update={"keep_every_k": default_keep_every_k})
+        return validate_job(spec)
 
 
 class JobOut(_Out):

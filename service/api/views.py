@@ -66,7 +66,7 @@ def _rows(a: np.ndarray | None, n: int) -> list[list[float]]:
 
 
 def hv_reference(session: Session, job: JobRow, cache_ns: str) -> hvmod.HVReference | None:
-    ref = hvmod.static_reference(job.problem, job.problem_description or {})
+    ref = hvmod.static_reference(job.problem, job.description)
     if ref is not None:
         return ref
     key = ("ref", cache_ns, job.id, job.created_at)
@@ -104,7 +104,7 @@ def generation_hv(
 def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
     p = queries.job_progress(session, job_id=job_id)
     job = p.job
-    d = job.problem_description or {}
+    d = job.description
     hv = generation_hv(session, job, p.generations_done, cache_ns) if p.generations_done > 0 else None
     return JobOut(
         id=job.id,
@@ -112,10 +112,10 @@ def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
         problem=job.problem,
         status=job.status,  # type: ignore[arg-type]
         spec=dict(job.spec),
-        problem_settings=dict(d.get("config") or {}),
-        objective_names=list(d.get("objective_names", [])),
-        constraint_names=list(d.get("constraint_names", [])),
-        n_var=len(d.get("xl", [])),
+        problem_settings=dict(d.config),
+        objective_names=list(d.objective_names),
+        constraint_names=list(d.constraint_names),
+        n_var=d.n_var,
         generation=p.generations_done,
         generations_total=p.generations_total,
         evaluations_done=p.evaluations_done,
@@ -140,7 +140,7 @@ def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
 def population_out(
     session: Session, job: JobRow, pop: queries.Population, cache_ns: str, positions: np.ndarray | None = None
 ) -> PopulationOut:
-    d = job.problem_description or {}
+    d = job.description
     n_all = len(pop.F)
     sel = np.arange(n_all) if positions is None else np.asarray(positions, dtype=np.int64)
     F = pop.F.reshape(n_all, -1)
@@ -158,9 +158,9 @@ def population_out(
         generation=pop.gen,
         size=n,
         positions=[int(i) for i in sel],
-        objective_names=list(d.get("objective_names", [])),
-        constraint_names=list(d.get("constraint_names", [])),
-        var_names=list(d.get("var_names", [])),
+        objective_names=list(d.objective_names),
+        constraint_names=list(d.constraint_names),
+        var_names=list(d.var_names),
         genomes=None if X is None else _rows(X, n),
         genomes_retained=X is not None,
         genome_note=None if X is not None else retention_note(job, pop.gen),
@@ -230,8 +230,8 @@ def history_out(
     when given (a 2000-generation job: read and score only those); evaluations per generation are
     the deltas of NSGA-II's cumulative count, read from the scalar counters of every generation."""
     job = repo.get_job(session, job_id=job_id)
-    d = job.problem_description or {}
-    names = list(d.get("objective_names", []))
+    d = job.description
+    names = list(d.objective_names)
     ref = hv_reference(session, job, cache_ns)
     points: list[HistoryPoint] = []
     counters = queries.generation_counters(session, job_id=job_id, since_gen=max(0, since - 2))
@@ -288,8 +288,8 @@ def history_out(
 def individual_out(session: Session, job_id: int, gen: int, index: int) -> IndividualOut:
     job = repo.get_job(session, job_id=job_id)
     ind = queries.get_individual(session, job_id=job_id, gen=gen, index=index)
-    d = job.problem_description or {}
-    onames, cnames = list(d.get("objective_names", [])), list(d.get("constraint_names", []))
+    d = job.description
+    onames, cnames = list(d.objective_names), list(d.constraint_names)
     f = None if ind.f is None else np.asarray(ind.f).reshape(-1)
     g = None if ind.g is None else np.asarray(ind.g).reshape(-1)
     done = ind.status != "pending" and f is not None
@@ -314,7 +314,7 @@ def individual_out(session: Session, job_id: int, gen: int, index: int) -> Indiv
 
 
 def members_out(session: Session, job: JobRow, pop: queries.Population) -> MembersOut:
-    d = job.problem_description or {}
+    d = job.description
     n = len(pop.F)
     origin = pop.origin.reshape(n, 2)
     evals = api_reads.evaluations_by_key(session, job_id=job.id, keys=origin)
@@ -332,8 +332,8 @@ def members_out(session: Session, job: JobRow, pop: queries.Population) -> Membe
             duration_s=ev.duration_s if ev is not None else None, worker=ev.worker if ev is not None else None,
             attempts=ev.attempts if ev is not None else 0,
         ))
-    return MembersOut(job_id=job.id, generation=pop.gen, objective_names=list(d.get("objective_names", [])),
-                      constraint_names=list(d.get("constraint_names", [])), members=members)
+    return MembersOut(job_id=job.id, generation=pop.gen, objective_names=list(d.objective_names),
+                      constraint_names=list(d.constraint_names), members=members)
 
 
 def evaluations_out(session: Session, job_id: int) -> EvaluationsOut:

@@ -1,28 +1,15 @@
 """The `catgait` command line: one module per group of subcommands, each with `register(subparsers)`.
 
 Every subcommand reports bad input as one line on stderr and exit code 2 (`CLIError`), never a
-traceback. Modules are imported lazily so `catgait evaluate` does not pay for FastAPI or Ray.
+traceback. Heavy libraries are imported by the command that uses them, so `catgait evaluate` does not
+pay for FastAPI or Ray.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
-
-# module name -> subcommands it registers (so `catgait --help` lists them without importing all)
-COMMAND_MODULES: dict[str, tuple[str, ...]] = {
-    "service.cli.core_commands": ("evaluate", "urdf", "demo"),
-    "service.cli.db_commands": ("db",),
-    "service.cli.run_commands": ("run-job",),
-    "service.cli.client_commands": ("submit", "status", "pause", "resume", "cancel", "export", "problems"),
-    "service.cli.serve_commands": ("serve", "worker"),
-    "service.cli.cpg_commands": ("init-cpg",),
-    "service.cli.replay_commands": ("replay",),
-    "service.cli.gaits_commands": ("gaits",),
-    "service.cli.report_commands": ("report",),
-}
 
 
 class CLIError(Exception):
@@ -35,28 +22,32 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """Every subcommand. The command modules import only the standard library and numpy at the top;
+    what a command needs (FastAPI, Ray, PyBullet, PyTorch) is imported when it runs."""
+    from service.cli import (
+        client_commands,
+        core_commands,
+        cpg_commands,
+        db_commands,
+        gaits_commands,
+        replay_commands,
+        report_commands,
+        run_commands,
+        serve_commands,
+    )
+
     parser = _Parser(prog="catgait", description="Distributed evolutionary gait optimisation")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    wanted = argv[0] if argv else None
-    for module_name, commands in COMMAND_MODULES.items():
-        if wanted is not None and wanted not in commands and not wanted.startswith("-"):
-            for c in commands:  # placeholder so `catgait --help`/unknown command messages list it
-                sub.add_parser(c, add_help=False)
-            continue
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            continue
+    for module in (core_commands, db_commands, run_commands, client_commands, serve_commands, cpg_commands,
+                   replay_commands, gaits_commands, report_commands):
         module.register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(argv)
+    parser = build_parser()
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)
     if func is None:

@@ -96,10 +96,7 @@ def load_genome_file_config(path: str) -> tuple[str, np.ndarray, dict[str, Any]]
         return "cpg-gru", vec, config
     if vec.size == genome.N_VAR:
         return "fixed-speed", vec, {}
-    try:
-        from catgait_core.cpg.genome import N_PARAMS as CPG_N
-    except ImportError:  # pragma: no cover - before the CPG problem lands
-        CPG_N = 2407
+    from catgait_core.cpg.genome import N_PARAMS as CPG_N
     if vec.size == CPG_N:
         return "cpg-gru", vec, {}
     raise CLIError(f'"x" has {vec.size} values; a fixed-speed genome has {genome.N_VAR}, a CPG+GRU genome {CPG_N}')

@@ -92,10 +92,9 @@ def _start_server(args: argparse.Namespace, url: str) -> subprocess.Popen[bytes]
         cmd += ["--db", args.db]
     if args.cpus:
         cmd += ["--cpus", str(args.cpus)]
-    log = Path(LOG_FILE).open("ab")
     print(f"starting `catgait serve` on {url} (log: {LOG_FILE}) ...", flush=True)
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
-    log.close()
+    with Path(LOG_FILE).open("ab") as log:  # the child keeps its own copy of the descriptor
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
     print(f"server pid {proc.pid}", flush=True)
     deadline = time.monotonic() + args.startup_timeout
     while not _healthy(url):

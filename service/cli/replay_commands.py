@@ -44,7 +44,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     seconds = float(problem.config["seconds"])
     render_every = 0
     if not args.no_gif:
-        from service.api.individual_analysis import replay_render_every
+        from catgait_core.replay import replay_render_every
 
         render_every = replay_render_every(seconds, problem.settings.dt)
     print(f"simulating {seconds:g} s of {problem.name}" + ("" if args.no_gif else " and rendering frames") + " ...")
@@ -55,7 +55,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     written = [_write_json(out / "report.json", report)]
     written += _plots(report, out)
     if not args.no_gif:
-        from service.api.individual_analysis import frames_to_gif
+        from catgait_core.replay import frames_to_gif
 
         gif = frames_to_gif(trace.frames, frame_ms=render_every * problem.settings.dt * 1000.0)
         (out / "replay.gif").write_bytes(gif)

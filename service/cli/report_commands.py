@@ -21,9 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from catgait_core.rover import LEG_NAMES
 from service.cli import CLIError
-
-LEGS = ("FL", "FR", "HL", "HR")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,7 +47,7 @@ def _point(gen: int, index: int, cv: float, m: dict[str, Any], torque: float) ->
     period = 1.0 / freq
     row = {"gen": gen, "index": index, "speed": m["mean_speed"], "torque": torque,
            "stride_length": m["stride_length"], "period": period}
-    for leg in LEGS:
+    for leg in LEG_NAMES:
         duty = m[f"duty_{leg}"]
         row[f"stance_{leg}"], row[f"swing_{leg}"], row[f"duty_{leg}"] = duty * period, (1 - duty) * period, duty
     return row
@@ -145,7 +144,7 @@ def _plot(rows: list[dict[str, Any]], out: Path, job_id: int) -> None:
 
     v = [r["speed"] for r in rows]
     fig, (abs_ax, rel_ax) = plt.subplots(1, 2, figsize=(11, 4))
-    for k, leg in enumerate(LEGS):
+    for k, leg in enumerate(LEG_NAMES):
         abs_ax.plot(v, [r[f"stance_{leg}"] for r in rows], "o", color=f"C{k}", label=f"{leg} stance")
         abs_ax.plot(v, [r[f"swing_{leg}"] for r in rows], "x", color=f"C{k}", label=f"{leg} swing")
         rel_ax.plot(v, [r[f"duty_{leg}"] for r in rows], "o", color=f"C{k}", label=f"{leg} stance")

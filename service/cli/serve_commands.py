@@ -116,15 +116,16 @@ def _display_host(host: str) -> str:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    settings = _settings(args)
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    sock = _bind(settings.host, settings.port)  # a busy port is reported before the app (and PyBullet) load
+
     import uvicorn
 
     from service.main import create_app
     from service.runner.background import start_runner_thread
     from service.storage.migrate import upgrade
 
-    settings = _settings(args)
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    sock = _bind(settings.host, settings.port)
     closers: list[Any] = []
     runner = None
     try:
@@ -162,7 +163,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         for c in closers:
             try:
                 c.close()
-            except Exception:  # noqa: BLE001 - shutting down: report, continue
+            except Exception:  # shutting down: report, continue
                 log.warning("error while closing %r", c, exc_info=True)
         sock.close()
     return 0

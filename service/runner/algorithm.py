@@ -8,7 +8,6 @@ exactly that set and `restore()` rebuilds an algorithm from it, so the database 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -21,29 +20,13 @@ from pymoo.operators.mutation.pm import PM
 from pymoo.problems.static import StaticProblem
 
 from catgait_core.problems.base import Problem
+from service.jobs.spec import JobSpec
+from service.jobs.state import AlgorithmState
 from service.runner.duplicates import SortedDuplicateElimination
-from service.runner.spec import JobSpec
 
 
 class DeterminismError(RuntimeError):
     """A restored algorithm asked for offspring that differ from the ones stored before the crash."""
-
-
-@dataclass(frozen=True)
-class AlgorithmState:
-    """The survivors after generation `gen` plus everything needed to continue from there."""
-
-    gen: int  # the generation whose survivors these are (1 = initial population)
-    X: np.ndarray  # (n, n_var) float64
-    F: np.ndarray  # (n, n_obj)
-    G: np.ndarray  # (n, n_constr)
-    CV: np.ndarray  # (n, 1)
-    rank: np.ndarray  # (n,) int64; -1 = not ranked (infeasible survivor)
-    crowding: np.ndarray  # (n,) float64, holds inf; NaN = not computed (infeasible survivor)
-    origin: np.ndarray  # (n, 2) int64: (generation, index) where each survivor was evaluated
-    rng_state: dict[str, Any]  # numpy bit-generator state (PCG64: 128-bit ints)
-    n_iter: int
-    n_eval: int
 
 
 class _Shape(PymooProblem):

@@ -12,7 +12,7 @@ import numpy as np
 from pymoo.operators.survival.rank_and_crowding.metrics import calc_crowding_distance
 from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
-from service.storage.repository import ArchiveUpdate
+from service.storage.generations import ArchiveUpdate
 
 
 @dataclass

@@ -26,7 +26,7 @@ class RunnerThread(threading.Thread):
     def run(self) -> None:
         try:
             self.runner.run_forever()
-        except BaseException as exc:  # noqa: BLE001 - surfaced through .error for the host process
+        except BaseException as exc:  # surfaced through .error for the host process
             self.error = exc
             log.exception("runner thread died")
 

@@ -30,7 +30,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from pymoo.core.population import Population
@@ -39,19 +39,18 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from catgait_core.problems.base import Problem
-from service.runner import telemetry
-from service.runner.algorithm import AlgorithmState, DeterminismError, Nsga2Driver
-from service.runner.archive import Archive
-from service.runner.spec import JobSpec
-from service.runner.writer import ResultWriter
+from service import telemetry
+from service.jobs.spec import JobSpec
+from service.jobs.state import AlgorithmState
+from service.runner.algorithm import DeterminismError, Nsga2Driver
+from service.runner.context import JobContext, RunResult
+from service.runner.generation import run_generation
+from service.storage import generations as gen_store
 from service.storage import repository as repo
 from service.storage.arrays import unpack
 from service.storage.models import GenerationRow
-from workers.base import EvalTask, ProblemSpec
+from workers.base import EvalTask
 from workers.stream import open_stream
-
-if TYPE_CHECKING:
-    from service.runner.runner import JobRunner, RunResult, _Heartbeat
 
 log = logging.getLogger("catgait.runner")
 
@@ -148,37 +147,19 @@ def _load_genomes(s: Session, job_id: int, keys: list[Key]) -> dict[Key, np.ndar
 @dataclass
 class _Pending:
     x: np.ndarray
-    result: repo.StoredResult | None = None
+    result: gen_store.StoredResult | None = None
 
 
-def run_steady(
-    runner: JobRunner,
-    s: Session,
-    rs: ResultWriter,
-    job_id: int,
-    spec: JobSpec,
-    problem: Problem,
-    pspec: ProblemSpec,
-    archive: Archive,
-    hb: _Heartbeat,
-    state: AlgorithmState | None,
-    progress: list[int],
-) -> RunResult:
+def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
     """The steady-state loop of a claimed job (see the module docstring)."""
-    from service.runner.runner import RunResult
-
+    spec, problem, s, job_id = ctx.spec, ctx.problem, ctx.session, ctx.job_id
     assert spec.steady_batch is not None
     b = spec.steady_batch
     if state is None:  # the initial population: one generation with a barrier
         first = Nsga2Driver(spec, problem)
-        reason = runner._generation(
-            s, rs, job_id, 1, first, problem, pspec, archive, hb, spec.keep_every_k, spec.effective_archive_size
-        )
+        reason = run_generation(ctx, 1, first)
         if reason is not None:
-            return runner._halt(s, job_id, reason, progress[0])
-        progress[0] += 1
-        if runner.on_generation is not None:
-            runner.on_generation(job_id, 1)
+            return ctx.halt(reason)
         state = first.capture()
     driver = SteadyDriver.restore(spec, problem, state)
     _, inflight_keys = bookkeeping(state)
@@ -190,36 +171,34 @@ def run_steady(
     submitted: set[Key] = set()
     next_token = 0
     first_step = True
-    stream = open_stream(runner.evaluator, pspec)
+    stream = open_stream(ctx.evaluator, ctx.pspec)
     try:
         while True:
             committed = driver.next_gen - 1
             if committed >= spec.generations:
-                repo.release_job(s, job_id=job_id, owner=runner.owner, status="completed")
-                return RunResult(job_id, "completed", progress[0])
-            status = repo.renew_lease(s, job_id=job_id, owner=runner.owner, lease_seconds=runner.lease_seconds)
-            reason = runner._reason(hb, status)
+                return ctx.complete()
+            reason = ctx.renew()
             if reason is not None:
-                return runner._halt(s, job_id, reason, progress[0])
+                return ctx.halt(reason)
             t0 = time.perf_counter()
             gen = committed + 1
             X = driver.ask_step(asked_count(spec, committed, len(pending)))
             keep = gen % spec.keep_every_k == 0
-            X = repo.store_offspring(s, job_id=job_id, owner=runner.owner, gen=gen, x=X, keep_genomes=keep)
+            X = gen_store.store_offspring(s, job_id=job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=keep)
             driver.replace_offspring(X)
             for i, x in enumerate(X):
                 pending[(gen, i)] = _Pending(x)
             if first_step:  # after a restart: results stored before the kill come first, in flight order
                 first_step = False
                 for g in sorted({g for g, _ in pending}):
-                    for i, res in repo.load_results(s, job_id=job_id, gen=g).items():
+                    for i, res in gen_store.load_results(s, job_id=job_id, gen=g).items():
                         if (g, i) in pending:
                             pending[(g, i)].result = res
                 s.rollback()
                 arrived = [k for k, p in pending.items() if p.result is not None]
             todo = [k for k, p in pending.items() if p.result is None and k not in submitted]
             for g in sorted({g for g, _ in todo}):
-                repo.mark_dispatched(s, job_id=job_id, gen=g, indices=[i for gg, i in todo if gg == g])
+                gen_store.mark_dispatched(s, job_id=job_id, gen=g, indices=[i for gg, i in todo if gg == g])
             tasks = []
             for k in todo:
                 tokens[next_token] = k
@@ -236,42 +215,37 @@ def run_steady(
                 eval_s += time.perf_counter() - t
                 key = tokens.pop(outcome.index)
                 submitted.discard(key)
-                pending[key].result = runner._store(rs, job_id, key[0], replace(outcome, index=key[1]), problem)
+                pending[key].result = ctx.store(key[0], replace(outcome, index=key[1]))
                 arrived.append(key)
                 telemetry.set_inflight(len(submitted))
-                if runner._reason(hb) is not None:
-                    rs.flush()
-                    return runner._halt(s, job_id, runner._reason(hb) or "stopped", progress[0])
-            for g, i in rs.flush():  # a retry brought a different result: the first stored one wins
-                stored = repo.load_results(s, job_id=job_id, gen=g)
+                if ctx.reason() is not None:
+                    ctx.writer.flush()
+                    return ctx.halt(ctx.reason() or "stopped")
+            for g, i in ctx.writer.flush():  # a retry brought a different result: the first stored one wins
+                stored = gen_store.load_results(s, job_id=job_id, gen=g)
                 s.rollback()
                 pending[(g, i)].result = stored[i]
             batch, arrived = arrived[:b], arrived[b:]
             applied = [pending.pop(k) for k in batch]
+            results = [p.result for p in applied if p.result is not None]
+            assert len(results) == len(applied)  # every key of the batch has arrived
             keys = np.array(batch, dtype=np.int64).reshape(len(batch), 2)
             Xb = np.stack([p.x for p in applied])
-            F = np.stack([p.result.f for p in applied])  # type: ignore[union-attr]
-            G = np.stack([p.result.g for p in applied]).reshape(len(batch), problem.n_constr)  # type: ignore[union-attr]
+            F = np.stack([r.f for r in results])
+            G = np.stack([r.g for r in results]).reshape(len(batch), problem.n_constr)
             driver.tell_step(keys, Xb, F, G)
-            new_state = driver.capture_step(batch, list(pending))
-            failed = np.array([p.result.status == "failed" for p in applied])  # type: ignore[union-attr]
-            change = archive.update(
-                gen=gen, X=Xb, F=F, G=G, cap=spec.effective_archive_size, failed=failed, new_keys=keys
+            ctx.commit(
+                gen=gen,
+                state=driver.capture_step(batch, list(pending)),
+                X=Xb,
+                F=F,
+                G=G,
+                failed=np.array([r.status == "failed" for r in results]),
+                started=t0,
+                eval_s=eval_s,
+                new_keys=keys,
+                keep_offspring_of={g for g, _ in pending},
             )
-            with telemetry.commit_timer():
-                repo.commit_generation(
-                    s,
-                    job_id=job_id,
-                    owner=runner.owner,
-                    state=new_state,
-                    archive=change,
-                    wall_s=time.perf_counter() - t0,
-                    eval_s=eval_s,
-                    keep_offspring_of={g for g, _ in pending},
-                )
-            progress[0] += 1
-            if runner.on_generation is not None:
-                runner.on_generation(job_id, gen)
     finally:
         stream.close()
         telemetry.set_inflight(0)

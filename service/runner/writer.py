@@ -22,13 +22,13 @@ from typing import Any
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from service.storage import repository as repo
+from service.storage import generations as gen_store
 
 log = logging.getLogger("catgait.runner")
 
 
 class ResultWriter(threading.Thread):
-    """Single-consumer queue of `repo.store_evaluation` keyword arguments."""
+    """Single-consumer queue of `gen_store.store_evaluation` keyword arguments."""
 
     def __init__(self, engine: Engine, *, name: str = "result-writer", max_batch: int = 500) -> None:
         super().__init__(name=name, daemon=True)
@@ -66,11 +66,11 @@ class ResultWriter(threading.Thread):
                     items = [it for it in batch if it is not None]
                     try:
                         if self._error is None and items:
-                            verdicts = repo.store_evaluations(session, items)
+                            verdicts = gen_store.store_evaluations(session, items)
                             for item, verdict in zip(items, verdicts, strict=True):
                                 if verdict == "conflict":
                                     self._conflicts.append((item["gen"], item["index"]))
-                    except BaseException as exc:  # noqa: BLE001
+                    except BaseException as exc:
                         log.error("storing a result failed", exc_info=True)
                         self._error = exc
                     finally:
@@ -86,7 +86,7 @@ class ResultWriter(threading.Thread):
             raise self._error
 
     def put(self, **kwargs: Any) -> None:
-        """Queue one result for storing (keyword arguments of `repo.store_evaluation`)."""
+        """Queue one result for storing (keyword arguments of `gen_store.store_evaluation`)."""
         self._raise()
         self._queue.put(kwargs)
 

@@ -7,7 +7,6 @@ import {
 
 const jobId = Number(pathParts()[1]);
 const Plotly = window.Plotly;
-const LEGS = ["FL", "FR", "HL", "HR"];
 const keys = (new URLSearchParams(location.search).get("ind") || "").split(",").map((k) => k.trim()).filter((k) => /^\d+\/\d+$/.test(k));
 const items = []; // {key, ind, report}
 
@@ -66,6 +65,7 @@ function gaitPlots() {
   box.replaceChildren(...simulated().map((it) => el("div", {}, el("div", { class: "small", style: `color:${COLORS[items.indexOf(it) % COLORS.length]}` }, it.key),
     el("div", { class: "plot short", id: `gait-${it.key.replace("/", "-")}` }))));
   for (const it of simulated()) {
+    const LEGS = it.report.gait.legs; // the rover's leg order, as the API reports it
     const row = (leg) => LEGS.length - 1 - LEGS.indexOf(leg);
     const traces = LEGS.map((leg) => {
       const iv = it.report.footfalls[leg] || [];

@@ -9,7 +9,6 @@ const [, jobPart, , genPart, indexPart] = pathParts();
 const jobId = Number(jobPart), gen = Number(genPart), index = Number(indexPart);
 const base = `/api/jobs/${jobId}/individuals/${gen}/${index}`;
 const Plotly = window.Plotly;
-const LEGS = ["FL", "FR", "HL", "HR"];
 let report = null;
 let jobInfo = null;
 
@@ -84,6 +83,7 @@ async function renderGenome(ind) {
 
 function gaitPlot() {
   const ff = report.footfalls;
+  const LEGS = report.gait.legs; // the rover's leg order, as the API reports it
   // numeric rows (FL on top) so that a leg without any stance still has its row
   const row = (leg) => LEGS.length - 1 - LEGS.indexOf(leg);
   const traces = LEGS.map((leg) => {

@@ -26,6 +26,8 @@ from sqlalchemy.ext.compiler import compiles
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.sql.functions import FunctionElement
 
+from service.jobs.description import ProblemDescription
+
 NAMING = {
     "ix": "ix_%(column_0_label)s",
     "uq": "uq_%(table_name)s_%(column_0_name)s",
@@ -80,6 +82,11 @@ class JobRow(Base):
     error: Mapped[str | None] = mapped_column(Text)
 
     __table_args__ = (Index("ix_jobs_claimable", "status", "lease_expires_at"),)
+
+    @property
+    def description(self) -> ProblemDescription:
+        """`problem_description`, typed (what the problem was built as at submission)."""
+        return ProblemDescription.from_stored(self.problem_description)
 
 
 class GenerationRow(Base):

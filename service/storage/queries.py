@@ -218,8 +218,8 @@ def archive(session: Session, *, job_id: int) -> dict[str, np.ndarray]:
         .all()
     )
     job = get_job(session, job_id=job_id)
-    d = job.problem_description
-    n_var, n_obj, n_con = len(d["xl"]), len(d["objective_names"]), len(d["constraint_names"])
+    d = job.description
+    n_var, n_obj, n_con = d.n_var, d.n_obj, d.n_constr
     return {
         "keys": np.array([(r.gen, r.idx) for r in rows], dtype=np.int64).reshape(-1, 2),
         "X": np.array([unpack(r.x) for r in rows], dtype=np.float64).reshape(len(rows), n_var),

@@ -11,38 +11,22 @@ keyword-only arguments, and follow the storage contract in docs/storage.md:
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
-import numpy as np
-from sqlalchemy import bindparam, case, delete, func, insert, or_, select, tuple_, update
-from sqlalchemy.dialects.postgresql import insert as pg_insert
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy import case, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
-from catgait_core.problems.registry import make_problem
-from service.runner.algorithm import AlgorithmState
-from service.runner.spec import JobSpec, parse_spec
-from service.storage.arrays import pack, rng_state_from_json, rng_state_to_json, unpack
-from service.storage.models import (
-    ArchiveRow,
-    EvaluationRow,
-    FrontGenomeRow,
-    GenerationRow,
-    JobRow,
-    db_epoch,
-    population_arrays,
-    population_values,
-)
+from service.jobs.spec import JobSpec, ValidJob
+from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow, JobRow, db_epoch
 
 JOB_STATUSES = ("queued", "running", "paused", "cancelled", "completed", "failed")
 TERMINAL_STATUSES = ("cancelled", "completed", "failed")
 CLAIMABLE_STATUSES = ("queued", "running")
 
 # action -> (statuses it applies to, target status, statuses where it is a no-op)
-_TRANSITIONS: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
+TRANSITIONS: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "pause": (("queued", "running"), "paused", ("paused",)),
     "resume": (("paused", "failed"), "queued", ("queued", "running")),
     "cancel": (("queued", "running", "paused", "failed"), "cancelled", ("cancelled",)),
@@ -65,26 +49,33 @@ class LeaseLost(StorageError):
     """The caller no longer owns the job's lease (expired and taken over, or released)."""
 
 
-@dataclass(frozen=True)
-class StoredResult:
-    """A completed evaluation as stored (the authoritative value for `tell`)."""
-
-    index: int
-    status: str  # done | failed
-    f: np.ndarray
-    g: np.ndarray
-    error: str | None
+class Undo(Exception):
+    """Raised inside `transaction` to roll it back without an error (e.g. a batch that must be
+    redone one by one)."""
 
 
-@dataclass(frozen=True)
-class ArchiveUpdate:
-    """Pareto-archive change of one commit: keys to drop, and new members with their genomes."""
-
-    remove: Sequence[tuple[int, int]]
-    add_keys: Sequence[tuple[int, int]]
-    add_x: np.ndarray
-    add_f: np.ndarray
-    add_g: np.ndarray
+@contextmanager
+def transaction(session: Session, *, read_only: bool = False) -> Iterator[Session]:
+    """The one place a transaction ends: commit when the block finishes (also by `return`), roll back
+    when it raises, so no write is ever left half done in the session; `read_only` ends it with a
+    rollback (a read that must not hold a snapshot or locks). Modelled on Optuna's
+    `_create_scoped_session`, for a session the caller owns."""
+    try:
+        yield session
+    except Undo:
+        session.rollback()
+        return
+    except BaseException:
+        session.rollback()
+        raise
+    if read_only:
+        session.rollback()
+        return
+    try:
+        session.commit()
+    except BaseException:  # e.g. a unique key taken at flush: the caller sees the error, the session is clean
+        session.rollback()
+        raise
 
 
 def db_now(session: Session) -> float:
@@ -92,23 +83,22 @@ def db_now(session: Session) -> float:
     return float(session.execute(select(db_epoch())).scalar_one())
 
 
-def _dialect(session: Session) -> str:
+def dialect(session: Session) -> str:
     return session.get_bind().dialect.name
 
 
 # --------------------------------------------------------------------------------------------- jobs
 
 
-def create_job(session: Session, *, spec: JobSpec | dict[str, Any], name: str | None = None) -> JobRow:
-    """Validate `spec` (SpecError names the field) and queue a new job recording the problem's config."""
-    spec = parse_spec(spec)
-    problem = make_problem(spec.problem, **spec.problem_kwargs())
+def create_job(session: Session, *, job: ValidJob, name: str | None = None) -> JobRow:
+    """Queue a new job for a validated spec (`validate_job`), recording the problem as it was built."""
+    spec = job.spec
     now = db_now(session)
     row = JobRow(
         name=name,
         problem=spec.problem,
         spec=spec.model_dump(mode="json"),
-        problem_description=problem.describe(),
+        problem_description=job.description.stored(),
         status="queued",
         created_at=now,
         updated_at=now,
@@ -116,8 +106,8 @@ def create_job(session: Session, *, spec: JobSpec | dict[str, Any], name: str | 
         evaluations_done=0,
         claims=0,
     )
-    session.add(row)
-    session.commit()
+    with transaction(session):
+        session.add(row)
     return row
 
 
@@ -140,19 +130,21 @@ def job_spec(job: JobRow) -> JobSpec:
     return JobSpec.model_validate(job.spec)
 
 
+
+
 def set_status(session: Session, *, job_id: int, action: str) -> JobRow:
     """pause | resume | cancel, atomically; IllegalTransition says why not (e.g. job completed)."""
-    if action not in _TRANSITIONS:
+    if action not in TRANSITIONS:
         raise ValueError(f"unknown action {action!r}; expected pause, resume or cancel")
-    sources, target, noops = _TRANSITIONS[action]
+    sources, target, noops = TRANSITIONS[action]
     values: dict[str, Any] = {"status": target, "updated_at": db_epoch()}
     if target == "cancelled":
         values["finished_at"] = db_epoch()
     if target == "queued":
         values["error"] = None
         values["finished_at"] = None
-    res = session.execute(update(JobRow).where(JobRow.id == job_id, JobRow.status.in_(sources)).values(**values))
-    session.commit()
+    with transaction(session):
+        res = session.execute(update(JobRow).where(JobRow.id == job_id, JobRow.status.in_(sources)).values(**values))
     job = get_job(session, job_id=job_id)
     if res.rowcount == 1 or job.status in noops:
         return job
@@ -164,10 +156,10 @@ def delete_job(session: Session, *, job_id: int) -> None:
     job = get_job(session, job_id=job_id)
     if job.status not in TERMINAL_STATUSES + ("paused", "queued") or job.lease_owner is not None:
         raise IllegalTransition(f"cannot delete job {job_id}: it is {job.status}")
-    for model in (FrontGenomeRow, ArchiveRow, EvaluationRow, GenerationRow):
-        session.execute(delete(model).where(model.job_id == job_id))
-    session.execute(delete(JobRow).where(JobRow.id == job_id))
-    session.commit()
+    with transaction(session):
+        for model in (FrontGenomeRow, ArchiveRow, EvaluationRow, GenerationRow):
+            session.execute(delete(model).where(model.job_id == job_id))
+        session.execute(delete(JobRow).where(JobRow.id == job_id))
 
 
 # -------------------------------------------------------------------------------------------- lease
@@ -188,26 +180,27 @@ def claim_job(session: Session, *, owner: str, lease_seconds: float, job_id: int
         if job_id is not None:
             q = q.where(JobRow.id == job_id)
         q = q.order_by(JobRow.id).limit(1)
-        if _dialect(session) == "postgresql":
+        if dialect(session) == "postgresql":
             q = q.with_for_update(skip_locked=True)
-        candidate = session.execute(q).scalar_one_or_none()
-        if candidate is None:
-            session.rollback()
-            return None
-        res = session.execute(
-            update(JobRow)
-            .where(JobRow.id == candidate, JobRow.status.in_(CLAIMABLE_STATUSES), _lease_free(db_epoch()))
-            .values(
-                status="running",
-                lease_owner=owner,
-                lease_expires_at=db_epoch() + lease_seconds,
-                heartbeat_at=db_epoch(),
-                started_at=func.coalesce(JobRow.started_at, db_epoch()),
-                updated_at=db_epoch(),
-                claims=JobRow.claims + 1,
+        with transaction(session):
+            candidate = session.execute(q).scalar_one_or_none()
+            if candidate is None:
+                raise Undo
+            res = session.execute(
+                update(JobRow)
+                .where(JobRow.id == candidate, JobRow.status.in_(CLAIMABLE_STATUSES), _lease_free(db_epoch()))
+                .values(
+                    status="running",
+                    lease_owner=owner,
+                    lease_expires_at=db_epoch() + lease_seconds,
+                    heartbeat_at=db_epoch(),
+                    started_at=func.coalesce(JobRow.started_at, db_epoch()),
+                    updated_at=db_epoch(),
+                    claims=JobRow.claims + 1,
+                )
             )
-        )
-        session.commit()
+        if candidate is None:
+            return None
         if res.rowcount == 1:
             return get_job(session, job_id=candidate)
     return None
@@ -215,18 +208,18 @@ def claim_job(session: Session, *, owner: str, lease_seconds: float, job_id: int
 
 def renew_lease(session: Session, *, job_id: int, owner: str, lease_seconds: float) -> str | None:
     """Extend the lease from the database's clock; returns the job's status, or None if not owned."""
-    res = session.execute(
-        update(JobRow)
-        .where(JobRow.id == job_id, JobRow.lease_owner == owner)
-        .values(
-            lease_expires_at=db_epoch() + lease_seconds,
-            heartbeat_at=db_epoch(),
-            status=case((JobRow.status == "queued", "running"), else_=JobRow.status),
+    with transaction(session):
+        res = session.execute(
+            update(JobRow)
+            .where(JobRow.id == job_id, JobRow.lease_owner == owner)
+            .values(
+                lease_expires_at=db_epoch() + lease_seconds,
+                heartbeat_at=db_epoch(),
+                status=case((JobRow.status == "queued", "running"), else_=JobRow.status),
+            )
+            .returning(JobRow.status)
         )
-        .returning(JobRow.status)
-    )
-    status = res.scalar_one_or_none()
-    session.commit()
+        status = res.scalar_one_or_none()
     return status
 
 
@@ -246,346 +239,15 @@ def release_job(
         values["finished_at"] = case((JobRow.status == "running", db_epoch()), else_=JobRow.finished_at)
     if error is not None:
         values["error"] = error
-    res = session.execute(update(JobRow).where(JobRow.id == job_id, JobRow.lease_owner == owner).values(**values))
-    session.commit()
+    with transaction(session):
+        res = session.execute(update(JobRow).where(JobRow.id == job_id, JobRow.lease_owner == owner).values(**values))
     return res.rowcount == 1
 
 
-def _fence(session: Session, *, job_id: int, owner: str, extra: Any = None, **values: Any) -> bool:
+def fence(session: Session, *, job_id: int, owner: str, extra: Any = None, **values: Any) -> bool:
     """Touch the job row only while `owner` holds an unexpired lease (first statement of a write)."""
     cond = [JobRow.id == job_id, JobRow.lease_owner == owner, JobRow.lease_expires_at > db_epoch()]
     if extra is not None:
         cond.append(extra)
     res = session.execute(update(JobRow).where(*cond).values(updated_at=db_epoch(), **values))
     return res.rowcount == 1
-
-
-# -------------------------------------------------------------------------------------- generations
-
-
-def store_offspring(
-    session: Session, *, job_id: int, owner: str, gen: int, x: np.ndarray, keep_genomes: bool
-) -> np.ndarray:
-    """Record generation `gen`'s offspring before any of them is evaluated; returns the stored ones
-    (which win: after a crash the restored algorithm must ask for exactly these)."""
-    existing = session.execute(
-        select(GenerationRow.offspring_x, GenerationRow.state).where(
-            GenerationRow.job_id == job_id, GenerationRow.gen == gen
-        )
-    ).one_or_none()
-    session.rollback()
-    if existing is not None:
-        stored = unpack(existing.offspring_x)
-        if stored is None:
-            raise StorageError(f"job {job_id} generation {gen} is {existing.state} and its offspring pruned")
-        return stored
-    if not _fence(session, job_id=job_id, owner=owner):
-        session.rollback()
-        raise LeaseLost(f"job {job_id}: lease lost before storing generation {gen}")
-    session.add(
-        GenerationRow(
-            job_id=job_id,
-            gen=gen,
-            state="pending",
-            n_offspring=len(x),
-            offspring_x=pack(x),
-            keep_genomes=keep_genomes,
-            created_at=db_now(session),
-        )
-    )
-    try:
-        session.commit()
-    except IntegrityError:  # someone else stored it first: theirs is authoritative
-        session.rollback()
-        return store_offspring(session, job_id=job_id, owner=owner, gen=gen, x=x, keep_genomes=keep_genomes)
-    return np.asarray(x, dtype=np.float64)
-
-
-def mark_dispatched(session: Session, *, job_id: int, gen: int, indices: Iterable[int]) -> None:
-    """Create (or count another dispatch of) pending evaluation rows, just before evaluation starts."""
-    rows = [
-        {"job_id": job_id, "gen": gen, "idx": int(i), "status": "pending", "attempts": 0, "dispatches": 1}
-        for i in indices
-    ]
-    if not rows:
-        return
-    dialect_insert = pg_insert if _dialect(session) == "postgresql" else sqlite_insert
-    stmt = dialect_insert(EvaluationRow).values(dispatched_at=db_epoch())
-    stmt = stmt.on_conflict_do_update(
-        index_elements=["job_id", "gen", "idx"],
-        set_={"dispatches": EvaluationRow.dispatches + 1, "dispatched_at": db_epoch()},
-        where=EvaluationRow.status == "pending",
-    )
-    session.execute(stmt, rows)
-    session.commit()
-
-
-_EV = EvaluationRow.__table__
-_EV_KEY = (_EV.c.job_id == bindparam("k_job"), _EV.c.gen == bindparam("k_gen"), _EV.c.idx == bindparam("k_idx"))
-_RESULT_COLS = ("status", "f", "g", "metrics", "error", "attempts", "duration_s", "worker")
-# built once: the per-result write is the runner's hot path (<= 1 ms per evaluation all told)
-_STORE_RESULT = (
-    update(_EV)
-    .where(*_EV_KEY, _EV.c.status == "pending")
-    .values(**{c: bindparam(f"v_{c}", type_=_EV.c[c].type) for c in _RESULT_COLS}, finished_at=db_epoch())
-)
-_INSERT_RESULT = insert(_EV).values(
-    **{c: bindparam(f"v_{c}", type_=_EV.c[c].type) for c in _RESULT_COLS},
-    job_id=bindparam("k_job"), gen=bindparam("k_gen"), idx=bindparam("k_idx"), dispatches=0,
-    finished_at=db_epoch(),
-)
-_READ_RESULT = select(_EV.c.status, _EV.c.f, _EV.c.g).where(*_EV_KEY)
-
-
-def store_evaluation(
-    session: Session,
-    *,
-    job_id: int,
-    gen: int,
-    index: int,
-    f: np.ndarray,
-    g: np.ndarray,
-    failed: bool = False,
-    metrics: dict[str, Any] | None = None,
-    error: str | None = None,
-    attempts: int = 1,
-    duration_s: float | None = None,
-    worker: str | None = None,
-) -> str:
-    """Store one result, idempotently on (job, gen, index): 'stored' the first time, 'duplicate' when
-    the same result was already there, 'conflict' when a different one was (the first one stays)."""
-    fb, gb = pack(np.asarray(f, dtype=np.float64)), pack(np.asarray(g, dtype=np.float64))
-    status = "failed" if failed else "done"
-    params = {
-        "k_job": job_id, "k_gen": gen, "k_idx": index, "v_status": status, "v_f": fb, "v_g": gb,
-        "v_metrics": metrics, "v_error": error, "v_attempts": attempts, "v_duration_s": duration_s,
-        "v_worker": worker,
-    }
-    conn = session.connection()
-    if conn.execute(_STORE_RESULT, params).rowcount == 1:
-        session.commit()
-        return "stored"
-    row = conn.execute(_READ_RESULT, params).one_or_none()
-    if row is None:
-        try:
-            conn.execute(_INSERT_RESULT, params)
-            session.commit()
-            return "stored"
-        except IntegrityError:
-            session.rollback()
-            return store_evaluation(
-                session, job_id=job_id, gen=gen, index=index, f=f, g=g, failed=failed, metrics=metrics,
-                error=error, attempts=attempts, duration_s=duration_s, worker=worker,
-            )
-    session.rollback()
-    same = row.status == status and bytes(row.f) == fb and bytes(row.g) == gb
-    return "duplicate" if same else "conflict"
-
-
-def store_evaluations(session: Session, items: Sequence[dict[str, Any]]) -> list[str]:
-    """Store many results (keyword arguments of `store_evaluation` each) with one executemany of the
-    conditional UPDATE (one round trip). If any of them was not a plain first store (a retry, a
-    resumed run, no pending row), the rest is rolled back and all are stored one by one: on an
-    autocommit connection the rows already updated then come back as 'duplicate', which is what
-    they are; only 'conflict' changes what the runner does, and that verdict is exact either way."""
-    if not items:
-        return []
-    conn = session.connection()
-    if len(items) > 1 and conn.dialect.supports_sane_multi_rowcount:
-        params = []
-        for it in items:
-            params.append({
-                "k_job": it["job_id"], "k_gen": it["gen"], "k_idx": it["index"],
-                "v_status": "failed" if it.get("failed") else "done",
-                "v_f": pack(np.asarray(it["f"], dtype=np.float64)), "v_g": pack(np.asarray(it["g"], dtype=np.float64)),
-                "v_metrics": it.get("metrics"), "v_error": it.get("error"), "v_attempts": it.get("attempts", 1),
-                "v_duration_s": it.get("duration_s"), "v_worker": it.get("worker"),
-            })
-        if conn.execute(_STORE_RESULT, params).rowcount == len(params):
-            session.commit()
-            return ["stored"] * len(params)
-        session.rollback()
-    return [store_evaluation(session, **it) for it in items]
-
-
-def load_results(session: Session, *, job_id: int, gen: int) -> dict[int, StoredResult]:
-    """The completed (done or failed) evaluations of one generation, by index."""
-    rows = session.execute(
-        select(EvaluationRow.idx, EvaluationRow.status, EvaluationRow.f, EvaluationRow.g, EvaluationRow.error).where(
-            EvaluationRow.job_id == job_id, EvaluationRow.gen == gen, EvaluationRow.status != "pending"
-        )
-    ).all()
-    return {
-        r.idx: StoredResult(index=r.idx, status=r.status, f=unpack(r.f), g=unpack(r.g), error=r.error) for r in rows
-    }
-
-
-def commit_generation(
-    session: Session,
-    *,
-    job_id: int,
-    owner: str,
-    state: AlgorithmState,
-    archive: ArchiveUpdate | None = None,
-    wall_s: float | None = None,
-    eval_s: float | None = None,
-    keep_offspring_of: Collection[int] | None = None,
-) -> None:
-    """Commit generation `state.gen` in one transaction: survivors + algorithm state + counters, the
-    archive change, and retention pruning. Raises LeaseLost (and changes nothing) if not the owner.
-
-    `keep_offspring_of` (steady-state mode): generations whose offspring are still being evaluated;
-    their genomes stay, and those of every other non-keyframe generation up to `state.gen` go."""
-    gen = state.gen
-    ok = _fence(
-        session,
-        job_id=job_id,
-        owner=owner,
-        extra=JobRow.generations_done == gen - 1,
-        generations_done=gen,
-        evaluations_done=state.n_eval,
-    )
-    if not ok:
-        session.rollback()
-        raise LeaseLost(f"job {job_id}: cannot commit generation {gen} (lease lost or already committed)")
-    overhead = None if wall_s is None or eval_s is None else max(0.0, wall_s - eval_s)
-    res = session.execute(
-        update(GenerationRow)
-        .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.state == "pending")
-        .values(
-            state="committed",
-            **population_values(state),
-            rng_state=rng_state_to_json(state.rng_state),
-            n_iter=state.n_iter,
-            n_eval=state.n_eval,
-            committed_at=db_epoch(),
-            wall_s=wall_s,
-            eval_s=eval_s,
-            overhead_s=overhead,
-        )
-    )
-    if res.rowcount != 1:
-        session.rollback()
-        raise StorageError(f"job {job_id}: generation {gen} has no pending offspring to commit")
-    # retention: genomes of non-keyframe generations go once something newer holds the population
-    if keep_offspring_of is None:
-        session.execute(
-            update(GenerationRow)
-            .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.keep_genomes.is_(False))
-            .values(offspring_x=None)
-        )
-    else:
-        session.execute(
-            update(GenerationRow)
-            .where(
-                GenerationRow.job_id == job_id,
-                GenerationRow.gen <= gen,
-                GenerationRow.keep_genomes.is_(False),
-                GenerationRow.offspring_x.is_not(None),
-                GenerationRow.gen.not_in([int(g) for g in keep_offspring_of]),
-            )
-            .values(offspring_x=None)
-        )
-    session.execute(
-        update(GenerationRow)
-        .where(
-            GenerationRow.job_id == job_id,
-            GenerationRow.gen < gen,
-            GenerationRow.keep_genomes.is_(False),
-            GenerationRow.pop_x.is_not(None),
-        )
-        .values(pop_x=None)
-    )
-    _keep_front_genomes(session, job_id=job_id, state=state)
-    if archive is not None:
-        if archive.remove:
-            session.execute(
-                delete(ArchiveRow).where(
-                    ArchiveRow.job_id == job_id,
-                    tuple_(ArchiveRow.gen, ArchiveRow.idx).in_([(int(g), int(i)) for g, i in archive.remove]),
-                )
-            )
-        if len(archive.add_keys):
-            session.execute(
-                insert(ArchiveRow),
-                [
-                    {
-                        "job_id": job_id,
-                        "gen": int(k[0]),
-                        "idx": int(k[1]),
-                        "x": pack(archive.add_x[j]),
-                        "f": pack(archive.add_f[j]),
-                        "g": pack(archive.add_g[j]),
-                        "added_in_gen": gen,
-                    }
-                    for j, k in enumerate(archive.add_keys)
-                ],
-            )
-    session.commit()
-
-
-def _keep_front_genomes(session: Session, *, job_id: int, state: AlgorithmState) -> None:
-    """Store the genomes of generation `state.gen`'s first front (rank 0) that are not stored yet, in
-    the commit's transaction: retention never takes a front point's genome away."""
-    rank = np.asarray(state.rank).reshape(-1)
-    on_front = np.flatnonzero(rank == 0)
-    if not len(on_front):
-        return
-    origin = np.asarray(state.origin, dtype=np.int64).reshape(-1, 2)
-    keys = {(int(origin[k, 0]), int(origin[k, 1])): k for k in on_front}
-    gens = sorted({g for g, _ in keys})
-    have = {
-        (int(g), int(i))
-        for g, i in session.execute(
-            select(FrontGenomeRow.gen, FrontGenomeRow.idx).where(
-                FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen.in_(gens)
-            )
-        )
-    }
-    X = np.asarray(state.X, dtype=np.float64).reshape(len(rank), -1)
-    new = [
-        {"job_id": job_id, "gen": g, "idx": i, "x": pack(X[k]), "first_front_gen": state.gen}
-        for (g, i), k in keys.items()
-        if (g, i) not in have
-    ]
-    if new:
-        session.execute(insert(FrontGenomeRow), new)
-
-
-def _state_from_row(row: GenerationRow) -> AlgorithmState:
-    return AlgorithmState(
-        gen=row.gen,
-        **population_arrays(row),
-        rng_state=rng_state_from_json(row.rng_state or "{}"),
-        n_iter=int(row.n_iter or 0),
-        n_eval=int(row.n_eval or 0),
-    )
-
-
-def load_latest_generation(session: Session, *, job_id: int) -> AlgorithmState | None:
-    """The state of the newest committed generation (what a resumed runner continues from)."""
-    row = session.scalars(
-        select(GenerationRow)
-        .where(GenerationRow.job_id == job_id, GenerationRow.state == "committed")
-        .order_by(GenerationRow.gen.desc())
-        .limit(1)
-        .execution_options(populate_existing=True)
-    ).first()
-    if row is None:
-        return None
-    if row.pop_x is None:
-        raise StorageError(f"job {job_id}: latest generation {row.gen} lost its genomes")
-    return _state_from_row(row)
-
-
-def load_archive_objectives(session: Session, *, job_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Archive keys (m, 2), F (m, n_obj) and G (m, n_constr), ordered by key (no genomes)."""
-    rows = session.execute(
-        select(ArchiveRow.gen, ArchiveRow.idx, ArchiveRow.f, ArchiveRow.g)
-        .where(ArchiveRow.job_id == job_id)
-        .order_by(ArchiveRow.gen, ArchiveRow.idx)
-    ).all()
-    keys = np.array([(r.gen, r.idx) for r in rows], dtype=np.int64).reshape(-1, 2)
-    F = np.array([unpack(r.f) for r in rows], dtype=np.float64)
-    G = np.array([unpack(r.g) for r in rows], dtype=np.float64)
-    return keys, F, G

@@ -14,9 +14,9 @@ import pytest
 from sqlalchemy import select
 
 from catgait_core.problems.registry import make_problem
+from service.jobs.spec import validate_job
 from service.runner.algorithm import Nsga2Driver
-from service.runner.spec import parse_spec
-from service.storage import repository as repo
+from service.storage import generations as gen_store
 from service.storage.arrays import unpack
 from service.storage.engine import get_engine, session_factory
 from service.storage.models import EvaluationRow, GenerationRow
@@ -45,7 +45,7 @@ def ray_local() -> Iterator[None]:
 
 def _in_memory(spec_data: dict, records: list[dict]) -> list:  # type: ignore[type-arg]
     """NSGA-II with no database, no Ray: each genome gets its record by `pick`."""
-    spec = parse_spec(spec_data)
+    spec = validate_job(spec_data).spec
     driver = Nsga2Driver(spec, make_problem(spec.problem, **spec.problem_kwargs()))
     states = []
     for _ in range(spec.generations):
@@ -78,7 +78,7 @@ def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -
         assert [g for g, _ in rows] == [st.gen for st in ref]
         for (_, pop_f), st in zip(rows, ref, strict=True):  # every generation, not only the last
             assert unpack(pop_f).tobytes() == st.F.tobytes()
-        final = repo.load_latest_generation(s, job_id=r.job_id)
+        final = gen_store.load_latest_generation(s, job_id=r.job_id)
         assert final is not None
         assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
         workers_gen1 = set(

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from sqlalchemy import func, select
 
+from service.storage import generations as gen_store
 from service.storage import queries
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
@@ -39,7 +40,7 @@ def test_toy_thesis_db_has_the_runner_retention(db_url: str) -> None:
                                                       EvaluationRow.status == "done")).scalar_one()
         assert n_done == 96
         assert 0 < s.execute(select(func.count()).where(ArchiveRow.job_id == job_id)).scalar_one() <= 8
-        latest = repo.load_latest_generation(s, job_id=job_id)
+        latest = gen_store.load_latest_generation(s, job_id=job_id)
         assert latest is not None and latest.X.shape == (8, 2407)
         assert np.all(np.diff(latest.rank[np.argsort(latest.rank)]) >= 0)
         hist = queries.history(s, job_id=job_id)

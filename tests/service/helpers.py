@@ -12,15 +12,16 @@ from typing import Any
 import numpy as np
 
 from catgait_core.problems.registry import make_problem
-from service.runner.algorithm import AlgorithmState, Nsga2Driver
-from service.runner.spec import parse_spec
+from service.jobs.spec import validate_job
+from service.jobs.state import AlgorithmState
+from service.runner.algorithm import Nsga2Driver
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def reference_run(spec_data: dict[str, Any]) -> list[AlgorithmState]:
     """An uninterrupted in-memory run (no database, no restore): the state after every generation."""
-    spec = parse_spec(spec_data)
+    spec = validate_job(spec_data).spec
     config = {k: v for k, v in spec.problem_kwargs().items() if k not in ("eval_delay", "eval_log")}
     problem = make_problem(spec.problem, **config)
     driver = Nsga2Driver(spec, problem)

@@ -14,7 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.runner.algorithm import AlgorithmState
+from service.jobs.spec import validate_job
+from service.jobs.state import AlgorithmState
+from service.storage import generations as gen_store
 from service.storage import repository as repo
 
 OWNER = "state-builder"
@@ -52,15 +54,15 @@ def _population(sessions, job_id: int, gen: int, rng: np.random.Generator, feasi
         keep = gen == 1 or gen % spec.keep_every_k == 0
         n = spec.pop_size
         X = xl + (xu - xl) * rng.random((n, N_VAR))
-        repo.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=X, keep_genomes=keep)
-        repo.mark_dispatched(s, job_id=job_id, gen=gen, indices=range(n))
+        gen_store.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=X, keep_genomes=keep)
+        gen_store.mark_dispatched(s, job_id=job_id, gen=gen, indices=range(n))
         F = np.column_stack([5 + 20 * rng.random(n), -0.3 * rng.random(n)])  # (torque, -speed), as the problem
         G = -rng.random((n, N_CON)) if feasible else rng.random((n, N_CON)) + 0.1
         for i in range(n):
             metrics = {"simulated": feasible, "mean_speed": float(-F[i, 1]), "fell": not feasible,
                        "stride_frequency": 1.0, "stride_length": float(-F[i, 1]),
                        **{f"duty_{leg}": 0.8 for leg in ("FL", "FR", "HL", "HR")}}
-            repo.store_evaluation(s, job_id=job_id, gen=gen, index=i, f=F[i], g=G[i], metrics=metrics,
+            gen_store.store_evaluation(s, job_id=job_id, gen=gen, index=i, f=F[i], g=G[i], metrics=metrics,
                                   duration_s=0.5, worker=f"host:{1000 + i % 2}")
         CV = np.clip(G, 0, None).sum(axis=1, keepdims=True)
         if feasible:
@@ -76,14 +78,14 @@ def _population(sessions, job_id: int, gen: int, rng: np.random.Generator, feasi
             origin=np.column_stack([np.full(n, gen), np.arange(n)]).astype(np.int64),
             rng_state=np.random.default_rng(gen).bit_generator.state, n_iter=gen, n_eval=n * gen,
         )
-        repo.commit_generation(s, job_id=job_id, owner=OWNER, state=state, wall_s=1.0 + gen, eval_s=0.9 + gen)
+        gen_store.commit_generation(s, job_id=job_id, owner=OWNER, state=state, wall_s=1.0 + gen, eval_s=0.9 + gen)
 
 
 def completed_job(sessions, spec: dict, name: str | None, generations: int, seed: int = 5) -> int:  # type: ignore[no-untyped-def]
     """A completed job with `spec` (its populations synthetic, as in build_states)."""
     rng = np.random.default_rng(seed)
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec, name=name).id
+        job_id = repo.create_job(s, job=validate_job(spec), name=name).id
     _claim(sessions, job_id)
     for gen in range(1, generations + 1):
         _population(sessions, job_id, gen, rng, feasible=True)
@@ -102,16 +104,18 @@ def build_states(sessions) -> StateJobs:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(11)
     ids: dict[str, int] = {}
     with sessions() as s:
-        ids["pending"] = repo.create_job(s, spec=_spec(1, 5), name="state: pending").id
+        ids["pending"] = repo.create_job(s, job=validate_job(_spec(1, 5)), name="state: pending").id
     with sessions() as s:
-        ids["running_infeasible"] = repo.create_job(s, spec=_spec(2, 5), name="state: running, none feasible").id
+        ids["running_infeasible"] = repo.create_job(
+            s, job=validate_job(_spec(2, 5)), name="state: running, none feasible"
+        ).id
     _claim(sessions, ids["running_infeasible"])
     for gen in (1, 2):
         _population(sessions, ids["running_infeasible"], gen, rng, feasible=False)
     for name, status in (("paused", "paused"), ("failed", "failed"), ("cancelled", "cancelled"),
                          ("completed", "completed")):
         with sessions() as s:
-            ids[name] = repo.create_job(s, spec=_spec(3, 3 if name == "completed" else 5),
+            ids[name] = repo.create_job(s, job=validate_job(_spec(3, 3 if name == "completed" else 5)),
                                         name=f"state: {name}").id
         _claim(sessions, ids[name])
         gens = 3 if name == "completed" else 2
@@ -127,7 +131,9 @@ def build_states(sessions) -> StateJobs:  # type: ignore[no-untyped-def]
             else:
                 repo.release_job(s, job_id=ids[name], owner=OWNER, status="completed")
     with sessions() as s:
-        ids["pruned"] = repo.create_job(s, spec=_spec(4, 6, keep_every_k=4), name="state: pruned generations").id
+        ids["pruned"] = repo.create_job(
+            s, job=validate_job(_spec(4, 6, keep_every_k=4)), name="state: pruned generations"
+        ).id
     _claim(sessions, ids["pruned"])
     for gen in range(1, 7):
         _population(sessions, ids["pruned"], gen, rng, feasible=True)

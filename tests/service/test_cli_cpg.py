@@ -16,6 +16,7 @@ from catgait_core import make_problem
 from catgait_core.cpg import genome as cg
 from catgait_core.reference import reference_params
 from service.cli import main
+from service.jobs.spec import validate_job
 from tests.service.helpers import REPO, catgait_cmd
 
 pytestmark = pytest.mark.timeout(180)
@@ -169,9 +170,10 @@ def test_init_cpg_from_job_reads_the_database(tmp_path: Path, capsys) -> None:
     fixed = {"problem": "fixed-speed", "pop_size": 6, "generations": 2, "seed": 3, "seed_with_reference": True,
              "trial_seconds": 1.0}
     with session_factory(get_engine(db))() as s:
-        done_id = repo.create_job(s, spec=fixed).id
-        queued_id = repo.create_job(s, spec=fixed).id
-        zdt_id = repo.create_job(s, spec={"problem": "zdt1", "pop_size": 4, "generations": 1, "seed": 1}).id
+        done_id = repo.create_job(s, job=validate_job(fixed)).id
+        queued_id = repo.create_job(s, job=validate_job(fixed)).id
+        zdt = validate_job({"problem": "zdt1", "pop_size": 4, "generations": 1, "seed": 1})
+        zdt_id = repo.create_job(s, job=zdt).id
     proc = run("run-job", "--db", db, "--job", str(done_id))
     assert proc.returncode == 0, proc.stderr
     out = str(tmp_path / "o.json")
@@ -199,7 +201,7 @@ def test_init_cpg_from_job_initialises_from_two_feasible_members(tmp_path: Path)
     spec = {"problem": "fixed-speed", "pop_size": 4, "generations": 1, "seed": 11, "seed_with_reference": True,
             "trial_seconds": 1.0, "problem_config": {"seeds": "ladder", "speed_max": 0.8}}
     with session_factory(get_engine(db))() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
     proc = run("run-job", "--db", db, "--job", str(job_id))
     assert proc.returncode == 0, proc.stderr
     with session_factory(get_engine(db))() as s:

@@ -8,6 +8,7 @@ import sys
 import pytest
 from PIL import Image
 
+from service.jobs.spec import validate_job
 from service.runner.runner import JobRunner
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
@@ -36,9 +37,11 @@ def finished_job(tmp_path_factory):
     upgrade(url)
     sessions = session_factory(get_engine(url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec={"problem": "fixed-speed", "pop_size": 4, "generations": 2, "seed": 3,
-                                          "trial_seconds": 3.0, "seed_with_reference": True}).id
-        zdt_id = repo.create_job(s, spec={"problem": "zdt1", "pop_size": 4, "generations": 1, "seed": 1}).id
+        fixed = validate_job({"problem": "fixed-speed", "pop_size": 4, "generations": 2, "seed": 3,
+                              "trial_seconds": 3.0, "seed_with_reference": True})
+        job_id = repo.create_job(s, job=fixed).id
+        zdt = validate_job({"problem": "zdt1", "pop_size": 4, "generations": 1, "seed": 1})
+        zdt_id = repo.create_job(s, job=zdt).id
     runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=30, heartbeat_seconds=5)
     for jid in (job_id, zdt_id):
         assert runner.run_forever(job_id=jid)[0].outcome == "completed"
@@ -52,7 +55,8 @@ def test_report_plots_the_feasible_gaits(finished_job, server, source, tmp_path)
     r = run_cli("report", str(job_id), *where, "--out", str(tmp_path), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert not (tmp_path / "catgait.sqlite").exists()
-    rows = list(csv.DictReader(open(tmp_path / "points.csv")))
+    with open(tmp_path / "points.csv") as fh:
+        rows = list(csv.DictReader(fh))
     assert rows  # at least the seeded reference walk
     walk = min(rows, key=lambda row: abs(float(row["speed"]) - 0.3))
     assert float(walk["period"]) == pytest.approx(1.0, abs=0.05)  # the reference walk: one stride per second

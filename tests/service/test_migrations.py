@@ -12,6 +12,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import inspect, text
 
+from service.jobs.spec import SpecError, validate_job
 from service.runner.runner import JobRunner
 from service.storage import queries
 from service.storage import repository as repo
@@ -36,7 +37,7 @@ def test_upgrade_empty_database_matches_models(blank_db_url: str) -> None:
         with pytest.raises(SchemaNotCurrent, match="catgait db upgrade"):
             ensure_current(engine)
         upgrade(blank_db_url)
-        assert current_revision(engine) == head_revision() == "0003"
+        assert current_revision(engine) == head_revision() == "0004"
         with engine.connect() as conn:
             diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
         assert diff == [], diff
@@ -84,6 +85,49 @@ def test_upgrade_old_database_keeps_data_and_resumes(blank_db_url: str) -> None:
         assert len(queries.archive(s, job_id=1)["keys"]) > 0  # the 0002 table is in use
 
 
+# a job spec exactly as the code before migration 0004 stored it (`JobSpec.model_dump(mode="json")`), with
+# the trial length given the second way it used to accept
+OLD_SPEC = {
+    "problem": "fixed-speed", "pop_size": 4, "generations": 2, "seed": 5, "crossover_prob": 0.3,
+    "mutation_prob": 0.1, "trial_seconds": None, "seed_with_reference": True, "seed_spread": 0.0,
+    "problem_config": {"seconds": 0.4}, "keep_every_k": 50, "archive_size": None, "steady_batch": None,
+}
+
+
+def test_old_trial_length_spelling_is_rewritten_and_the_job_runs_as_before(blank_db_url: str) -> None:
+    """A 0003 database holding a job whose trial length is `problem_config.seconds`: after the upgrade
+    its spec reads with `trial_seconds`, and it runs to the very populations of the same job submitted
+    today with `trial_seconds`."""
+    with pytest.raises(SpecError, match="problem_config.seconds"):
+        validate_job(OLD_SPEC)  # today's rules refuse the old spelling: the rows must be rewritten
+    today = validate_job({**OLD_SPEC, "trial_seconds": 0.4, "problem_config": {}})
+    upgrade(blank_db_url, "0003")
+    engine = create_db_engine(blank_db_url)
+    with engine.begin() as conn:
+        conn.execute(
+            text(
+                "INSERT INTO jobs (name, problem, spec, problem_description, status, created_at, "
+                "generations_done, evaluations_done, claims) VALUES ('old', 'fixed-speed', :spec, :desc, 'queued', "
+                "1.0, 0, 0, 0)"
+            ),
+            {"spec": json.dumps(OLD_SPEC), "desc": json.dumps(today.description.stored())},
+        )
+    engine.dispose()
+    upgrade(blank_db_url)
+    sessions = session_factory(get_engine(blank_db_url))
+    with sessions() as s:
+        old_id = 1
+        spec = repo.job_spec(repo.get_job(s, job_id=old_id))
+        assert spec == today.spec and spec.trial_seconds == 0.4 and "seconds" not in spec.problem_config
+        new_id = repo.create_job(s, job=today).id
+    runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=10, heartbeat_seconds=1)
+    for job_id in (old_id, new_id):
+        assert runner.run_forever(job_id=job_id)[0].outcome == "completed"
+    with sessions() as s:
+        old, new = (queries.get_population(s, job_id=j, gen=2) for j in (old_id, new_id))
+        assert old.F.tobytes() == new.F.tobytes() and old.G.tobytes() == new.G.tobytes()
+
+
 def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
     upgrade(blank_db_url)
     downgrade(blank_db_url, "0001")
@@ -93,7 +137,7 @@ def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
         with engine.connect() as conn:
             assert "archive" not in inspect(conn).get_table_names()
         upgrade(blank_db_url)
-        assert current_revision(engine) == "0003"
+        assert current_revision(engine) == "0004"
     finally:
         engine.dispose()
 
@@ -103,6 +147,6 @@ def test_cli_db_upgrade_works_from_any_directory(tmp_path) -> None:  # type: ign
     out = subprocess.run(catgait_cmd("db", "upgrade", "--db", url), cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     cur = subprocess.run(catgait_cmd("db", "current", "--db", url), cwd="/", capture_output=True, text=True)
-    assert "current 0003 head 0003" in cur.stdout
+    assert "current 0004 head 0004" in cur.stdout
     bad = subprocess.run(catgait_cmd("db", "upgrade", "--db", "mysql://x/y"), cwd=REPO, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "db upgrade failed" in bad.stderr

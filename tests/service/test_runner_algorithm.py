@@ -7,8 +7,9 @@ import pytest
 
 from catgait_core.problems.base import Evaluation, Problem
 from catgait_core.problems.registry import make_problem
-from service.runner.algorithm import AlgorithmState, DeterminismError, Nsga2Driver
-from service.runner.spec import parse_spec
+from service.jobs.spec import validate_job
+from service.jobs.state import AlgorithmState
+from service.runner.algorithm import DeterminismError, Nsga2Driver
 from service.storage.arrays import pack, rng_state_from_json, rng_state_to_json, unpack
 
 
@@ -20,9 +21,9 @@ def _roundtrip(st: AlgorithmState) -> AlgorithmState:
 
 @pytest.mark.parametrize("seed", [0, 1, 123456789])
 def test_restore_at_every_generation_reproduces_the_run(seed: int) -> None:
-    spec = parse_spec(
+    spec = validate_job(
         {"problem": "zdt3", "pop_size": 16, "generations": 12, "seed": seed, "problem_config": {"n_var": 6}}
-    )
+    ).spec
     problem = make_problem("zdt3", n_var=6)
 
     def step(d: Nsga2Driver) -> None:
@@ -60,7 +61,8 @@ def test_pack_roundtrip_and_rng_json_keep_128_bit_ints() -> None:
 
 
 def test_different_offspring_after_restore_is_detected() -> None:
-    spec = parse_spec({"problem": "zdt1", "pop_size": 8, "generations": 3, "seed": 5, "problem_config": {"n_var": 4}})
+    data = {"problem": "zdt1", "pop_size": 8, "generations": 3, "seed": 5, "problem_config": {"n_var": 4}}
+    spec = validate_job(data).spec
     problem = make_problem("zdt1", n_var=4)
     d = Nsga2Driver(spec, problem)
     X = d.ask()
@@ -90,7 +92,7 @@ class _OSY(Problem):
 
 
 def test_constrained_problem_with_infeasible_survivors_resumes_exactly() -> None:
-    spec = parse_spec({"problem": "zdt1", "pop_size": 40, "generations": 10, "seed": 2})
+    spec = validate_job({"problem": "zdt1", "pop_size": 40, "generations": 10, "seed": 2}).spec
     problem = _OSY()
 
     def step(d: Nsga2Driver) -> None:

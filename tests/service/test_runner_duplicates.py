@@ -8,10 +8,10 @@ from pymoo.core.duplicate import DefaultDuplicateElimination
 from pymoo.core.population import Population
 
 from catgait_core.problems.registry import make_problem
+from service.jobs.spec import validate_job
 from service.runner import algorithm
 from service.runner.algorithm import Nsga2Driver
 from service.runner.duplicates import SortedDuplicateElimination
-from service.runner.spec import parse_spec
 
 
 def _population(rng: np.random.Generator, n: int, d: int) -> np.ndarray:
@@ -43,8 +43,8 @@ def test_same_flags_as_pymoo(seed: int, d: int) -> None:
 
 def test_whole_runs_are_bit_identical(monkeypatch: pytest.MonkeyPatch) -> None:
     """Thesis settings (pc 0.3, pm 0.1) make many offspring parent copies: elimination does work."""
-    spec = parse_spec({"problem": "zdt1", "pop_size": 40, "generations": 12, "seed": 9,
-                       "problem_config": {"n_var": 8}})
+    spec = validate_job({"problem": "zdt1", "pop_size": 40, "generations": 12, "seed": 9,
+                       "problem_config": {"n_var": 8}}).spec
     problem = make_problem("zdt1", n_var=8)
 
     def run() -> list[bytes]:

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 from sqlalchemy import func, select, update
 
+from service.jobs.spec import validate_job
 from service.runner.runner import JobRunner, RunResult
+from service.storage import generations as gen_store
 from service.storage import queries
 from service.storage import repository as repo
 from service.storage.models import EvaluationRow, JobRow
@@ -65,7 +67,7 @@ def _wait_for(pred, timeout: float = 30.0) -> None:  # type: ignore[no-untyped-d
 def test_pause_mid_generation_and_resume_exactly(sessions) -> None:  # type: ignore[no-untyped-def]
     spec = _spec(problem_config={"n_var": 5, "eval_delay": 0.02})
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
     t, out = _in_thread(_runner(sessions), job_id)
     _wait_for(lambda: _stored(sessions, job_id, 3) >= 3)
     with sessions() as s:
@@ -81,14 +83,14 @@ def test_pause_mid_generation_and_resume_exactly(sessions) -> None:  # type: ign
     assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
     ref = reference_run(spec)
     with sessions() as s:
-        final = repo.load_latest_generation(s, job_id=job_id)
+        final = gen_store.load_latest_generation(s, job_id=job_id)
         assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
         assert s.execute(select(func.max(EvaluationRow.dispatches)).where(EvaluationRow.job_id == job_id)).scalar() <= 2
 
 
 def test_cancel_stops_between_evaluations(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job_id = repo.create_job(s, spec=_spec(problem_config={"n_var": 5, "eval_delay": 0.02})).id
+        job_id = repo.create_job(s, job=validate_job(_spec(problem_config={"n_var": 5, "eval_delay": 0.02}))).id
     t, out = _in_thread(_runner(sessions), job_id)
     _wait_for(lambda: _stored(sessions, job_id, 1) >= 2)
     with sessions() as s:
@@ -118,7 +120,7 @@ class FlakyEvaluator:
 
 def test_failed_evaluations_are_recorded_and_the_job_goes_on(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job_id = repo.create_job(s, spec=_spec(generations=4)).id
+        job_id = repo.create_job(s, job=validate_job(_spec(generations=4))).id
     assert _runner(sessions, FlakyEvaluator()).run_forever(job_id=job_id)[0].outcome == "completed"
     with sessions() as s:
         failed = s.scalars(
@@ -134,7 +136,8 @@ def test_failed_evaluations_are_recorded_and_the_job_goes_on(sessions) -> None: 
 
 def test_runner_stops_when_its_lease_is_taken(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job_id = repo.create_job(s, spec=_spec(generations=50, problem_config={"n_var": 5, "eval_delay": 0.01})).id
+        job = validate_job(_spec(generations=50, problem_config={"n_var": 5, "eval_delay": 0.01}))
+        job_id = repo.create_job(s, job=job).id
     t, out = _in_thread(_runner(sessions), job_id)
     _wait_for(lambda: _stored(sessions, job_id, 2) >= 1)
     with sessions() as s:  # someone else owns the job now (as after an expiry + takeover)
@@ -151,7 +154,7 @@ def test_runner_stops_when_its_lease_is_taken(sessions) -> None:  # type: ignore
 def test_pool_evaluator_gives_the_serial_result(sessions) -> None:  # type: ignore[no-untyped-def]
     spec = _spec(generations=4)
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
     pool = ProcessPoolEvaluator(processes=2)
     try:
         assert _runner(sessions, pool).run_forever(job_id=job_id)[0].outcome == "completed"
@@ -159,7 +162,7 @@ def test_pool_evaluator_gives_the_serial_result(sessions) -> None:  # type: igno
         pool.close()
     ref = reference_run(spec)
     with sessions() as s:
-        final = repo.load_latest_generation(s, job_id=job_id)
+        final = gen_store.load_latest_generation(s, job_id=job_id)
     assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
 
 
@@ -182,7 +185,7 @@ def test_fixed_speed_job_seeded_with_reference_resumes_exactly(tmp_path) -> None
         "seed_with_reference": True,
     }
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
         assert repo.get_job(s, job_id=job_id).problem_description["config"]["seconds"] == 0.4
     runner = _runner(sessions, on_generation=lambda j, g: runner.stop())
     assert runner.run_forever(job_id=job_id, once=True)[0].outcome == "stopped"
@@ -193,7 +196,7 @@ def test_fixed_speed_job_seeded_with_reference_resumes_exactly(tmp_path) -> None
     ref = reference_run(spec)
     problem = make_problem("fixed-speed", seconds=0.4)
     with sessions() as s:
-        final = repo.load_latest_generation(s, job_id=job_id)
+        final = gen_store.load_latest_generation(s, job_id=job_id)
         first = queries.get_individual(s, job_id=job_id, gen=1, index=0)
     assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
     assert first.x is not None and first.x.tobytes() == problem.seed_genomes()[0].tobytes()
@@ -208,8 +211,9 @@ def test_background_runner_thread_runs_queued_jobs(db_url: str) -> None:
 
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
-        quick = repo.create_job(s, spec=_spec(generations=2)).id
-        slow = repo.create_job(s, spec=_spec(generations=500, problem_config={"n_var": 5, "eval_delay": 0.01})).id
+        quick = repo.create_job(s, job=validate_job(_spec(generations=2))).id
+        slow_job = validate_job(_spec(generations=500, problem_config={"n_var": 5, "eval_delay": 0.01}))
+        slow = repo.create_job(s, job=slow_job).id
     settings = Settings(db_url=db_url, poll_seconds=0.05, heartbeat_seconds=0.1, lease_seconds=5)
     thread = start_runner_thread(settings, SerialEvaluator())
     try:
@@ -238,7 +242,7 @@ class _NoWorkers:
 
 def test_unavailable_evaluator_requeues_the_job_instead_of_failing_it(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job_id = repo.create_job(s, spec=_spec()).id
+        job_id = repo.create_job(s, job=validate_job(_spec())).id
     stand_in = _NoWorkers()
     result = _runner(sessions, stand_in).run_forever(job_id=job_id, once=True)[0]
     assert result.outcome == "stopped" and stand_in.calls == 1
@@ -248,7 +252,7 @@ def test_unavailable_evaluator_requeues_the_job_instead_of_failing_it(sessions) 
     # once workers are back, the same job runs to the uninterrupted result
     assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
     with sessions() as s:
-        final = repo.load_latest_generation(s, job_id=job_id)
+        final = gen_store.load_latest_generation(s, job_id=job_id)
     expected = reference_run(_spec())[-1]
     assert final.X.tobytes() == expected.X.tobytes() and final.F.tobytes() == expected.F.tobytes()
 
@@ -264,7 +268,7 @@ class _CountingReleases(SerialEvaluator):
 
 def test_idle_runner_releases_its_workers_once_after_a_job(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job_id = repo.create_job(s, spec=_spec(generations=2)).id
+        job_id = repo.create_job(s, job=validate_job(_spec(generations=2))).id
     ev = _CountingReleases()
     runner = _runner(sessions, ev)
     t = threading.Thread(target=runner.run_forever)
@@ -298,7 +302,7 @@ def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path, push) 
             "seed_with_reference": True, "seed_spread": 0.05, "crossover_prob": 0.9, "mutation_prob": 1.0,
             "problem_config": config}
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
     runner = _runner(sessions, on_generation=lambda j, g: runner.stop())
     assert runner.run_forever(job_id=job_id, once=True)[0].outcome == "stopped"
     assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
@@ -306,7 +310,7 @@ def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path, push) 
     problem = make_problem("fixed-speed", seconds=0.3, **config)
     seeds = problem.seed_genomes()
     with sessions() as s:
-        final = repo.load_latest_generation(s, job_id=job_id)
+        final = gen_store.load_latest_generation(s, job_id=job_id)
         gen1 = np.stack([queries.get_individual(s, job_id=job_id, gen=1, index=i).x for i in range(6)])
     assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
     assert gen1[: len(seeds)].tobytes() == seeds.tobytes()

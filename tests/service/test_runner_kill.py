@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from sqlalchemy import func, select
 
+from service.jobs.spec import validate_job
+from service.storage import generations as gen_store
 from service.storage import repository as repo
 from service.storage.arrays import unpack
 from service.storage.engine import get_engine, session_factory
@@ -85,7 +87,7 @@ def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
     }
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
     rnd = random.Random(7)
     kills: list[tuple[str, dict]] = []
     stored_at_kill: list[tuple[float, set[tuple[int, int]]]] = []
@@ -126,7 +128,7 @@ def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
         for r, st in zip(rows, ref, strict=True):  # every generation's population, not just the last
             assert unpack(r.pop_f).tobytes() == st.F.tobytes(), f"generation {r.gen} F differs"
             assert unpack(r.pop_rank).tobytes() == st.rank.tobytes()
-        final = repo.load_latest_generation(s, job_id=job_id)
+        final = gen_store.load_latest_generation(s, job_id=job_id)
         assert final is not None
         assert final.X.tobytes() == ref[-1].X.tobytes()
         assert final.F.tobytes() == ref[-1].F.tobytes()

@@ -18,8 +18,8 @@ import pytest
 from sqlalchemy import func, select
 
 from catgait_core.problems.registry import make_problem
+from service.jobs.spec import validate_job
 from service.runner.runner import JobRunner
-from service.runner.spec import parse_spec
 from service.runner.steady import bookkeeping, replay
 from service.storage import repository as repo
 from service.storage.arrays import rng_state_from_json, unpack
@@ -41,7 +41,7 @@ def _spec(**kw):  # type: ignore[no-untyped-def]
 
 
 def _scorer(spec_data):  # type: ignore[no-untyped-def]
-    spec = parse_spec(spec_data)
+    spec = validate_job(spec_data).spec
     config = {k: v for k, v in spec.problem_kwargs().items() if k not in ("eval_delay", "eval_log")}
     problem = make_problem(spec.problem, **config)
 
@@ -74,15 +74,15 @@ def _assert_equal_run(rows: list[GenerationRow], ref: list) -> None:  # type: ig
 
 def test_spec_validates_steady_batch() -> None:
     with pytest.raises(Exception, match="steady_batch"):
-        parse_spec(_spec(steady_batch=11))
+        validate_job(_spec(steady_batch=11))
     with pytest.raises(Exception, match="steady_batch"):
-        parse_spec(_spec(steady_batch=0))
+        validate_job(_spec(steady_batch=0))
 
 
 def test_serial_steady_run_equals_in_memory_runs(sessions) -> None:  # type: ignore[no-untyped-def]
     data = _spec()
     with sessions() as s:
-        job_id = repo.create_job(s, spec=data).id
+        job_id = repo.create_job(s, job=validate_job(data)).id
     runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=5, heartbeat_seconds=0.2)
     (res,) = runner.run_forever(job_id=job_id, once=True)
     assert res.outcome == "completed", res.error
@@ -109,7 +109,7 @@ def test_serial_steady_run_equals_in_memory_runs(sessions) -> None:  # type: ign
 
 
 def bookkeeping_of(row: GenerationRow):  # type: ignore[no-untyped-def]
-    from service.runner.algorithm import AlgorithmState
+    from service.jobs.state import AlgorithmState
 
     st = AlgorithmState(gen=row.gen, X=np.empty(0), F=np.empty(0), G=np.empty(0), CV=np.empty(0), rank=np.empty(0),
                         crowding=np.empty(0), origin=np.empty(0), rng_state=rng_state_from_json(row.rng_state),
@@ -136,7 +136,7 @@ def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
                  problem_config={"n_var": 6, "eval_delay": 0.02, "eval_log": str(log)})
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec=data).id
+        job_id = repo.create_job(s, job=validate_job(data)).id
     rnd = random.Random(11)
     kills: list[tuple[float, set]] = []
     for _ in range(5):

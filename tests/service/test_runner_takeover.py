@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from service.jobs.spec import validate_job
+from service.storage import generations as gen_store
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
 from tests.service.helpers import read_eval_log, reference_run, sigkill, start_runner
@@ -29,7 +31,7 @@ def test_two_runners_takeover_after_lease_expiry(pg_db_url: str, tmp_path: Path)
     pg_url = pg_db_url
     sessions = session_factory(get_engine(pg_url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
     args = ["--lease-seconds", str(LEASE_S), "--heartbeat-seconds", "0.3", "--poll-seconds", "0.05"]
     procs = {
         name: start_runner(pg_url, job_id, *args, "--owner", name, log_path=tmp_path / f"{name}.out")
@@ -66,7 +68,7 @@ def test_two_runners_takeover_after_lease_expiry(pg_db_url: str, tmp_path: Path)
 
     with sessions() as s:
         job = repo.get_job(s, job_id=job_id)
-        final = repo.load_latest_generation(s, job_id=job_id)
+        final = gen_store.load_latest_generation(s, job_id=job_id)
     assert job.status == "completed" and job.claims == 2
     ref = reference_run(spec)
     assert final is not None

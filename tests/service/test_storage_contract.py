@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from sqlalchemy import select, text, update
 
-from service.runner.algorithm import AlgorithmState
+from service.jobs.spec import validate_job
+from service.jobs.state import AlgorithmState
+from service.storage import generations as gen_store
 from service.storage import repository as repo
 from service.storage.arrays import unpack
 from service.storage.models import EvaluationRow, GenerationRow, JobRow
@@ -35,7 +37,7 @@ def _state(gen: int, n: int = 8, n_var: int = 4) -> AlgorithmState:
 
 
 def _claimed(s, owner: str = "A", lease: float = 30.0) -> int:  # type: ignore[no-untyped-def]
-    job = repo.create_job(s, spec=SPEC)
+    job = repo.create_job(s, job=validate_job(SPEC))
     assert repo.claim_job(s, owner=owner, lease_seconds=lease) is not None
     return job.id
 
@@ -55,8 +57,8 @@ def test_sqlite_runs_wal_with_busy_timeout(tmp_path) -> None:  # type: ignore[no
 
 def test_create_list_get_job_records_spec_and_problem(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        a = repo.create_job(s, spec=SPEC, name="first")
-        b = repo.create_job(s, spec={**SPEC, "seed": 2})
+        a = repo.create_job(s, job=validate_job(SPEC), name="first")
+        b = repo.create_job(s, job=validate_job({**SPEC, "seed": 2}))
         assert [j.id for j in repo.list_jobs(s)] == [b.id, a.id]
         assert [j.id for j in repo.list_jobs(s, status="queued", limit=1)] == [b.id]
         got = repo.get_job(s, job_id=a.id)
@@ -70,7 +72,7 @@ def test_create_list_get_job_records_spec_and_problem(sessions) -> None:  # type
 
 def test_claim_is_exclusive_and_lease_uses_database_clock(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job_id = repo.create_job(s, spec=SPEC).id
+        job_id = repo.create_job(s, job=validate_job(SPEC)).id
         claimed = repo.claim_job(s, owner="A", lease_seconds=30)
         assert claimed is not None and claimed.lease_owner == "A" and claimed.status == "running"
         now = repo.db_now(s)
@@ -93,7 +95,7 @@ def test_claim_is_exclusive_and_lease_uses_database_clock(sessions) -> None:  # 
 
 def test_concurrent_claims_have_exactly_one_winner(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        repo.create_job(s, spec=SPEC)
+        repo.create_job(s, job=validate_job(SPEC))
     winners: list[str] = []
     barrier = threading.Barrier(6)
 
@@ -137,46 +139,47 @@ def test_offspring_are_stored_once_and_fenced_by_the_lease(sessions) -> None:  #
         job_id = _claimed(s)
         x = np.random.default_rng(0).random((8, 4))
         with pytest.raises(repo.LeaseLost):
-            repo.store_offspring(s, job_id=job_id, owner="B", gen=1, x=x, keep_genomes=True)
-        got = repo.store_offspring(s, job_id=job_id, owner="A", gen=1, x=x, keep_genomes=True)
+            gen_store.store_offspring(s, job_id=job_id, owner="B", gen=1, x=x, keep_genomes=True)
+        got = gen_store.store_offspring(s, job_id=job_id, owner="A", gen=1, x=x, keep_genomes=True)
         assert got.tobytes() == x.tobytes()
-        again = repo.store_offspring(s, job_id=job_id, owner="A", gen=1, x=x + 1, keep_genomes=True)
+        again = gen_store.store_offspring(s, job_id=job_id, owner="A", gen=1, x=x + 1, keep_genomes=True)
         assert again.tobytes() == x.tobytes()  # the first stored offspring are authoritative
 
 
 def test_evaluation_results_are_idempotent(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
         job_id = _claimed(s)
-        repo.store_offspring(s, job_id=job_id, owner="A", gen=1, x=np.zeros((8, 4)), keep_genomes=True)
-        repo.mark_dispatched(s, job_id=job_id, gen=1, indices=range(8))
+        gen_store.store_offspring(s, job_id=job_id, owner="A", gen=1, x=np.zeros((8, 4)), keep_genomes=True)
+        gen_store.mark_dispatched(s, job_id=job_id, gen=1, indices=range(8))
         f, g = np.array([0.1, 0.2]), np.empty(0)
         kw = dict(job_id=job_id, gen=1, index=3, g=g, metrics={"speed": 1.5}, worker="w1")
-        assert repo.store_evaluation(s, f=f, **kw) == "stored"
-        assert repo.store_evaluation(s, f=f.copy(), **kw) == "duplicate"
-        assert repo.store_evaluation(s, f=f + 1e-9, **kw) == "conflict"
-        assert repo.store_evaluation(s, f=f, failed=True, error="boom", **kw) == "conflict"
-        repo.mark_dispatched(s, job_id=job_id, gen=1, indices=[3, 4])
-        res = repo.load_results(s, job_id=job_id, gen=1)
+        assert gen_store.store_evaluation(s, f=f, **kw) == "stored"
+        assert gen_store.store_evaluation(s, f=f.copy(), **kw) == "duplicate"
+        assert gen_store.store_evaluation(s, f=f + 1e-9, **kw) == "conflict"
+        assert gen_store.store_evaluation(s, f=f, failed=True, error="boom", **kw) == "conflict"
+        gen_store.mark_dispatched(s, job_id=job_id, gen=1, indices=[3, 4])
+        res = gen_store.load_results(s, job_id=job_id, gen=1)
         assert list(res) == [3] and res[3].f.tobytes() == f.tobytes()
         row = s.get(EvaluationRow, (job_id, 1, 3))
         assert row.dispatches == 1 and row.metrics == {"speed": 1.5} and row.status == "done"
         assert s.get(EvaluationRow, (job_id, 1, 4)).dispatches == 2
-        assert repo.store_evaluation(s, job_id=job_id, gen=1, index=5, f=f, g=g, failed=True, error="E") == "stored"
-        assert repo.load_results(s, job_id=job_id, gen=1)[5].status == "failed"
+        stored = gen_store.store_evaluation(s, job_id=job_id, gen=1, index=5, f=f, g=g, failed=True, error="E")
+        assert stored == "stored"
+        assert gen_store.load_results(s, job_id=job_id, gen=1)[5].status == "failed"
 
 
 def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
         job_id = _claimed(s)
         st = _state(1)
-        repo.store_offspring(s, job_id=job_id, owner="A", gen=1, x=st.X, keep_genomes=True)
+        gen_store.store_offspring(s, job_id=job_id, owner="A", gen=1, x=st.X, keep_genomes=True)
         with pytest.raises(repo.LeaseLost):
-            repo.commit_generation(s, job_id=job_id, owner="B", state=st)
-        assert repo.load_latest_generation(s, job_id=job_id) is None
-        repo.commit_generation(s, job_id=job_id, owner="A", state=st, wall_s=1.0, eval_s=0.9)
+            gen_store.commit_generation(s, job_id=job_id, owner="B", state=st)
+        assert gen_store.load_latest_generation(s, job_id=job_id) is None
+        gen_store.commit_generation(s, job_id=job_id, owner="A", state=st, wall_s=1.0, eval_s=0.9)
         with pytest.raises(repo.LeaseLost):  # a committed generation is never committed again
-            repo.commit_generation(s, job_id=job_id, owner="A", state=_state(1))
-        back = repo.load_latest_generation(s, job_id=job_id)
+            gen_store.commit_generation(s, job_id=job_id, owner="A", state=_state(1))
+        back = gen_store.load_latest_generation(s, job_id=job_id)
         assert back is not None
         for name in ("X", "F", "G", "CV", "rank", "crowding", "origin"):
             a, b = getattr(back, name), getattr(st, name)
@@ -190,10 +193,10 @@ def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type
         assert row.overhead_s == pytest.approx(0.1)
         # the fence's first statement failed for B: nothing of a half-commit is visible
         st2 = _state(2)
-        repo.store_offspring(s, job_id=job_id, owner="A", gen=2, x=st2.X, keep_genomes=False)
+        gen_store.store_offspring(s, job_id=job_id, owner="A", gen=2, x=st2.X, keep_genomes=False)
         s.execute(update(JobRow).where(JobRow.id == job_id).values(lease_expires_at=repo.db_now(s) - 1))
         s.commit()
         with pytest.raises(repo.LeaseLost):
-            repo.commit_generation(s, job_id=job_id, owner="A", state=st2)
-        assert repo.load_latest_generation(s, job_id=job_id).gen == 1
+            gen_store.commit_generation(s, job_id=job_id, owner="A", state=st2)
+        assert gen_store.load_latest_generation(s, job_id=job_id).gen == 1
         assert unpack(s.get(GenerationRow, (job_id, 2), populate_existing=True).offspring_x) is not None

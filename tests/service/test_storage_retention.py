@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 from sqlalchemy import select
 
+from service.jobs.spec import validate_job
 from service.runner.runner import JobRunner
 from service.storage import queries
 from service.storage import repository as repo
@@ -32,7 +33,7 @@ def test_retention_policy_holds(sessions) -> None:  # type: ignore[no-untyped-de
         "problem_config": {"n_var": N_VAR},
     }
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
     JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=10, heartbeat_seconds=1).run_forever(
         job_id=job_id
     )

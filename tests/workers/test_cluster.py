@@ -70,7 +70,9 @@ def test_local_ray_uses_token_auth_and_keeps_every_file_in_its_private_temp_dir(
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("REPORT "))[7:])
     assert report["cpus"] == 1
-    assert report["remote"] == {"auth": "token", "tmp": report["temp_dir"], "nice": 0}  # Ray's default is 15
+    # worker_niceness=0: workers as nice as this process (Ray's default adds 15; the suite may run under `nice`)
+    ours = os.getpriority(os.PRIO_PROCESS, 0)
+    assert report["remote"] == {"auth": "token", "tmp": report["temp_dir"], "nice": ours}
     assert "auth_token" in report["files"] and report["token_mode"] == "0o600"
     assert any(f.startswith("session_") for f in report["files"])
     assert list(home.iterdir()) == []  # no ~/.ray, no ~/.cache

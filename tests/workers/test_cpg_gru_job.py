@@ -19,6 +19,7 @@ from catgait_core.cpg import init
 from catgait_core.reference import reference_params
 from service.main import create_app
 from service.settings import Settings
+from service.storage import generations as gen_store
 from service.storage import repository as repo
 from service.storage.engine import dispose_engines, get_engine, session_factory
 from service.storage.migrate import upgrade
@@ -44,10 +45,10 @@ def cpg_spec() -> dict:
         "seed": 7_2407,
         "seed_with_reference": True,  # gen 1 holds problem.seed_genomes(): the genome and 2 perturbed copies
         "keep_every_k": 1,
+        "trial_seconds": 0.6,
         "problem_config": {
             "speed_start": 0.6,
             "speed_end": 0.9,
-            "seconds": 0.6,
             "period_model": {"speeds": list(result.period_model.speeds), "periods": list(result.period_model.periods)},
             "init_genome": [float(v) for v in result.genome],
             "seed_count": 3,
@@ -99,7 +100,7 @@ def test_cpg_gru_job_on_ray_resumes_after_sigkill(tmp_path: Path) -> None:
     with sessions() as s:
         job = repo.get_job(s, job_id=job_id)
         assert job.status == "completed" and job.generations_done == 2 and job.claims == 2
-        final = repo.load_latest_generation(s, job_id=job_id)
+        final = gen_store.load_latest_generation(s, job_id=job_id)
         assert final is not None and final.X.shape == (6, 2407)
         assert final.X.tobytes() == ref[-1].X.tobytes()
         assert final.F.tobytes() == ref[-1].F.tobytes()

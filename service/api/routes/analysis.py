@@ -142,7 +142,7 @@ def get_genome_file(job_id: JobId, generation: Gen, index: Index, session: Sessi
         raise GenomesPruned(retention_note(job, generation))
     x = np.asarray(ind.x, dtype=np.float64).reshape(-1)
     spec = repo.job_spec(job)
-    d = job.problem_description or {}
+    d = job.description
     doc: dict[str, Any] = {}
     if spec.problem == "fixed-speed":
         from catgait_core.genome import to_mapping
@@ -150,7 +150,7 @@ def get_genome_file(job_id: JobId, generation: Gen, index: Index, session: Sessi
         doc["variables"] = to_mapping(x)
     else:
         doc["x"] = [float(v) for v in x]
-    onames = list(d.get("objective_names", []))
+    onames = list(d.objective_names)
     f = [] if ind.f is None else np.asarray(ind.f, dtype=np.float64).reshape(-1)
     doc["source"] = {
         "job": job_id, "generation": generation, "index": index, "problem": spec.problem,

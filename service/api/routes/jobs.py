@@ -10,7 +10,6 @@ from service.api.deps import Authorized, CacheNs, SessionDep, SettingsDep
 from service.api.errors import R400, R409, READ, WRITE
 from service.api.schemas import INT32_MAX, JobCreate, JobOut, JobPage, JobStatus
 from service.api.views import job_out
-from service.runner.spec import parse_spec
 from service.storage import api_reads
 from service.storage import repository as repo
 
@@ -23,11 +22,7 @@ JobId = Annotated[int, Path(ge=1, le=INT32_MAX, description="job id")]
 def submit_job(body: Annotated[JobCreate, Body()], session: SessionDep, settings: SettingsDep, ns: CacheNs) -> JobOut:
     """Queue a new job. The spec is validated completely (including that its problem can be built from
     its config) before anything is written; a rejected spec leaves the database untouched."""
-    spec = body.to_spec()
-    if "keep_every_k" not in body.model_fields_set:
-        spec = spec.model_copy(update={"keep_every_k": settings.keep_every_k})
-    spec = parse_spec(spec)
-    job = repo.create_job(session, spec=spec, name=body.name)
+    job = repo.create_job(session, job=body.validated(default_keep_every_k=settings.keep_every_k), name=body.name)
     return job_out(session, job.id, ns)
 
 

@@ -52,8 +52,8 @@ def get_generation_genomes(job_id: JobId, generation: Gen, session: SessionDep) 
     pop = queries.get_population(session, job_id=job_id, gen=generation)
     if pop.X is None:
         raise GenomesPruned(retention_note(job, generation))
-    d = job.problem_description or {}
-    return GenomesOut(job_id=job_id, generation=generation, var_names=list(d.get("var_names", [])),
+    d = job.description
+    return GenomesOut(job_id=job_id, generation=generation, var_names=list(d.var_names),
                       genomes=pop.X.reshape(len(pop.F), -1).tolist())
 
 

@@ -2,20 +2,33 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, Request
 from fastapi.responses import PlainTextResponse
+from prometheus_client import CollectorRegistry, generate_latest
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from sqlalchemy import text
 
+from catgait_core.problems.registry import PROBLEM_NAMES, ROLLOUT_PROBLEMS
+from service import telemetry
+from service.api import catalogue
 from service.api.deps import SessionDep
 from service.api.errors import R422
 from service.api.hypervolume import rule_for
-from service.api.schemas import ErrorOut, HealthOut, ProblemOut, StatusesOut
-from service.runner import telemetry
-from service.runner.spec import ROLLOUT_PROBLEMS
+from service.api.schemas import (
+    ConstraintInfo,
+    ErrorOut,
+    HealthOut,
+    ObjectiveInfo,
+    ProblemOption,
+    ProblemOut,
+    StatusesOut,
+    TransitionOut,
+)
 from service.storage import api_reads
-from service.storage.repository import JOB_STATUSES
+from service.storage.repository import JOB_STATUSES, TERMINAL_STATUSES, TRANSITIONS
 
 router = APIRouter(tags=["system"])
 PROMETHEUS = "text/plain; version=0.0.4; charset=utf-8"
@@ -32,27 +45,34 @@ def healthz(request: Request, session: SessionDep) -> HealthOut:
     return HealthOut(status="ok", database=session.get_bind().dialect.name, schema_revision=rev)
 
 
-def _metric(lines: list[str], name: str, kind: str, help_: str, samples: list[tuple[str, float]]) -> None:
-    lines += [f"# HELP {name} {help_}", f"# TYPE {name} {kind}"]
-    lines += [f"{name}{labels} {value:g}" for labels, value in samples]
+class _JobTable:
+    """The jobs-table metrics of one scrape, as a prometheus_client collector (one row per job is
+    read, never the evaluations table)."""
+
+    def __init__(self, by_status: dict[str, int], totals: dict[str, int]) -> None:
+        self.by_status, self.totals = by_status, totals
+
+    def collect(self) -> Iterator[Metric]:
+        jobs = GaugeMetricFamily("catgait_jobs", "Jobs by status.", labels=["status"])
+        for s in JOB_STATUSES:
+            jobs.add_metric([s], self.by_status.get(s, 0))
+        yield jobs
+        yield CounterMetricFamily("catgait_evaluations_total",
+                                  "Evaluations counted by NSGA-II in committed generations, all jobs.",
+                                  value=self.totals["evaluations"])
+        yield CounterMetricFamily("catgait_generations_committed_total", "Committed generations, all jobs.",
+                                  value=self.totals["generations"])
 
 
 @router.get("/metrics", response_class=PlainTextResponse, responses={200: {"content": {PROMETHEUS: {}}}})
 def metrics(session: SessionDep) -> PlainTextResponse:
     """Prometheus text format. From the jobs table (one row per job, never the evaluations table):
     jobs by status, evaluations and generations committed; from this process's runner, counted as
-    they happen (`service.runner.telemetry`): results by status and worker, failures, evaluation
+    they happen (`service.telemetry`): results by status and worker, failures, evaluation
     latency per problem, generation commit time."""
-    by_status = api_reads.jobs_by_status(session)
-    totals = api_reads.job_totals(session)
-    lines: list[str] = []
-    _metric(lines, "catgait_jobs", "gauge", "Jobs by status.",
-            [(f'{{status="{s}"}}', by_status.get(s, 0)) for s in JOB_STATUSES])
-    _metric(lines, "catgait_evaluations_total", "counter",
-            "Evaluations counted by NSGA-II in committed generations, all jobs.", [("", totals["evaluations"])])
-    _metric(lines, "catgait_generations_committed_total", "counter", "Committed generations, all jobs.",
-            [("", totals["generations"])])
-    body = "\n".join(lines) + "\n" + telemetry.render().decode()
+    scrape = CollectorRegistry(auto_describe=True)
+    scrape.register(_JobTable(api_reads.jobs_by_status(session), api_reads.job_totals(session)))
+    body = generate_latest(scrape) + telemetry.render()
     return PlainTextResponse(body, media_type=PROMETHEUS)
 
 
@@ -62,26 +82,39 @@ def problems(
 ) -> list[ProblemOut]:
     """Problems a job spec may name: their `problem_config` options (type, default, bounds, meaning,
     unit), objectives (label, unit, display sign), constraints, metric units, hypervolume rule."""
-    from service.api.catalogue import problem_catalogue
-
-    return problem_catalogue(rule_for, ROLLOUT_PROBLEMS, brief=brief)
+    if brief:
+        return [ProblemOut(name=n, rollout=n in ROLLOUT_PROBLEMS, hypervolume_rule=rule_for(n)) for n in PROBLEM_NAMES]
+    return [_problem_entry(n) for n in PROBLEM_NAMES]
 
 
 @router.get("/api/problems/{name}", response_model=ProblemOut, tags=["jobs"],
             responses={404: {"model": ErrorOut, "description": "unknown problem"}, **R422})
 def problem(name: Annotated[str, Path(max_length=64)]) -> ProblemOut:
     """One problem of the catalogue (as in `GET /api/problems`)."""
-    from catgait_core.problems.registry import PROBLEM_NAMES
-    from service.api.catalogue import problem_entry
-
     if name not in PROBLEM_NAMES:
         raise HTTPException(404, detail=f"unknown problem {name!r}; known problems: {', '.join(PROBLEM_NAMES)}")
-    return problem_entry(name, rule_for, ROLLOUT_PROBLEMS)
+    return _problem_entry(name)
 
 
 @router.get("/api/job-statuses", response_model=StatusesOut, tags=["jobs"])
 def job_statuses() -> StatusesOut:
     """The job status machine: statuses, terminal ones, and which action moves which status where."""
-    from service.api.catalogue import status_machine
+    return StatusesOut(
+        statuses=list(JOB_STATUSES), terminal=list(TERMINAL_STATUSES),
+        transitions=[
+            TransitionOut(action=a, from_statuses=list(src), to=dst) for a, (src, dst, _) in TRANSITIONS.items()
+        ],
+    )
 
-    return status_machine()
+
+def _problem_entry(name: str) -> ProblemOut:
+    """The full catalogue entry of one problem (builds it once: cpg-gru imports PyTorch, seconds)."""
+    d = catalogue.description(name)
+    rollout = name in ROLLOUT_PROBLEMS
+    return ProblemOut(
+        name=name, rollout=rollout, hypervolume_rule=rule_for(name), n_var=len(d.get("xl", [])),
+        options=[ProblemOption(**o) for o in catalogue.options(name)],
+        objectives=[ObjectiveInfo(**o) for o in catalogue.objectives(list(d["objective_names"]))],
+        constraints=[ConstraintInfo(**c) for c in catalogue.constraints(list(d["constraint_names"]))],
+        metric_units=catalogue.METRIC_UNITS if rollout else {},
+    )

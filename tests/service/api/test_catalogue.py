@@ -47,7 +47,9 @@ def test_every_listed_option_is_accepted_and_nothing_else(server: Server) -> Non
             for o in p["options"]:
                 if o["name"] in ("period_model", "init_genome"):
                     continue  # need each other's shapes; checked by the cpg tests
-                spec = {"problem": name, "pop_size": 4, "generations": 1, "problem_config": {o["name"]: o["default"]}}
+                field = o["job_field"]  # trial_seconds: the job field that sets this option
+                given = {field: o["default"]} if field else {"problem_config": {o["name"]: o["default"]}}
+                spec = {"problem": name, "pop_size": 4, "generations": 1, **given}
                 r = c.post("/api/jobs", json=spec)
                 assert r.status_code == 201, (name, o, r.text)
                 assert c.post(f"/api/jobs/{r.json()['id']}/cancel").status_code == 200

@@ -9,6 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import event
 
+from service.jobs.spec import validate_job
 from service.main import create_app
 from service.runner.runner import JobRunner
 from service.settings import Settings
@@ -40,7 +41,7 @@ def test_metrics_are_counted_where_they_happen_and_history_downsamples(db_url: s
         before = _samples(client.get("/metrics").text)
         sessions = session_factory(get_engine(db_url))
         with sessions() as s:
-            job_id = repo.create_job(s, spec=SPEC).id
+            job_id = repo.create_job(s, job=validate_job(SPEC)).id
         runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=5, heartbeat_seconds=0.2)
         assert runner.run_forever(job_id=job_id, once=True)[0].outcome == "completed"
         n_eval = 8 * 13

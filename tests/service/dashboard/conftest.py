@@ -18,6 +18,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from service.jobs.spec import validate_job
 from tests.service.helpers import REPO, catgait_cmd
 
 CHROMIUM = "/usr/bin/chromium"
@@ -69,10 +70,10 @@ def _run_jobs(db_url: str, job_ids: list[int], log: Path) -> None:
     procs = [
         subprocess.Popen(
             catgait_cmd("run-job", "--db", db_url, "--job", str(j), "--evaluator", "serial"),
-            stdout=open(log, "ab"),
+            stdout=open(log, "ab"),  # noqa: SIM115 - the child writes to it for as long as it runs
             stderr=subprocess.STDOUT,
             cwd=str(REPO),
-        )  # noqa: SIM115
+        )
         for j in job_ids
     ]
     for p in procs:
@@ -91,8 +92,8 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     upgrade(db_url)
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
-        zdt = repo.create_job(s, spec=ZDT_SPEC, name="zdt demo").id
-        fixed = repo.create_job(s, spec=FIXED_SPEC, name="short walk").id
+        zdt = repo.create_job(s, job=validate_job(ZDT_SPEC), name="zdt demo").id
+        fixed = repo.create_job(s, job=validate_job(FIXED_SPEC), name="short walk").id
     dispose_engines()
     _run_jobs(db_url, [zdt, fixed], log)
 
@@ -112,10 +113,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
             "--log-level",
             "warning",
         ],
-        stdout=open(log, "ab"),
+        stdout=open(log, "ab"),  # noqa: SIM115 - the server writes to it for as long as it runs
         stderr=subprocess.STDOUT,
         cwd=str(REPO),
-        env=env,  # noqa: SIM115
+        env=env,
     )
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 60

@@ -15,7 +15,8 @@ from PIL import Image
 
 from catgait_core.genome import VAR_NAMES
 from catgait_core.reference import reference_genome
-from service.api.individual_analysis import AnalysisCache, NoRollout, Subject, replay_render_every
+from catgait_core.replay import replay_render_every
+from service.api.individual_analysis import AnalysisCache, NoRollout, Subject
 from tests.service.dashboard.conftest import FIXED_SPEC, Server
 
 pytestmark = pytest.mark.timeout(300)

@@ -6,6 +6,7 @@ the submit form, and the motor force limit on the torque plot."""
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 
@@ -93,7 +94,7 @@ def test_export_buttons_and_clone(page, server: Server) -> None:
         job = c.get(f"/api/jobs/{jid}").json()
     with page.expect_download() as dl:
         page.click("#export-csv button")
-    assert open(dl.value.path(), "rb").read() == expected
+    assert Path(dl.value.path()).read_bytes() == expected
     page.click("#clone-link button")
     page.wait_for_url(re.compile(rf"/\?clone={jid}$"))
     page.wait_for_selector("body[data-ready]")

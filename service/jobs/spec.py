@@ -9,16 +9,16 @@ from __future__ import annotations
 
 import math
 import secrets
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from catgait_core.problems.registry import PROBLEM_NAMES, make_problem
+from catgait_core.problems.registry import PROBLEM_NAMES, ROLLOUT_PROBLEMS, make_problem
+from service.jobs.description import ProblemDescription
 
 DEFAULT_POP_SIZE: dict[str, int] = {"cpg-gru": 1000}  # per-problem default population (else 100)
-
-# problems whose evaluation is a timed rollout: `trial_seconds` becomes their `seconds` config key
-ROLLOUT_PROBLEMS = ("fixed-speed", "cpg-gru")
 
 
 class JobSpec(BaseModel):
@@ -50,7 +50,7 @@ class JobSpec(BaseModel):
     def _problem_default_population(cls, data: Any) -> Any:
         """Population defaults to the thesis's 100, but 1000 for the 2407-parameter cpg-gru genome."""
         if isinstance(data, dict) and "pop_size" not in data:
-            data = {**data, "pop_size": DEFAULT_POP_SIZE.get(data.get("problem"), 100)}
+            data = {**data, "pop_size": DEFAULT_POP_SIZE.get(str(data.get("problem")), 100)}
         return data
 
     @field_validator("problem")
@@ -75,8 +75,8 @@ class JobSpec(BaseModel):
             raise ValueError("seed_spread: needs seed_with_reference")
         if self.steady_batch is not None and self.steady_batch > self.pop_size:
             raise ValueError(f"steady_batch: at most pop_size ({self.pop_size}), got {self.steady_batch}")
-        if self.trial_seconds is not None and "seconds" in self.problem_config:
-            raise ValueError("trial_seconds: give it either here or as problem_config.seconds, not both")
+        if "seconds" in self.problem_config:  # one spelling; stored jobs were rewritten by migration 0004
+            raise ValueError("problem_config.seconds: set the trial length with trial_seconds")
         return self
 
     def problem_kwargs(self) -> dict[str, Any]:
@@ -104,8 +104,20 @@ def _format(exc: ValidationError) -> str:
     return "; ".join(parts)
 
 
-def parse_spec(data: dict[str, Any] | JobSpec) -> JobSpec:
-    """Validate a spec, including that its problem can really be built from its config.
+@dataclass(frozen=True)
+class ValidJob:
+    """A spec that passed every check, and the description of the problem it builds.
+
+    Only `validate_job` makes one, so whoever holds a ValidJob (the API, `create_job`) holds a spec
+    whose problem is known to build, without building it again.
+    """
+
+    spec: JobSpec
+    description: ProblemDescription
+
+
+def validate_job(data: Mapping[str, Any] | JobSpec) -> ValidJob:
+    """Validate a spec completely, building its problem once.
 
     Raises SpecError whose message starts with the field's name, e.g. `pop_size: Input should be...`.
     """
@@ -126,4 +138,4 @@ def parse_spec(data: dict[str, Any] | JobSpec) -> JobSpec:
         raise SpecError(f"seed_with_reference: problem {spec.problem!r} has no seed genomes")
     if len(problem.seed_genomes()) > spec.pop_size and spec.seed_with_reference:
         raise SpecError("seed_with_reference: more seed genomes than pop_size")
-    return spec
+    return ValidJob(spec=spec, description=ProblemDescription.model_validate(problem.describe()))

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from service.runner.spec import SpecError, parse_spec
+from catgait_core.problems.registry import make_problem
+from service.jobs.spec import SpecError, validate_job
 
 BASE = {"problem": "zdt1", "problem_config": {"n_var": 5}}
 
 
 def test_defaults_are_the_thesis_settings() -> None:
-    spec = parse_spec({"problem": "zdt2"})
+    spec = validate_job({"problem": "zdt2"}).spec
     assert (spec.pop_size, spec.generations, spec.crossover_prob, spec.mutation_prob) == (100, 2000, 0.3, 0.1)
     assert isinstance(spec.seed, int) and spec.seed_with_reference is False
 
@@ -36,22 +37,35 @@ def test_defaults_are_the_thesis_settings() -> None:
 )
 def test_invalid_spec_names_the_field(change: dict, field: str) -> None:
     with pytest.raises(SpecError) as info:
-        parse_spec({**BASE, **change})
+        validate_job({**BASE, **change})
     assert str(info.value).startswith(f"{field}:"), str(info.value)
 
 
 def test_problem_is_required() -> None:
     with pytest.raises(SpecError, match=r"^problem: Field required"):
-        parse_spec({"pop_size": 10})
+        validate_job({"pop_size": 10})
 
 
 def test_fixed_speed_trial_seconds_becomes_problem_seconds() -> None:
     pytest.importorskip("catgait_core.problems.fixed_speed")
-    spec = parse_spec({"problem": "fixed-speed", "trial_seconds": 2.0, "seed_with_reference": True})
+    spec = validate_job({"problem": "fixed-speed", "trial_seconds": 2.0, "seed_with_reference": True}).spec
     assert spec.problem_kwargs()["seconds"] == 2.0
 
 
+def test_trial_length_has_one_spelling() -> None:
+    with pytest.raises(SpecError, match=r"^problem_config.seconds: set the trial length with trial_seconds"):
+        validate_job({"problem": "fixed-speed", "problem_config": {"seconds": 2.0}})
+
+
+def test_validation_builds_the_problem_once_and_describes_it() -> None:
+    """The description a job records is the built problem's own, with the trial length in its config."""
+    job = validate_job({"problem": "fixed-speed", "trial_seconds": 1.5})
+    problem = make_problem("fixed-speed", **job.spec.problem_kwargs())
+    assert job.description.stored() == problem.describe()
+    assert job.description.config["seconds"] == 1.5 and job.description.n_var == problem.n_var
+
+
 def test_population_defaults_per_problem():
-    assert parse_spec({"problem": "fixed-speed"}).pop_size == 100
-    assert parse_spec({"problem": "cpg-gru"}).pop_size == 1000  # the 2407-parameter run (thesis §3.2.3)
-    assert parse_spec({"problem": "cpg-gru", "pop_size": 8}).pop_size == 8
+    assert validate_job({"problem": "fixed-speed"}).spec.pop_size == 100
+    assert validate_job({"problem": "cpg-gru"}).spec.pop_size == 1000  # the 2407-parameter run (thesis §3.2.3)
+    assert validate_job({"problem": "cpg-gru", "pop_size": 8}).spec.pop_size == 8

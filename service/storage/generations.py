@@ -1,0 +1,396 @@
+"""The runner's writes and reads of a job's generations and evaluation results: offspring stored
+before they are evaluated, each result stored once, a generation committed in one transaction.
+
+The rules every write here follows (lease fencing, immutability, idempotent results) are the storage
+contract stated in `repository.py` and docs/storage.md; the transaction helper and the lease fence
+come from there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy import bindparam, delete, insert, select, tuple_, update
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from service.jobs.state import AlgorithmState
+from service.storage.arrays import pack, rng_state_from_json, rng_state_to_json, unpack
+from service.storage.models import (
+    ArchiveRow,
+    EvaluationRow,
+    FrontGenomeRow,
+    GenerationRow,
+    JobRow,
+    db_epoch,
+    population_arrays,
+    population_values,
+)
+from service.storage.repository import LeaseLost, StorageError, Undo, db_now, dialect, fence, transaction
+
+
+@dataclass(frozen=True)
+class StoredResult:
+    """A completed evaluation as stored (the authoritative value for `tell`)."""
+
+    index: int
+    status: str  # done | failed
+    f: np.ndarray
+    g: np.ndarray
+    error: str | None
+
+
+@dataclass(frozen=True)
+class ArchiveUpdate:
+    """Pareto-archive change of one commit: keys to drop, and new members with their genomes."""
+
+    remove: Sequence[tuple[int, int]]
+    add_keys: Sequence[tuple[int, int]]
+    add_x: np.ndarray
+    add_f: np.ndarray
+    add_g: np.ndarray
+
+
+def store_offspring(
+    session: Session, *, job_id: int, owner: str, gen: int, x: np.ndarray, keep_genomes: bool
+) -> np.ndarray:
+    """Record generation `gen`'s offspring before any of them is evaluated; returns the stored ones
+    (which win: after a crash the restored algorithm must ask for exactly these)."""
+    with transaction(session, read_only=True):
+        existing = session.execute(
+            select(GenerationRow.offspring_x, GenerationRow.state).where(
+                GenerationRow.job_id == job_id, GenerationRow.gen == gen
+            )
+        ).one_or_none()
+    if existing is not None:
+        stored = unpack(existing.offspring_x)
+        if stored is None:
+            raise StorageError(f"job {job_id} generation {gen} is {existing.state} and its offspring pruned")
+        return stored
+    try:
+        with transaction(session):
+            if not fence(session, job_id=job_id, owner=owner):
+                raise LeaseLost(f"job {job_id}: lease lost before storing generation {gen}")
+            session.add(
+                GenerationRow(
+                    job_id=job_id,
+                    gen=gen,
+                    state="pending",
+                    n_offspring=len(x),
+                    offspring_x=pack(x),
+                    keep_genomes=keep_genomes,
+                    created_at=db_now(session),
+                )
+            )
+    except IntegrityError:  # someone else stored it first: theirs is authoritative
+        return store_offspring(session, job_id=job_id, owner=owner, gen=gen, x=x, keep_genomes=keep_genomes)
+    return np.asarray(x, dtype=np.float64)
+
+
+def mark_dispatched(session: Session, *, job_id: int, gen: int, indices: Iterable[int]) -> None:
+    """Create (or count another dispatch of) pending evaluation rows, just before evaluation starts."""
+    rows = [
+        {"job_id": job_id, "gen": gen, "idx": int(i), "status": "pending", "attempts": 0, "dispatches": 1}
+        for i in indices
+    ]
+    if not rows:
+        return
+    dialect_insert = pg_insert if dialect(session) == "postgresql" else sqlite_insert
+    stmt = dialect_insert(EvaluationRow).values(dispatched_at=db_epoch())
+    stmt = stmt.on_conflict_do_update(
+        index_elements=["job_id", "gen", "idx"],
+        set_={"dispatches": EvaluationRow.dispatches + 1, "dispatched_at": db_epoch()},
+        where=EvaluationRow.status == "pending",
+    )
+    with transaction(session):
+        session.execute(stmt, rows)
+
+
+_EV = EvaluationRow.__table__
+_EV_KEY = (_EV.c.job_id == bindparam("k_job"), _EV.c.gen == bindparam("k_gen"), _EV.c.idx == bindparam("k_idx"))
+_RESULT_COLS = ("status", "f", "g", "metrics", "error", "attempts", "duration_s", "worker")
+# built once: the per-result write is the runner's hot path (<= 1 ms per evaluation all told)
+_STORE_RESULT = (
+    update(_EV)
+    .where(*_EV_KEY, _EV.c.status == "pending")
+    .values(**{c: bindparam(f"v_{c}", type_=_EV.c[c].type) for c in _RESULT_COLS}, finished_at=db_epoch())
+)
+_INSERT_RESULT = insert(_EV).values(
+    **{c: bindparam(f"v_{c}", type_=_EV.c[c].type) for c in _RESULT_COLS},
+    job_id=bindparam("k_job"), gen=bindparam("k_gen"), idx=bindparam("k_idx"), dispatches=0,
+    finished_at=db_epoch(),
+)
+_READ_RESULT = select(_EV.c.status, _EV.c.f, _EV.c.g).where(*_EV_KEY)
+
+
+def store_evaluation(
+    session: Session,
+    *,
+    job_id: int,
+    gen: int,
+    index: int,
+    f: np.ndarray,
+    g: np.ndarray,
+    failed: bool = False,
+    metrics: dict[str, Any] | None = None,
+    error: str | None = None,
+    attempts: int = 1,
+    duration_s: float | None = None,
+    worker: str | None = None,
+) -> str:
+    """Store one result, idempotently on (job, gen, index): 'stored' the first time, 'duplicate' when
+    the same result was already there, 'conflict' when a different one was (the first one stays)."""
+    fb, gb = pack(np.asarray(f, dtype=np.float64)), pack(np.asarray(g, dtype=np.float64))
+    status = "failed" if failed else "done"
+    params = {
+        "k_job": job_id, "k_gen": gen, "k_idx": index, "v_status": status, "v_f": fb, "v_g": gb,
+        "v_metrics": metrics, "v_error": error, "v_attempts": attempts, "v_duration_s": duration_s,
+        "v_worker": worker,
+    }
+    try:
+        with transaction(session):
+            conn = session.connection()
+            if conn.execute(_STORE_RESULT, params).rowcount == 1:
+                return "stored"
+            row = conn.execute(_READ_RESULT, params).one_or_none()
+            if row is None:
+                conn.execute(_INSERT_RESULT, params)
+                return "stored"
+            raise Undo  # already there: nothing to write, only to compare
+    except IntegrityError:  # inserted by another writer between our read and our insert: compare with it
+        return store_evaluation(
+            session, job_id=job_id, gen=gen, index=index, f=f, g=g, failed=failed, metrics=metrics,
+            error=error, attempts=attempts, duration_s=duration_s, worker=worker,
+        )
+    same = row.status == status and bytes(row.f) == fb and bytes(row.g) == gb
+    return "duplicate" if same else "conflict"
+
+
+def store_evaluations(session: Session, items: Sequence[dict[str, Any]]) -> list[str]:
+    """Store many results (keyword arguments of `store_evaluation` each) with one executemany of the
+    conditional UPDATE (one round trip). If any of them was not a plain first store (a retry, a
+    resumed run, no pending row), the rest is rolled back and all are stored one by one: on an
+    autocommit connection the rows already updated then come back as 'duplicate', which is what
+    they are; only 'conflict' changes what the runner does, and that verdict is exact either way."""
+    if not items:
+        return []
+    conn = session.connection()
+    if len(items) > 1 and conn.dialect.supports_sane_multi_rowcount:
+        params = []
+        for it in items:
+            params.append({
+                "k_job": it["job_id"], "k_gen": it["gen"], "k_idx": it["index"],
+                "v_status": "failed" if it.get("failed") else "done",
+                "v_f": pack(np.asarray(it["f"], dtype=np.float64)), "v_g": pack(np.asarray(it["g"], dtype=np.float64)),
+                "v_metrics": it.get("metrics"), "v_error": it.get("error"), "v_attempts": it.get("attempts", 1),
+                "v_duration_s": it.get("duration_s"), "v_worker": it.get("worker"),
+            })
+        with transaction(session):
+            if conn.execute(_STORE_RESULT, params).rowcount == len(params):
+                return ["stored"] * len(params)
+            raise Undo
+    return [store_evaluation(session, **it) for it in items]
+
+
+def load_results(session: Session, *, job_id: int, gen: int) -> dict[int, StoredResult]:
+    """The completed (done or failed) evaluations of one generation, by index."""
+    rows = session.execute(
+        select(EvaluationRow.idx, EvaluationRow.status, EvaluationRow.f, EvaluationRow.g, EvaluationRow.error).where(
+            EvaluationRow.job_id == job_id, EvaluationRow.gen == gen, EvaluationRow.status != "pending"
+        )
+    ).all()
+    return {
+        r.idx: StoredResult(index=r.idx, status=r.status, f=unpack(r.f), g=unpack(r.g), error=r.error) for r in rows
+    }
+
+
+def commit_generation(
+    session: Session,
+    *,
+    job_id: int,
+    owner: str,
+    state: AlgorithmState,
+    archive: ArchiveUpdate | None = None,
+    wall_s: float | None = None,
+    eval_s: float | None = None,
+    keep_offspring_of: Collection[int] | None = None,
+) -> None:
+    """Commit generation `state.gen` in one transaction: survivors + algorithm state + counters, the
+    archive change, and retention pruning. Raises LeaseLost (and changes nothing) if not the owner.
+
+    `keep_offspring_of` (steady-state mode): generations whose offspring are still being evaluated;
+    their genomes stay, and those of every other non-keyframe generation up to `state.gen` go."""
+    with transaction(session):
+        _commit_generation(
+            session, job_id=job_id, owner=owner, state=state, archive=archive, wall_s=wall_s, eval_s=eval_s,
+            keep_offspring_of=keep_offspring_of,
+        )
+
+
+def _commit_generation(
+    session: Session,
+    *,
+    job_id: int,
+    owner: str,
+    state: AlgorithmState,
+    archive: ArchiveUpdate | None,
+    wall_s: float | None,
+    eval_s: float | None,
+    keep_offspring_of: Collection[int] | None,
+) -> None:
+    """The statements of `commit_generation` (inside its transaction: any raise undoes them all)."""
+    gen = state.gen
+    ok = fence(
+        session,
+        job_id=job_id,
+        owner=owner,
+        extra=JobRow.generations_done == gen - 1,
+        generations_done=gen,
+        evaluations_done=state.n_eval,
+    )
+    if not ok:
+        raise LeaseLost(f"job {job_id}: cannot commit generation {gen} (lease lost or already committed)")
+    overhead = None if wall_s is None or eval_s is None else max(0.0, wall_s - eval_s)
+    res = session.execute(
+        update(GenerationRow)
+        .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.state == "pending")
+        .values(
+            state="committed",
+            **population_values(state),
+            rng_state=rng_state_to_json(state.rng_state),
+            n_iter=state.n_iter,
+            n_eval=state.n_eval,
+            committed_at=db_epoch(),
+            wall_s=wall_s,
+            eval_s=eval_s,
+            overhead_s=overhead,
+        )
+    )
+    if res.rowcount != 1:
+        raise StorageError(f"job {job_id}: generation {gen} has no pending offspring to commit")
+    # retention: genomes of non-keyframe generations go once something newer holds the population
+    if keep_offspring_of is None:
+        session.execute(
+            update(GenerationRow)
+            .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.keep_genomes.is_(False))
+            .values(offspring_x=None)
+        )
+    else:
+        session.execute(
+            update(GenerationRow)
+            .where(
+                GenerationRow.job_id == job_id,
+                GenerationRow.gen <= gen,
+                GenerationRow.keep_genomes.is_(False),
+                GenerationRow.offspring_x.is_not(None),
+                GenerationRow.gen.not_in([int(g) for g in keep_offspring_of]),
+            )
+            .values(offspring_x=None)
+        )
+    session.execute(
+        update(GenerationRow)
+        .where(
+            GenerationRow.job_id == job_id,
+            GenerationRow.gen < gen,
+            GenerationRow.keep_genomes.is_(False),
+            GenerationRow.pop_x.is_not(None),
+        )
+        .values(pop_x=None)
+    )
+    _keep_front_genomes(session, job_id=job_id, state=state)
+    if archive is not None:
+        if archive.remove:
+            session.execute(
+                delete(ArchiveRow).where(
+                    ArchiveRow.job_id == job_id,
+                    tuple_(ArchiveRow.gen, ArchiveRow.idx).in_([(int(g), int(i)) for g, i in archive.remove]),
+                )
+            )
+        if len(archive.add_keys):
+            session.execute(
+                insert(ArchiveRow),
+                [
+                    {
+                        "job_id": job_id,
+                        "gen": int(k[0]),
+                        "idx": int(k[1]),
+                        "x": pack(archive.add_x[j]),
+                        "f": pack(archive.add_f[j]),
+                        "g": pack(archive.add_g[j]),
+                        "added_in_gen": gen,
+                    }
+                    for j, k in enumerate(archive.add_keys)
+                ],
+            )
+
+
+def _keep_front_genomes(session: Session, *, job_id: int, state: AlgorithmState) -> None:
+    """Store the genomes of generation `state.gen`'s first front (rank 0) that are not stored yet, in
+    the commit's transaction: retention never takes a front point's genome away."""
+    rank = np.asarray(state.rank).reshape(-1)
+    on_front = np.flatnonzero(rank == 0)
+    if not len(on_front):
+        return
+    origin = np.asarray(state.origin, dtype=np.int64).reshape(-1, 2)
+    keys = {(int(origin[k, 0]), int(origin[k, 1])): k for k in on_front}
+    gens = sorted({g for g, _ in keys})
+    have = {
+        (int(g), int(i))
+        for g, i in session.execute(
+            select(FrontGenomeRow.gen, FrontGenomeRow.idx).where(
+                FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen.in_(gens)
+            )
+        )
+    }
+    X = np.asarray(state.X, dtype=np.float64).reshape(len(rank), -1)
+    new = [
+        {"job_id": job_id, "gen": g, "idx": i, "x": pack(X[k]), "first_front_gen": state.gen}
+        for (g, i), k in keys.items()
+        if (g, i) not in have
+    ]
+    if new:
+        session.execute(insert(FrontGenomeRow), new)
+
+
+def _state_from_row(row: GenerationRow) -> AlgorithmState:
+    return AlgorithmState(
+        gen=row.gen,
+        **population_arrays(row),
+        rng_state=rng_state_from_json(row.rng_state or "{}"),
+        n_iter=int(row.n_iter or 0),
+        n_eval=int(row.n_eval or 0),
+    )
+
+
+def load_latest_generation(session: Session, *, job_id: int) -> AlgorithmState | None:
+    """The state of the newest committed generation (what a resumed runner continues from)."""
+    row = session.scalars(
+        select(GenerationRow)
+        .where(GenerationRow.job_id == job_id, GenerationRow.state == "committed")
+        .order_by(GenerationRow.gen.desc())
+        .limit(1)
+        .execution_options(populate_existing=True)
+    ).first()
+    if row is None:
+        return None
+    if row.pop_x is None:
+        raise StorageError(f"job {job_id}: latest generation {row.gen} lost its genomes")
+    return _state_from_row(row)
+
+
+def load_archive_objectives(session: Session, *, job_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Archive keys (m, 2), F (m, n_obj) and G (m, n_constr), ordered by key (no genomes)."""
+    rows = session.execute(
+        select(ArchiveRow.gen, ArchiveRow.idx, ArchiveRow.f, ArchiveRow.g)
+        .where(ArchiveRow.job_id == job_id)
+        .order_by(ArchiveRow.gen, ArchiveRow.idx)
+    ).all()
+    keys = np.array([(r.gen, r.idx) for r in rows], dtype=np.int64).reshape(-1, 2)
+    F = np.array([unpack(r.f) for r in rows], dtype=np.float64)
+    G = np.array([unpack(r.g) for r in rows], dtype=np.float64)
+    return keys, F, G
