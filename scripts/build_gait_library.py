@@ -9,6 +9,7 @@ noisy neighbourhood must walk the full trial. The fastest feasible gait found en
 when no bin's gait is as fast: it is the speed record and the seed the next pinned search climbs from.
 
     python scripts/build_gait_library.py job1.npz job2.npz ... --out catgait_core/data/gaits/library.json
+    python scripts/build_gait_library.py --library catgait_core/data/gaits/library.json job7.npz --out new.json
 """
 
 from __future__ import annotations
@@ -48,6 +49,12 @@ def _entry(name: str, x: np.ndarray, res: dict, source: str) -> dict:
             "metrics": m}
 
 
+def _summary(config: dict) -> dict:
+    """The job's problem config for a gait's source line, with a list of seed genomes as its count."""
+    seeds = config.get("seeds")
+    return {**config, "seeds": f"{len(seeds)} genomes"} if isinstance(seeds, list) else dict(config)
+
+
 def candidates(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     """Feasible genomes of one export (rows with a kept genome, and the archive), with (torque, speed)."""
     data = np.load(path, allow_pickle=False)
@@ -64,18 +71,36 @@ def candidates(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     spec = job["spec"]
     source = (f"job {job['id']} ({job.get('name') or 'unnamed'}): pop {spec['pop_size']}, seed {spec['seed']}, "
               f"{job['generations_done']} generations, pc {spec['crossover_prob']}, pm {spec['mutation_prob']}, "
-              f"config {json.dumps({k: v for k, v in spec['problem_config'].items()})}")
+              f"config {json.dumps(_summary(spec['problem_config']))}")
     return np.vstack(X), np.vstack(F), source
+
+
+def library_candidates(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The gaits of an existing library file as candidates, each keeping its own source, so a new
+    build adds to a library instead of needing every job export it was ever built from."""
+    gaits = json.loads(path.read_text())["gaits"]
+    X = np.array([g["x"] for g in gaits], dtype=np.float64).reshape(-1, 43)
+    F = np.array([[g["torque"], -g["speed"]] for g in gaits], dtype=np.float64).reshape(-1, 2)
+    return X, F, [g["source"] for g in gaits]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("exports", nargs="+", type=Path)
+    ap.add_argument("exports", nargs="*", type=Path)
+    ap.add_argument("--library", type=Path, action="append", default=[],
+                    help="an existing library file whose gaits are candidates too (repeatable)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--max-speed", type=float, default=3.5)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
+    if not args.exports and not args.library:
+        ap.error("give job exports, --library files, or both")
     pool_X, pool_F, pool_src = [], [], []
+    for lib in args.library:
+        X, F, sources = library_candidates(lib)
+        pool_X.append(X)
+        pool_F.append(F)
+        pool_src += sources
     for path in args.exports:
         X, F, src = candidates(path)
         pool_X.append(X)
