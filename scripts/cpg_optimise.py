@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 from catgait_core.cpg import genome as cg
+from service.jobs.spec import validate_job
 from service.storage import repository as repo
 from service.storage.engine import dispose_engines, get_engine, session_factory
 from service.storage.migrate import upgrade
@@ -44,7 +45,7 @@ def main() -> None:
                                "init_genome": [float(v) for v in x]}}
     upgrade(args.db)
     with session_factory(get_engine(args.db))() as s:
-        job_id = repo.create_job(s, spec=spec, name=f"cpg-gru from {Path(args.genome).name}").id
+        job_id = repo.create_job(s, job=validate_job(spec), name=f"cpg-gru from {Path(args.genome).name}").id
     dispose_engines()
     print(job_id)
 

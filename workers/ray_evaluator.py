@@ -32,8 +32,7 @@ import numpy as np
 import ray
 from ray.exceptions import RayError, RayTaskError
 
-from catgait_core.problems.base import Evaluation
-from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec
+from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec, TaskResult
 from workers.cluster import RayConnection, connect_ray
 from workers.local import run_task
 
@@ -53,7 +52,7 @@ def pack_spec(spec: ProblemSpec) -> bytes:
 @functools.lru_cache(maxsize=16)
 def unpack_spec(blob: bytes) -> ProblemSpec:
     """Inverse of `pack_spec` (only ever given bytes this package's coordinator packed), cached."""
-    spec = pickle.loads(blob)  # noqa: S301 - our own coordinator's ProblemSpec, never outside input
+    spec = pickle.loads(blob)
     if not isinstance(spec, ProblemSpec):
         raise TypeError(f"not a ProblemSpec: {type(spec).__name__}")
     return spec
@@ -73,10 +72,10 @@ class EvaluationActor:
 
         return {"pid": os.getpid(), "host": socket.gethostname(), "node_id": ray.get_runtime_context().get_node_id()}
 
-    def evaluate(self, spec: ProblemSpec | bytes, index: int, x: np.ndarray) -> tuple:
+    def evaluate(self, spec: ProblemSpec | bytes, index: int, x: np.ndarray) -> TaskResult:
         return run_task(_spec(spec), index, x)
 
-    def evaluate_many(self, spec: ProblemSpec | bytes, items: list[tuple[int, np.ndarray]]) -> list[tuple]:
+    def evaluate_many(self, spec: ProblemSpec | bytes, items: list[tuple[int, np.ndarray]]) -> list[TaskResult]:
         """Several evaluations in one call, in order (one actor call's driver cost for all of them)."""
         problem = _spec(spec)
         return [run_task(problem, index, x) for index, x in items]
@@ -179,7 +178,7 @@ class RayEvaluator:
         return min(cpus, self.max_workers) if self.max_workers is not None else cpus
 
     def _spawn(self) -> _Worker:
-        actor = EvaluationActor.remote()
+        actor = EvaluationActor.remote()  # type: ignore[attr-defined]  # added by @ray.remote
         return _Worker(actor=actor, ready_ref=actor.info.remote())
 
     def _reconcile(self) -> None:
@@ -264,7 +263,7 @@ class RayEvaluator:
             results = value if len(call.items) > 1 else [value]
         except RayTaskError as exc:  # the actor method itself raised (run_task never does on its own)
             err = f"{type(exc).__name__}: {exc}"
-            results = [(a.task.index, None, err, 0.0, worker.name) for a in call.items]
+            results = [TaskResult(a.task.index, None, err, 0.0, worker.name) for a in call.items]
         except RayError as exc:  # the actor is gone: process killed, node lost, ...
             lost = self._lose(worker, f"worker process died ({worker.name}): {_first_line(exc)}", queue, owner)
             return [] if lost is None else [lost]
@@ -306,18 +305,16 @@ class RayEvaluator:
                 worker.inflight.append(call)
                 owner[call.ref] = worker
 
-    def _settle(self, item: _Attempt, result: tuple, queue: deque[_Attempt]) -> EvalOutcome | None:
+    def _settle(self, item: _Attempt, result: TaskResult, queue: deque[_Attempt]) -> EvalOutcome | None:
         """An outcome when the task is finished (success or attempts used up), else requeue it."""
-        index, ev, err, dt, name = result
+        err = result.error
         if err is not None and item.attempt < self.max_attempts:
-            log.info("evaluation %d failed (attempt %d/%d): %s", index, item.attempt, self.max_attempts, err)
+            log.info("evaluation %d failed (attempt %d/%d): %s", result.index, item.attempt, self.max_attempts, err)
             queue.appendleft(_Attempt(item.task, item.attempt + 1))
             return None
         if err is not None:
             err = f"failed after {item.attempt} attempt(s): {err}"
-        evaluation = Evaluation.from_dict(ev) if ev is not None else None
-        return EvalOutcome(index=index, evaluation=evaluation, error=err, attempts=item.attempt, duration_s=dt,
-                           worker=name)
+        return result.outcome(item.attempt, error=err)
 
     def _lose(
         self, worker: _Worker, error: str, queue: deque[_Attempt], owner: dict[Any, _Worker]
@@ -345,7 +342,7 @@ class RayEvaluator:
         if not calls:
             return None
         head = calls[0].items[0]
-        return self._settle(head, (head.task.index, None, error, 0.0, worker.name), queue)
+        return self._settle(head, TaskResult(head.task.index, None, error, 0.0, worker.name), queue)
 
     def _expire(self, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> list[EvalOutcome]:
         """Kill every actor whose running evaluation is past `timeout_s`; return the tasks that failed for good."""

@@ -67,7 +67,7 @@ def _rows(a: np.ndarray | None, n: int) -> list[list[float]]:
 
 
 def hv_reference(session: Session, job: JobRow, cache_ns: str) -> hvmod.HVReference | None:
-    ref = hvmod.static_reference(job.problem, job.problem_description or {})
+    ref = hvmod.static_reference(job.problem, job.description)
     if ref is not None:
         return ref
     key = ("ref", cache_ns, job.id, job.created_at)
@@ -105,7 +105,7 @@ def generation_hv(
 def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
     p = queries.job_progress(session, job_id=job_id)
     job = p.job
-    d = job.problem_description or {}
+    d = job.description
     hv = generation_hv(session, job, p.generations_done, cache_ns) if p.generations_done > 0 else None
     return JobOut(
         id=job.id,
@@ -113,10 +113,10 @@ def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
         problem=job.problem,
         status=job.status,  # type: ignore[arg-type]
         spec=dict(job.spec),
-        problem_settings=dict(d.get("config") or {}),
-        objective_names=list(d.get("objective_names", [])),
-        constraint_names=list(d.get("constraint_names", [])),
-        n_var=len(d.get("xl", [])),
+        problem_settings=dict(d.config),
+        objective_names=list(d.objective_names),
+        constraint_names=list(d.constraint_names),
+        n_var=d.n_var,
         generation=p.generations_done,
         generations_total=p.generations_total,
         evaluations_done=p.evaluations_done,
@@ -152,7 +152,7 @@ def population_out(
     """`pop` (or its members at `positions`) as the API returns it. `with_genomes=False`: no genomes
     (`pop.X` may then be None although they are stored: `stored` says whether they are); `genes`:
     only these genome columns, in this order."""
-    d = job.problem_description or {}
+    d = job.description
     n_all = len(pop.F)
     sel = np.arange(n_all) if positions is None else np.asarray(positions, dtype=np.int64)
     F = pop.F.reshape(n_all, -1)
@@ -182,9 +182,9 @@ def population_out(
         generation=pop.gen,
         size=n,
         positions=[int(i) for i in sel],
-        objective_names=list(d.get("objective_names", [])),
-        constraint_names=list(d.get("constraint_names", [])),
-        var_names=list(d.get("var_names", [])),
+        objective_names=list(d.objective_names),
+        constraint_names=list(d.constraint_names),
+        var_names=list(d.var_names),
         genomes=None if X is None else _rows(X, n),
         genomes_retained=retained,
         genome_note=note,
@@ -278,8 +278,8 @@ def history_out(
     when given (a 2000-generation job: read and score only those); evaluations per generation are
     the deltas of NSGA-II's cumulative count, read from the scalar counters of every generation."""
     job = repo.get_job(session, job_id=job_id)
-    d = job.problem_description or {}
-    names = list(d.get("objective_names", []))
+    d = job.description
+    names = list(d.objective_names)
     ref = hv_reference(session, job, cache_ns)
     points: list[HistoryPoint] = []
     counters = queries.generation_counters(session, job_id=job_id, since_gen=max(0, since - 2))
@@ -336,8 +336,8 @@ def history_out(
 def individual_out(session: Session, job_id: int, gen: int, index: int) -> IndividualOut:
     job = repo.get_job(session, job_id=job_id)
     ind = queries.get_individual(session, job_id=job_id, gen=gen, index=index)
-    d = job.problem_description or {}
-    onames, cnames = list(d.get("objective_names", [])), list(d.get("constraint_names", []))
+    d = job.description
+    onames, cnames = list(d.objective_names), list(d.constraint_names)
     f = None if ind.f is None else np.asarray(ind.f).reshape(-1)
     g = None if ind.g is None else np.asarray(ind.g).reshape(-1)
     done = ind.status != "pending" and f is not None
@@ -366,7 +366,7 @@ def members_out(
 ) -> MembersOut:
     """Every member with its evaluation; `metric_keys`: only these metrics (a cpg-gru rollout's
     metrics hold a 2 kB speed trace, 2.8 MB for a population of 1000; the table shows four numbers)."""
-    d = job.problem_description or {}
+    d = job.description
     n = len(pop.F)
     origin = pop.origin.reshape(n, 2)
     evals = api_reads.evaluations_by_key(session, job_id=job.id, keys=origin)
@@ -384,8 +384,8 @@ def members_out(
             duration_s=ev.duration_s if ev is not None else None, worker=ev.worker if ev is not None else None,
             attempts=ev.attempts if ev is not None else 0,
         ))
-    return MembersOut(job_id=job.id, generation=pop.gen, objective_names=list(d.get("objective_names", [])),
-                      constraint_names=list(d.get("constraint_names", [])), members=members)
+    return MembersOut(job_id=job.id, generation=pop.gen, objective_names=list(d.objective_names),
+                      constraint_names=list(d.constraint_names), members=members)
 
 
 # Evaluations of generations before the oldest one with a pending evaluation are final (committed:

@@ -79,23 +79,7 @@ def iter_populations(session: Session, *, job_id: int) -> Iterator[Population]:
         .execution_options(yield_per=20)
     ).scalars()
     for row in rows:
-        F = unpack(row.pop_f)
-        n = len(F)
-        yield Population(
-            gen=row.gen,
-            X=unpack(row.pop_x),
-            F=F.reshape(n, -1),
-            G=unpack(row.pop_g).reshape(n, -1),
-            CV=unpack(row.pop_cv).reshape(-1),
-            rank=unpack(row.pop_rank).reshape(-1),
-            crowding=unpack(row.pop_crowding).reshape(-1),
-            origin=unpack(row.pop_origin).reshape(n, 2),
-            n_eval=int(row.n_eval or 0),
-            committed_at=float(row.committed_at or 0.0),
-            wall_s=row.wall_s,
-            eval_s=row.eval_s,
-            overhead_s=row.overhead_s,
-        )
+        yield Population.from_row(row)
         session.expunge(row)
 
 
@@ -229,23 +213,7 @@ def population(session: Session, *, job_id: int, gen: int | None, with_x: bool =
     if found is None:
         return queries.get_population(session, job_id=job_id, gen=gen), True  # raises the usual 404
     row, has_x = found
-    F = unpack(row.pop_f)
-    n = len(F)
-    pop = Population(
-        gen=row.gen,
-        X=unpack(row.pop_x) if with_x else None,
-        F=F.reshape(n, -1),
-        G=unpack(row.pop_g).reshape(n, -1),
-        CV=unpack(row.pop_cv).reshape(-1),
-        rank=unpack(row.pop_rank).reshape(-1),
-        crowding=unpack(row.pop_crowding).reshape(-1),
-        origin=unpack(row.pop_origin).reshape(n, 2),
-        n_eval=int(row.n_eval or 0),
-        committed_at=float(row.committed_at or 0.0),
-        wall_s=row.wall_s,
-        eval_s=row.eval_s,
-        overhead_s=row.overhead_s,
-    )
+    pop = Population.from_row(row, with_x=with_x)
     session.expunge(row)
     return pop, bool(has_x)
 

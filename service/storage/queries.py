@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -13,12 +13,12 @@ from sqlalchemy.orm import Session
 
 from service.storage.arrays import MAX_HEADER, parse_header, unpack
 from service.storage.models import (
+    POPULATION_COLUMNS,
     ArchiveRow,
     EvaluationRow,
     FrontGenomeRow,
     GenerationRow,
     JobRow,
-    population_arrays,
 )
 from service.storage.repository import JobNotFound, db_now, get_job, job_spec
 
@@ -54,6 +54,36 @@ class Population:
     wall_s: float | None
     eval_s: float | None
     overhead_s: float | None
+
+    @classmethod
+    def from_row(cls, row: GenerationRow, *, with_x: bool = True) -> Population:
+        """The one place a committed generation row becomes a Population: F (n, n_obj), G (n, n_constr),
+        CV, rank and crowding (n,), origin (n, 2). `with_x=False` leaves the (maybe deferred, 19 MB at
+        thesis size) genome column unread: X is None."""
+        a = {attr: unpack(getattr(row, column)) for attr, column in POPULATION_COLUMNS.items() if attr != "X"}
+        n = len(a["F"])
+        return cls(
+            gen=row.gen,
+            X=unpack(row.pop_x) if with_x else None,
+            F=a["F"].reshape(n, -1),
+            G=a["G"].reshape(n, -1),
+            CV=a["CV"].reshape(-1),
+            rank=a["rank"].reshape(-1),
+            crowding=a["crowding"].reshape(-1),
+            origin=a["origin"].reshape(n, 2),
+            n_eval=int(row.n_eval or 0),
+            committed_at=float(row.committed_at or 0.0),
+            wall_s=row.wall_s,
+            eval_s=row.eval_s,
+            overhead_s=row.overhead_s,
+        )
+
+    def subset(self, mask: np.ndarray) -> Population:
+        """The members selected by `mask` (e.g. the first front), with this generation's counters."""
+        return replace(
+            self, X=None if self.X is None else self.X[mask], F=self.F[mask], G=self.G[mask], CV=self.CV[mask],
+            rank=self.rank[mask], crowding=self.crowding[mask], origin=self.origin[mask],
+        )
 
 
 @dataclass(frozen=True)
@@ -113,18 +143,6 @@ def job_progress(session: Session, *, job_id: int) -> JobProgress:
     )
 
 
-def _population(row: GenerationRow) -> Population:
-    return Population(
-        gen=row.gen,
-        **population_arrays(row),
-        n_eval=int(row.n_eval or 0),
-        committed_at=float(row.committed_at or 0.0),
-        wall_s=row.wall_s,
-        eval_s=row.eval_s,
-        overhead_s=row.overhead_s,
-    )
-
-
 def get_population(session: Session, *, job_id: int, gen: int | None = None) -> Population:
     """Committed generation `gen` (default: the latest). JobNotFound if there is none such."""
     q = select(GenerationRow).where(GenerationRow.job_id == job_id, GenerationRow.state == "committed")
@@ -133,28 +151,13 @@ def get_population(session: Session, *, job_id: int, gen: int | None = None) -> 
     if row is None:
         get_job(session, job_id=job_id)
         raise JobNotFound(f"job {job_id} has no committed generation {gen if gen is not None else ''}".rstrip())
-    return _population(row)
+    return Population.from_row(row)
 
 
 def pareto_front(session: Session, *, job_id: int, gen: int | None = None) -> Population:
     """The first non-dominated front (rank 0) of a committed generation, as a Population subset."""
     pop = get_population(session, job_id=job_id, gen=gen)
-    m = pop.rank == 0
-    return Population(
-        gen=pop.gen,
-        X=None if pop.X is None else pop.X[m],
-        F=pop.F[m],
-        G=pop.G[m],
-        CV=pop.CV[m],
-        rank=pop.rank[m],
-        crowding=pop.crowding[m],
-        origin=pop.origin[m],
-        n_eval=pop.n_eval,
-        committed_at=pop.committed_at,
-        wall_s=pop.wall_s,
-        eval_s=pop.eval_s,
-        overhead_s=pop.overhead_s,
-    )
+    return pop.subset(pop.rank == 0)
 
 
 def generation_counters(session: Session, *, job_id: int, since_gen: int = 0) -> list[tuple[int, int]]:
@@ -218,8 +221,8 @@ def archive(session: Session, *, job_id: int) -> dict[str, np.ndarray]:
         .all()
     )
     job = get_job(session, job_id=job_id)
-    d = job.problem_description
-    n_var, n_obj, n_con = len(d["xl"]), len(d["objective_names"]), len(d["constraint_names"])
+    d = job.description
+    n_var, n_obj, n_con = d.n_var, d.n_obj, d.n_constr
     return {
         "keys": np.array([(r.gen, r.idx) for r in rows], dtype=np.int64).reshape(-1, 2),
         "X": np.array([unpack(r.x) for r in rows], dtype=np.float64).reshape(len(rows), n_var),

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from sqlalchemy import func, select
 
+from service.storage import generations as gen_store
 from service.storage import queries
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
@@ -39,7 +40,7 @@ def test_toy_thesis_db_has_the_runner_retention(db_url: str) -> None:
                                                       EvaluationRow.status == "done")).scalar_one()
         assert n_done == 96
         assert 0 < s.execute(select(func.count()).where(ArchiveRow.job_id == job_id)).scalar_one() <= 8
-        latest = repo.load_latest_generation(s, job_id=job_id)
+        latest = gen_store.load_latest_generation(s, job_id=job_id)
         assert latest is not None and latest.X.shape == (8, 2407)
         assert np.all(np.diff(latest.rank[np.argsort(latest.rank)]) >= 0)
         hist = queries.history(s, job_id=job_id)
@@ -134,10 +135,10 @@ def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str
         job.status, job.lease_owner, job.lease_expires_at = "queued", None, None
         s.commit()
         assert repo.claim_job(s, owner=owner, lease_seconds=600, job_id=job_id) is not None
-        repo.store_offspring(s, job_id=job_id, owner=owner, gen=6, x=np.zeros((6, 2407)), keep_genomes=False)
-        repo.mark_dispatched(s, job_id=job_id, gen=6, indices=range(6))
-        repo.mark_dispatched(s, job_id=job_id, gen=6, indices=[4])
-        repo.store_evaluations(s, [
+        gen_store.store_offspring(s, job_id=job_id, owner=owner, gen=6, x=np.zeros((6, 2407)), keep_genomes=False)
+        gen_store.mark_dispatched(s, job_id=job_id, gen=6, indices=range(6))
+        gen_store.mark_dispatched(s, job_id=job_id, gen=6, indices=[4])
+        gen_store.store_evaluations(s, [
             {"job_id": job_id, "gen": 6, "index": 0, "f": [1.0, 2.0], "g": [0.0, 0.0, 0.0], "attempts": 1,
              "duration_s": 0.5, "worker": "node9:1"},
             {"job_id": job_id, "gen": 6, "index": 1, "f": [1e12, 1e12], "g": [1e12] * 3, "failed": True,

@@ -17,6 +17,7 @@ import pytest
 from catgait_core.cpg import anchors
 from catgait_core.cpg import genome as cg
 from service.cli import main
+from service.jobs.spec import validate_job
 from tests.service.helpers import REPO, catgait_cmd
 
 pytestmark = pytest.mark.timeout(300)
@@ -69,8 +70,8 @@ def test_report_on_an_unseeded_cpg_job_is_a_one_line_error(tmp_path: Path, capsy
     db = f"sqlite:///{tmp_path / 'cpg.sqlite'}"
     upgrade(db)
     with session_factory(get_engine(db))() as s:
-        job_id = repo.create_job(s, spec={"problem": "cpg-gru", "pop_size": 4, "generations": 1,
-                                          "trial_seconds": 0.2}).id
+        job_id = repo.create_job(s, job=validate_job({"problem": "cpg-gru", "pop_size": 4, "generations": 1,
+                                          "trial_seconds": 0.2})).id
     dispose_engines()
     capsys.readouterr()
     assert main(["report", str(job_id), "--db", db, "--out", str(tmp_path / "r")]) == 2

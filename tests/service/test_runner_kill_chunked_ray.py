@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
+from service.jobs.spec import validate_job
 from service.storage import repository as repo
 from service.storage.arrays import unpack
 from service.storage.engine import get_engine, session_factory
@@ -24,7 +25,7 @@ def test_sigkilled_chunked_ray_runner_resumes_bit_identically(db_url: str, tmp_p
             "problem_config": {"n_var": 6, "eval_delay": 0.1}}
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
-        job_id = repo.create_job(s, spec=spec).id
+        job_id = repo.create_job(s, job=validate_job(spec)).id
     args = ["--evaluator", "ray", "--ray-chunk", "3", *LEASE]
     out = tmp_path / "runner.out"
     killed_mid = 0

@@ -17,6 +17,7 @@ import pytest
 import ray
 from sqlalchemy import select
 
+from service.jobs.spec import validate_job
 from tests.workers.helpers import (
     FIXED_SPEED,
     LocalCluster,
@@ -240,7 +241,7 @@ def test_chunked_runner_commits_the_populations_of_the_unchunked_one(  # type: i
         upgrade(url)
         sessions = session_factory(get_engine(url))
         with sessions() as s:
-            job_id = repo.create_job(s, spec=spec).id
+            job_id = repo.create_job(s, job=validate_job(spec)).id
         with RayEvaluator(chunk_size=chunk) as ev:
             res = JobRunner(sessions=sessions, evaluator=ev, lease_seconds=60, heartbeat_seconds=5).run_forever(
                 job_id=job_id, once=True)

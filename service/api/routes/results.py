@@ -55,7 +55,7 @@ Genes = Annotated[
 def _genes(job: JobRow, genes: str | None) -> np.ndarray | None:
     """The parsed `genes` selection, or a 422 naming the query parameter."""
     try:
-        return parse_genes(genes, len((job.problem_description or {}).get("xl", [])))
+        return parse_genes(genes, job.description.n_var)
     except ValueError as exc:
         raise RequestValidationError(
             [{"loc": ("query", "genes"), "msg": str(exc), "type": "value_error", "input": genes}]
@@ -96,8 +96,8 @@ def get_generation_genomes(
     X, total = got
     if cols is not None:
         X = X[:, cols]
-    d = job.problem_description or {}
-    return GenomesOut(job_id=job_id, generation=generation, var_names=list(d.get("var_names", [])),
+    d = job.description
+    return GenomesOut(job_id=job_id, generation=generation, var_names=list(d.var_names),
                       genomes=X.tolist(), offset=offset, total=total,
                       gene_indices=None if cols is None else [int(i) for i in cols])
 
