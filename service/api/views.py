@@ -271,6 +271,21 @@ def downsample(gens: list[int], max_points: int) -> list[int]:
     return [gens[i] for i in picks]
 
 
+# (gen, n_eval) of committed generations never change: kept per job, only newer ones read. On SQLite
+# a generation row's scalars lie after its genome blobs, so reading n_eval of all 2000 rows of a
+# thesis-sized job walks every kept 19 MB blob (1.1 s per request); the new rows are a key range.
+GENERATION_COUNTERS = hvmod.LRUCache(maxsize=256)
+
+
+def _counters(session: Session, job: JobRow, cache_ns: str) -> list[tuple[int, int]]:
+    entry: dict[str, Any] = GENERATION_COUNTERS.get_or_compute(
+        ("counters", cache_ns, job.id, job.created_at), lambda: {"rows": [], "lock": threading.Lock()})
+    with entry["lock"]:
+        rows: list[tuple[int, int]] = entry["rows"]
+        rows.extend(queries.generation_counters(session, job_id=job.id, since_gen=rows[-1][0] if rows else 0))
+        return list(rows)
+
+
 def history_out(
     session: Session, job_id: int, cache_ns: str, since: int = 1, max_points: int | None = None
 ) -> HistoryOut:
@@ -282,7 +297,7 @@ def history_out(
     names = list(d.get("objective_names", []))
     ref = hv_reference(session, job, cache_ns)
     points: list[HistoryPoint] = []
-    counters = queries.generation_counters(session, job_id=job_id, since_gen=max(0, since - 2))
+    counters = [c for c in _counters(session, job, cache_ns) if c[0] > max(0, since - 2)]
     in_gen_of: dict[int, int] = {}
     prev_eval: int | None = None
     for g, n_eval in counters:
