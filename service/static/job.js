@@ -126,7 +126,7 @@ function setShown(gen, { redraw = true } = {}) {
   slider.value = String(gen);
   genInput.value = String(gen);
   document.getElementById("gen-label").textContent = `generation ${gen} of ${state.job.generation}`;
-  if (redraw) drawFront();
+  return redraw ? drawFront() : Promise.resolve();
 }
 
 function renderJob(job) {
@@ -263,8 +263,10 @@ async function refresh() {
   slider.disabled = job.generation <= 1;
   genInput.disabled = job.generation <= 1;
   if (grew) {
-    if (state.shown === null || follow.checked) setShown(job.generation);
-    else setShown(state.shown, { redraw: false });
+    const first = state.shown === null;
+    const drawn = first || follow.checked ? setShown(job.generation) : setShown(state.shown, { redraw: false });
+    // first load: the front before the convergence curves (on a long job they are the slower part to draw)
+    if (first) await drawn;
   }
   const lastSummary = state.history.length ? state.history[state.history.length - 1].generation : 0;
   if (lastSummary < job.generation) await loadHistory(); // also retries after a failed poll
