@@ -47,3 +47,18 @@ def test_sigkilled_chunked_ray_runner_resumes_bit_identically(db_url: str, tmp_p
         for r, st in zip(rows, ref, strict=True):
             assert unpack(r.pop_x).tobytes() == st.X.tobytes(), f"generation {r.gen} X differs"
             assert unpack(r.pop_f).tobytes() == st.F.tobytes() and unpack(r.pop_rank).tobytes() == st.rank.tobytes()
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [(["--ray-chunk", "2"], "--ray-chunk applies to --evaluator ray only"),
+     (["--evaluator", "ray", "--ray-chunk", "0"], "--ray-chunk must be at least 1")],
+)
+def test_bad_ray_chunk_is_a_clean_cli_error(db_url: str, args: list[str], words: str) -> None:
+    import subprocess
+
+    from tests.service.helpers import catgait_cmd
+
+    r = subprocess.run(catgait_cmd("run-job", "--db", db_url, "--once", *args), capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode != 0 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
