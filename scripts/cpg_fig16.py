@@ -23,6 +23,7 @@ import numpy as np
 from catgait_core import make_problem
 from catgait_core.cpg import anchors
 from catgait_core.cpg import genome as cg
+from service.cli.cpg_report import speed_panel
 
 
 def speed_trace(x: np.ndarray, period_model: dict, start: float, end: float, seconds: float) -> dict:
@@ -58,15 +59,7 @@ def main() -> None:
     for ax, (label, x, pm) in zip(axes[0], runs, strict=True):
         r = speed_trace(x, pm, start, end, seconds)
         results[label] = r
-        t = np.arange(len(r["target"])) * r["dt"]
-        ax.plot(t, r["target"], "k--", lw=1.2, label="target v(t)")
-        ax.plot(t, r["achieved"], lw=1.4, label="achieved (0.25 s average)")
-        if r["fall_time"] is not None:
-            ax.axvline(r["fall_time"], color="tab:red", lw=0.8, label=f"fall at {r['fall_speed']:.2f} m/s")
-        ax.set(xlabel="time (s)", ylabel="body speed (m/s)",
-               title=f"{label}: RMS error {r['speed_error']:.3f} m/s, Γ_T {r['torque']:.1f}")
-        ax.grid(alpha=0.4)
-        ax.legend(fontsize=8)
+        speed_panel(ax, r, label)
     fig.suptitle(f"Fig. 16 — speed tracking, {start:g} → {end:g} m/s over {seconds:g} s", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "fig16_speed.png", dpi=110)

@@ -88,27 +88,32 @@ def runs_from_server(server: str, job_id: int, job: dict[str, Any]) -> list[dict
     return [initial, _best(rows)]
 
 
+def speed_panel(ax: Any, r: dict[str, Any], label: str) -> None:
+    """One Fig. 16 panel: target and achieved body speed of one speed trace, its fall marked."""
+    import numpy as np
+
+    t = np.arange(len(r["target"])) * r["dt"]
+    ax.plot(t, r["target"], "k--", lw=1.2, label="target v(t)")
+    ax.plot(t, r["achieved"], lw=1.4, label="achieved (0.25 s average)")
+    if r["fall_time"] is not None:
+        ax.axvline(r["fall_time"], color="tab:red", lw=0.8, label=f"fall at {r['fall_speed']:.2f} m/s")
+    ax.set(xlabel="time (s)", ylabel="body speed (m/s)",
+           title=f"{label}: RMS error {r['speed_error']:.3f} m/s, Γ_T {r['torque']:.1f}")
+    ax.grid(alpha=0.4)
+    ax.legend(fontsize=8)
+
+
 def plot_fig16(runs: list[dict[str, Any]], out: Path, title: str) -> Path:
     """Write fig16.png (one panel per run, side by side) and fig16.json (the traces)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     fig, axes = plt.subplots(1, len(runs), figsize=(6.5 * len(runs), 4.2), squeeze=False, sharey=True)
     for ax, r in zip(axes[0], runs, strict=True):
-        t = np.arange(len(r["target"])) * r["dt"]
-        ax.plot(t, r["target"], "k--", lw=1.2, label="target v(t)")
-        ax.plot(t, r["achieved"], lw=1.4, label="achieved (0.25 s average)")
-        if r["fall_time"] is not None:
-            ax.axvline(r["fall_time"], color="tab:red", lw=0.8, label=f"fall at {r['fall_speed']:.2f} m/s")
-        ax.set(xlabel="time (s)", ylabel="body speed (m/s)",
-               title=f"{r['label']} (gen {r['generation']} #{r['index']}): RMS error {r['speed_error']:.3f} m/s, "
-                     f"Γ_T {r['torque']:.1f}")
+        speed_panel(ax, r, f"{r['label']} (gen {r['generation']} #{r['index']})")
         ax.title.set_fontsize(9)
-        ax.grid(alpha=0.4)
-        ax.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path = Path(out) / "fig16.png"
