@@ -39,6 +39,25 @@ def forward(
     return x, z, psi
 
 
+def _ankle_and_knee_cosine(
+    leg: int, x: np.ndarray, z: np.ndarray, psi: np.ndarray, model: RoverModel
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ankle position (hip frame) and cos(theta2) of the two-link solve for toe (x, z), foot angle psi."""
+    L1, L2, L3 = model.leg(leg).lengths
+    psi = np.asarray(psi, dtype=np.float64)
+    ax = np.asarray(x, dtype=np.float64) - L3 * np.cos(psi)
+    az = np.asarray(z, dtype=np.float64) - L3 * np.sin(psi)
+    d2 = ax * ax + az * az
+    return ax, az, (d2 - L1 * L1 - L2 * L2) / (2 * L1 * L2)
+
+
+def reach_violation(leg: int, x: np.ndarray, z: np.ndarray, psi: np.ndarray, model: RoverModel = ROVER) -> np.ndarray:
+    """The fourth output of `inverse` alone, |cos(theta2)| - 1 per sample (> 0: out of reach)."""
+    c2 = _ankle_and_knee_cosine(leg, x, z, psi, model)[2]
+    violation: np.ndarray = np.abs(c2) - 1.0
+    return violation
+
+
 def inverse(
     leg: int, x: np.ndarray, z: np.ndarray, psi: np.ndarray, model: RoverModel = ROVER
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -48,12 +67,9 @@ def inverse(
     |cos(theta2)| - 1 (> 0 where the hip-ankle distance is out of the two-link range); the angles
     returned there are those of the nearest reachable pose (cosine clipped).
     """
-    L1, L2, L3 = model.leg(leg).lengths
+    L1, L2, _ = model.leg(leg).lengths
+    ax, az, c2 = _ankle_and_knee_cosine(leg, x, z, psi, model)
     psi = np.asarray(psi, dtype=np.float64)
-    ax = np.asarray(x, dtype=np.float64) - L3 * np.cos(psi)
-    az = np.asarray(z, dtype=np.float64) - L3 * np.sin(psi)
-    d2 = ax * ax + az * az
-    c2 = (d2 - L1 * L1 - L2 * L2) / (2 * L1 * L2)
     violation = np.abs(c2) - 1.0
     theta2 = knee_sign(leg) * np.arccos(np.clip(c2, -1.0, 1.0))
     theta1 = np.arctan2(az, ax) - np.arctan2(L2 * np.sin(theta2), L1 + L2 * np.cos(theta2))

@@ -16,6 +16,7 @@ Everything is evaluated in closed form on whole time arrays (no Python loop over
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import comb
 from typing import cast
 
 import numpy as np
@@ -25,17 +26,24 @@ from catgait_core.genome import GaitParams
 from catgait_core.rover import ROVER, RoverModel
 
 
+def bezier_value(ctrl: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Bezier curve of order m = len(ctrl)-1 at s in [0, 1] (eq. 1)."""
+    ctrl = np.asarray(ctrl, dtype=np.float64)
+    m = ctrl.shape[0] - 1
+    value = np.zeros(np.broadcast(s, ctrl[0]).shape)
+    one_s = 1.0 - s
+    for k in range(m + 1):
+        value = value + comb(m, k) * s**k * one_s ** (m - k) * ctrl[k]
+    return value
+
+
 def bezier(ctrl: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bezier curve of order m = len(ctrl)-1 at s in [0, 1], and its derivative d/ds (eq. 1)."""
     ctrl = np.asarray(ctrl, dtype=np.float64)
     m = ctrl.shape[0] - 1
-    from math import comb
-
-    value = np.zeros(np.broadcast(s, ctrl[0]).shape)
+    value = bezier_value(ctrl, s)
     deriv = np.zeros_like(value)
     one_s = 1.0 - s
-    for k in range(m + 1):
-        value = value + comb(m, k) * s**k * one_s ** (m - k) * ctrl[k]
     for k in range(m):
         deriv = deriv + m * comb(m - 1, k) * s**k * one_s ** (m - 1 - k) * (ctrl[k + 1] - ctrl[k])
     return value, deriv
@@ -82,8 +90,11 @@ def leg_plans(p: GaitParams, model: RoverModel = ROVER) -> list[LegPlan]:
     return plans
 
 
-def leg_cartesian(p: GaitParams, leg: int, t: np.ndarray, plan: LegPlan | None = None) -> dict[str, np.ndarray]:
-    """Level-frame toe x, z, foot angle psi and their time derivatives for leg `leg` at times t."""
+def leg_cartesian(
+    p: GaitParams, leg: int, t: np.ndarray, plan: LegPlan | None = None, rates: bool = True
+) -> dict[str, np.ndarray]:
+    """Level-frame toe x, z, foot angle psi and (with `rates`) their time derivatives for leg `leg`
+    at times t. The values are the same arithmetic with or without rates."""
     plan = plan or leg_plans(p)[leg]
     t = np.asarray(t, dtype=np.float64)
     t_c = p.cycle_period
@@ -107,6 +118,9 @@ def leg_cartesian(p: GaitParams, leg: int, t: np.ndarray, plan: LegPlan | None =
     }
     out: dict[str, np.ndarray] = {"stance": in_stance}
     for name, (ctrl_st, ctrl_sw) in curves.items():
+        if not rates:
+            out[name] = np.where(in_stance, bezier_value(ctrl_st, s_st), bezier_value(ctrl_sw, s_sw))
+            continue
         v_st, d_st = bezier(ctrl_st, s_st)
         v_sw, d_sw = bezier(ctrl_sw, s_sw)
         out[name] = np.where(in_stance, v_st, v_sw)
@@ -124,6 +138,25 @@ class JointTrajectory:
     stance: np.ndarray  # (n, 4) planned stance
     toe_level: np.ndarray  # (n, 4, 2) planned toe (x, z) in the level hip frames
     reach_violation: float  # max over the trial of |cos(theta2)| - 1 (> 0: unreachable somewhere)
+
+
+def reach_violation(p: GaitParams, seconds: float, dt: float = 1e-3, model: RoverModel = ROVER) -> float:
+    """`joint_trajectory(p, seconds, dt).reach_violation` without the joint targets and rates: the same
+    arithmetic on the same samples, so the same number, at about half the cost (the stride repair
+    asks it ~10 times per unreachable offspring, on the coordinator)."""
+    n = int(round(seconds / dt))
+    if n == 0:
+        return -1.0  # as joint_trajectory says of an empty trial
+    t = np.arange(n) * dt
+    c, s = np.cos(p.body_pitch), np.sin(p.body_pitch)
+    worst = -np.inf
+    for k, plan in enumerate(leg_plans(p, model)):
+        cart = leg_cartesian(p, k, t, plan, rates=False)
+        xl, zl = cart["x"], cart["z"]
+        xb, zb = c * xl + s * zl, -s * xl + c * zl
+        viol = kinematics.reach_violation(k, xb, zb, cart["psi"] - p.body_pitch, model=model)
+        worst = max(worst, float(np.max(viol)))
+    return worst
 
 
 def joint_trajectory(p: GaitParams, seconds: float, dt: float = 1e-3, model: RoverModel = ROVER) -> JointTrajectory:

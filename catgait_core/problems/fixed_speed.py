@@ -26,7 +26,7 @@ from catgait_core.problems.simulated import RolloutProblem, fall_constraint, lim
 from catgait_core.reference import reference_genome
 from catgait_core.rollout import RolloutPlan, RolloutTrace
 from catgait_core.rover import ROVER
-from catgait_core.trajectory import JointTrajectory, joint_trajectory
+from catgait_core.trajectory import JointTrajectory, joint_trajectory, reach_violation
 
 SEED_SOURCES = ("reference", "ladder", "library")
 UNREACHABLE_TORQUE = 1e6  # objective value for a genome whose trajectory is not simulated
@@ -50,7 +50,7 @@ def _scaled_motion(x: np.ndarray, factor: float, xl: np.ndarray) -> np.ndarray:
 def _cycle_reach(x: np.ndarray) -> float:
     """Reach violation of one gait cycle (the trajectory is periodic, so one cycle decides)."""
     p = genome.decode(x)
-    return joint_trajectory(p, p.cycle_period + 2e-3, 1e-3).reach_violation
+    return reach_violation(p, p.cycle_period + 2e-3, 1e-3)
 
 
 def plan_from_trajectory(p: genome.GaitParams, traj: JointTrajectory) -> RolloutPlan:

@@ -84,3 +84,18 @@ def test_joint_trajectory_is_vectorised_and_reports_reach():
     far.update(theta2_aep_FL=0.3, theta1_aep_FL=-0.6, stride_length=0.6)
     tr = trajectory.joint_trajectory(genome.decode(genome.from_mapping(far)), 2.0)
     assert tr.reach_violation > 0 and np.all(np.isfinite(tr.q))
+
+
+def test_reach_only_path_gives_the_trajectory_reach_violation_bit_for_bit() -> None:
+    """The stride repair asks reach_violation instead of building whole trajectories; it must say the
+    same number, or repaired offspring (and every stored job) would change."""
+    from catgait_core.gaits import speed_ladder
+    from catgait_core.trajectory import reach_violation
+
+    lo, hi = genome.bounds(True)
+    rng = np.random.default_rng(5)
+    X = np.vstack([lo + rng.random((60, genome.N_VAR)) * (hi - lo), speed_ladder()])
+    for x in X:
+        p = genome.decode(x)
+        for seconds in (p.cycle_period + 2e-3, 0.5):
+            assert reach_violation(p, seconds) == trajectory.joint_trajectory(p, seconds).reach_violation
