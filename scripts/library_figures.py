@@ -64,7 +64,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     gaits = gait_library()
     front = plot_front(np.array([g.torque for g in gaits]), np.array([g.speed for g in gaits]), args.out,
-                       "the gait library beside the thesis's Fig. 10c")
+                       "the gait library beside the thesis's Fig. 10c", label="gait library")
     library_front = front.with_name("library_front.png")
     front.replace(library_front)
     print(f"wrote {library_front}")

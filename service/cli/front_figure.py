@@ -14,7 +14,8 @@ import numpy as np
 from catgait_core.thesis import N_JOINTS, fig10c, fig10c_points
 
 
-def plot_front(torque: np.ndarray, speed: np.ndarray, out: Path, title: str) -> Path:
+def plot_front(torque: np.ndarray, speed: np.ndarray, out: Path, title: str,
+               label: str = "this job (feasible)") -> Path:
     """Write `front.png`: the feasible (speed, torque) points over the thesis's Fig. 10c points."""
     import matplotlib
 
@@ -26,7 +27,7 @@ def plot_front(torque: np.ndarray, speed: np.ndarray, out: Path, title: str) -> 
     for ax, scale, label in ((axes[0], 1.0, "Γ_T (eq. 11: sum over 12 joints)"),
                              (axes[1], 1.0 / N_JOINTS, "Γ_T / 12 (per-joint mean)")):
         ax.plot(thesis[:, 0], thesis[:, 1], "o", color="0.6", ms=5, label="thesis Fig. 10c")
-        ax.plot(speed, torque * scale, "o", color="C0", ms=5, label="this job (feasible)")
+        ax.plot(speed, torque * scale, "o", color="C0", ms=5, label=label)
         ax.set(xlabel="mean speed (m/s)", ylabel=label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
