@@ -90,16 +90,24 @@ def jobs_page() -> Response:
     return _page("index.html")
 
 
-@router.get("/jobs/{job_id}")
-def job_page(job_id: str, session: SessionDep) -> Response:
-    """One job: Pareto front per generation, convergence, hypervolume, controls."""
-    jid = _int(job_id, 1)
+def _missing_job(job_id: str, jid: int | None, session: SessionDep) -> Response | None:
+    """The "no such job" page when `job_id` is not a job id or names no job of this database."""
     if jid is None:
         return not_found_page("No such job", f"“{job_id}” is not a job id (job ids are positive integers).")
     try:
         repo.get_job(session, job_id=jid)
     except repo.JobNotFound:
         return not_found_page("No such job", f"There is no job {jid} in this database.")
+    return None
+
+
+@router.get("/jobs/{job_id}")
+def job_page(job_id: str, session: SessionDep) -> Response:
+    """One job: Pareto front per generation, convergence, hypervolume, controls."""
+    jid = _int(job_id, 1)
+    missing = _missing_job(job_id, jid, session)
+    if missing is not None:
+        return missing
     return _page("job.html")
 
 
@@ -107,12 +115,9 @@ def job_page(job_id: str, session: SessionDep) -> Response:
 def individual_page(job_id: str, generation: str, index: str, session: SessionDep) -> Response:
     """One evaluated individual: objectives, constraints, metrics, gait plots, replay, genome file."""
     jid, gen, idx = _int(job_id, 1), _int(generation, 1), _int(index, 0)
-    if jid is None:
-        return not_found_page("No such job", f"“{job_id}” is not a job id (job ids are positive integers).")
-    try:
-        repo.get_job(session, job_id=jid)
-    except repo.JobNotFound:
-        return not_found_page("No such job", f"There is no job {jid} in this database.")
+    missing = _missing_job(job_id, jid, session)
+    if missing is not None:
+        return missing
     back = (f"/jobs/{jid}", f"job {jid}")
     if gen is None or idx is None:
         detail = f"“{generation}/{index}” is not a generation (≥ 1) and an index (≥ 0)."
@@ -128,12 +133,9 @@ def compare_page(job_id: str, session: SessionDep) -> Response:
     """Two or more individuals of a job side by side (`?ind=g/i,g/i,...`): objectives, constraints,
     metrics, gait diagrams, and torque and speed traces overlaid."""
     jid = _int(job_id, 1)
-    if jid is None:
-        return not_found_page("No such job", f"“{job_id}” is not a job id (job ids are positive integers).")
-    try:
-        repo.get_job(session, job_id=jid)
-    except repo.JobNotFound:
-        return not_found_page("No such job", f"There is no job {jid} in this database.")
+    missing = _missing_job(job_id, jid, session)
+    if missing is not None:
+        return missing
     return _page("compare.html")
 
 
