@@ -6,14 +6,12 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-import httpx
 import pytest
 
-from tests.service.dashboard.conftest import _free_port, screenshot
+from tests.service.dashboard.conftest import _free_port, screenshot, wait_healthy
 from tests.service.helpers import REPO
 from tests.service.job_states import POP, StateJobs, build_states
 
@@ -50,17 +48,7 @@ def states_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[StatesSe
         stdout=open(log, "ab"), stderr=subprocess.STDOUT, cwd=str(REPO), env=env,  # noqa: SIM115
     )
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while True:
-        try:
-            if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            raise RuntimeError(f"server did not start:\n{log.read_text()[-3000:]}")
-        time.sleep(0.2)
+    wait_healthy(url, proc, log)
     try:
         yield StatesServer(url, jobs)
     finally:
