@@ -56,7 +56,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
 def run_catgait(name: str, pop: int, generations: int, seconds: float, workers: int, seed: int) -> dict[str, Any]:
     """One job through the service's own runner and storage; returns the feasible (F) it kept."""
     from service.runner.runner import JobRunner
-    from service.storage import generations as gen_store
+    from service.storage import reads
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
     from service.storage.migrate import upgrade
@@ -81,8 +81,8 @@ def run_catgait(name: str, pop: int, generations: int, seconds: float, workers: 
             evaluator.close()
         wall = time.perf_counter() - t0
         with sessions() as s:
-            final = gen_store.load_latest_generation(s, job_id=job_id)
-            _, aF, aG = gen_store.load_archive_objectives(s, job_id=job_id)
+            final = reads.load_latest_generation(s, job_id=job_id)
+            _, aF, aG = reads.load_archive_objectives(s, job_id=job_id)
     assert final is not None
     n_obj = final.F.shape[1]
     F = np.vstack([final.F, aF.reshape(-1, n_obj)])

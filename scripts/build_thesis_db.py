@@ -48,6 +48,7 @@ from service.jobs.spec import validate_job  # noqa: E402
 from service.jobs.state import AlgorithmState  # noqa: E402
 from service.runner.archive import Archive  # noqa: E402
 from service.storage import generations as gen_store  # noqa: E402
+from service.storage import reads  # noqa: E402
 from service.storage import repository as repo  # noqa: E402
 from service.storage.engine import get_engine, session_factory  # noqa: E402
 from service.storage.migrate import upgrade  # noqa: E402
@@ -127,9 +128,9 @@ def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int,
             archive = Archive.empty(problem.n_obj, problem.n_constr)
             first = 1
         else:
-            job = repo.get_job(s, job_id=resume)
+            job = reads.get_job(s, job_id=resume)
             job_id, first = job.id, job.generations_done + 1
-            js = repo.job_spec(job)
+            js = job.job_spec
             generations, pop, keep_every_k, seed = js.generations, js.pop_size, js.keep_every_k, js.seed
             # paused by --budget-s, or still leased to a builder that was killed: take it back
             s.execute(update(JobRow).where(JobRow.id == job_id)
@@ -137,7 +138,7 @@ def build(url: str, *, generations: int, pop: int, keep_every_k: int, seed: int,
             s.execute(delete(GenerationRow).where(GenerationRow.job_id == job_id, GenerationRow.state == "pending"))
             s.execute(delete(EvaluationRow).where(EvaluationRow.job_id == job_id, EvaluationRow.gen >= first))
             s.commit()
-            keys, aF, aG = gen_store.load_archive_objectives(s, job_id=job_id)
+            keys, aF, aG = reads.load_archive_objectives(s, job_id=job_id)
             archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
         assert repo.claim_job(s, owner=OWNER, lease_seconds=10 * 86400, job_id=job_id) is not None
     centre = centres(seed, xl, xu, first - 1)

@@ -101,6 +101,21 @@ def test_every_import_points_down() -> None:
     assert not broken, "imports that run up a layer:\n" + "\n".join(broken)
 
 
+# Above storage nobody sees an ORM row: the API, the runner and the CLI read typed results through
+# `service.storage.reads` and write through `repository` / `generations`.
+ROW_FREE = ("service.api", "service.runner", "service.cli", "service.main")
+
+
+def test_no_orm_rows_above_storage() -> None:
+    seen = []
+    for path in _sources():
+        if _layer(_module_name(path)) not in ROW_FREE:
+            continue
+        seen += [f"{path.relative_to(REPO)}:{line}: imports {target}" for line, target in _imports(path)
+                 if target == "service.storage.models" or target.startswith("service.storage.models.")]
+    assert not seen, "ORM rows used above storage (read them through service.storage.reads):\n" + "\n".join(seen)
+
+
 def test_no_import_cycle_between_modules() -> None:
     """Module-level imports only (what runs at import time): no module waits on itself."""
     graph: dict[str, set[str]] = {}

@@ -32,8 +32,7 @@ from typing import Any, Literal
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.storage import api_reads, queries
-from service.storage import repository as repo
+from service.storage import reads
 
 ExportFormat = Literal["csv", "json", "npz"]
 MEDIA_TYPES: dict[str, str] = {"csv": "text/csv", "json": "application/json", "npz": "application/octet-stream"}
@@ -41,7 +40,7 @@ CHUNK = 1 << 16
 
 
 def _job_meta(session: Session, job_id: int) -> dict[str, Any]:
-    job = repo.get_job(session, job_id=job_id)
+    job = reads.get_job(session, job_id=job_id)
     return {
         "id": job.id,
         "name": job.name,
@@ -73,7 +72,7 @@ def iter_csv(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
             ["generation", "position", "origin_generation", "origin_index", "rank", "crowding", "cv", "feasible"]
             + [f"f_{n}" for n in onames] + [f"g_{n}" for n in cnames] + [f"x_{n}" for n in vnames]
         )
-        for pop in api_reads.iter_populations(s, job_id=job_id):
+        for pop in reads.iter_populations(s, job_id=job_id):
             blank = [""] * len(vnames)
             for i in range(len(pop.F)):
                 genome = blank if pop.X is None else [repr(float(v)) for v in pop.X[i]]
@@ -89,7 +88,7 @@ def iter_csv(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
         yield buf.getvalue().encode()
 
 
-def _generation_json(pop: queries.Population) -> dict[str, Any]:
+def _generation_json(pop: reads.Population) -> dict[str, Any]:
     return {
         "generation": pop.gen,
         "evaluations": pop.n_eval,
@@ -112,15 +111,15 @@ def iter_json(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
         meta = _job_meta(s, job_id)
         yield ('{"job": ' + dumps(meta) + ', "generations": [').encode()
         first = True
-        for pop in api_reads.iter_populations(s, job_id=job_id):
+        for pop in reads.iter_populations(s, job_id=job_id):
             yield (("" if first else ", ") + dumps(_generation_json(pop))).encode()
             first = False
-        arch = queries.archive(s, job_id=job_id)
+        arch = reads.archive(s, job_id=job_id)
         archive = {
-            "keys": arch["keys"].tolist(),
-            "genomes": arch["X"].tolist(),
-            "objectives": arch["F"].tolist(),
-            "constraints": arch["G"].tolist(),
+            "keys": arch.keys.tolist(),
+            "genomes": arch.X.tolist(),
+            "objectives": arch.F.tolist(),
+            "constraints": arch.G.tolist(),
         }
         yield ('], "archive": ' + dumps(archive) + "}").encode()
 
@@ -132,7 +131,7 @@ def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
         cols: dict[str, list[np.ndarray]] = {k: [] for k in ("generation", "position", "origin", "rank",
                                                            "crowding", "cv", "F", "G", "X", "X_row")}
         rows = 0
-        for pop in api_reads.iter_populations(s, job_id=job_id):
+        for pop in reads.iter_populations(s, job_id=job_id):
             n = len(pop.F)
             cols["generation"].append(np.full(n, pop.gen, dtype=np.int64))
             cols["position"].append(np.arange(n, dtype=np.int64))
@@ -146,7 +145,7 @@ def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
                 cols["X"].append(pop.X)
                 cols["X_row"].append(np.arange(rows, rows + n, dtype=np.int64))
             rows += n
-        arch = queries.archive(s, job_id=job_id)
+        arch = reads.archive(s, job_id=job_id)
     widths = {"origin": 2, "F": len(onames), "G": len(cnames), "X": len(vnames)}
     arrays: dict[str, np.ndarray] = {}
     for key, parts in cols.items():
@@ -156,7 +155,7 @@ def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
             arrays[key] = np.empty((0, widths[key]))
         else:
             arrays[key] = np.empty(0, dtype=np.float64 if key in ("crowding", "cv") else np.int64)
-    arrays.update({f"archive_{k}": v for k, v in arch.items()})
+    arrays.update({f"archive_{k}": v for k, v in arch.arrays().items()})
     arrays["objective_names"] = np.array(onames, dtype=str)
     arrays["constraint_names"] = np.array(cnames, dtype=str)
     arrays["var_names"] = np.array(vnames, dtype=str)

@@ -26,9 +26,8 @@ from service.api.schemas import (
     PopulationOut,
     WorkerOut,
 )
-from service.storage import api_reads, queries
-from service.storage import repository as repo
-from service.storage.models import JobRow
+from service.storage import reads
+from service.storage.reads import JobView
 
 TOP_FRACTIONS = {"top10": 0.10, "top20": 0.20, "top50": 0.50}
 STATISTIC = (
@@ -42,8 +41,8 @@ class GenomesPruned(LookupError):
     """Genomes asked for were removed by the retention policy (objectives remain)."""
 
 
-def retention_note(job: JobRow, gen: int) -> str:
-    k = repo.job_spec(job).keep_every_k
+def retention_note(job: JobView, gen: int) -> str:
+    k = job.job_spec.keep_every_k
     return (
         f"genomes of job {job.id} generation {gen} were pruned by the retention policy (keep_every_k={k}): "
         f"genomes of whole populations are kept for generation 1, every generation divisible by {k} and the latest "
@@ -66,12 +65,12 @@ def _rows(a: np.ndarray | None, n: int) -> list[list[float]]:
 # -------------------------------------------------------------------------------------- hypervolume
 
 
-def hv_reference(session: Session, job: JobRow, cache_ns: str) -> hvmod.HVReference | None:
+def hv_reference(session: Session, job: JobView, cache_ns: str) -> hvmod.HVReference | None:
     ref = hvmod.static_reference(job.problem, job.description)
     if ref is not None:
         return ref
     key = ("ref", cache_ns, job.id, job.created_at)
-    found = hvmod.HV_CACHE.get_or_compute(key, lambda: api_reads.first_feasible_objectives(session, job_id=job.id))
+    found = hvmod.HV_CACHE.get_or_compute(key, lambda: reads.first_feasible_objectives(session, job_id=job.id))
     if found is None:  # nothing feasible yet: do not keep the miss, a later generation may fix it
         hvmod.HV_CACHE.discard(key)
         return None
@@ -80,7 +79,7 @@ def hv_reference(session: Session, job: JobRow, cache_ns: str) -> hvmod.HVRefere
 
 
 def generation_hv(
-    session: Session, job: JobRow, gen: int, cache_ns: str, F: np.ndarray | None = None, CV: np.ndarray | None = None
+    session: Session, job: JobView, gen: int, cache_ns: str, F: np.ndarray | None = None, CV: np.ndarray | None = None
 ) -> float | None:
     """HV of committed generation `gen` (cached; F/CV may be passed when already loaded)."""
     ref = hv_reference(session, job, cache_ns)
@@ -90,7 +89,7 @@ def generation_hv(
     def compute() -> float | None:
         nonlocal F, CV
         if F is None or CV is None:
-            got = api_reads.generation_objectives(session, job_id=job.id, gen=gen)
+            got = reads.generation_objectives(session, job_id=job.id, gen=gen)
             if got is None:
                 return None
             F, CV = got
@@ -103,7 +102,7 @@ def generation_hv(
 
 
 def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
-    p = queries.job_progress(session, job_id=job_id)
+    p = reads.job_progress(session, job_id=job_id)
     job = p.job
     d = job.description
     hv = generation_hv(session, job, p.generations_done, cache_ns) if p.generations_done > 0 else None
@@ -140,18 +139,17 @@ def job_out(session: Session, job_id: int, cache_ns: str) -> JobOut:
 
 def population_out(
     session: Session,
-    job: JobRow,
-    pop: queries.Population,
+    job: JobView,
+    pop: reads.Population,
     cache_ns: str,
     positions: np.ndarray | None = None,
     *,
     with_genomes: bool = True,
     genes: np.ndarray | None = None,
-    stored: bool | None = None,
 ) -> PopulationOut:
     """`pop` (or its members at `positions`) as the API returns it. `with_genomes=False`: no genomes
-    (`pop.X` may then be None although they are stored: `stored` says whether they are); `genes`:
-    only these genome columns, in this order."""
+    (`pop.X` may then be None although they are stored: `pop.genomes_stored` says whether they are);
+    `genes`: only these genome columns, in this order."""
     d = job.description
     n_all = len(pop.F)
     sel = np.arange(n_all) if positions is None else np.asarray(positions, dtype=np.int64)
@@ -161,15 +159,15 @@ def population_out(
     n = len(sel)
     X = None if pop.X is None else pop.X.reshape(n_all, -1)[sel]
     origin = pop.origin.reshape(n_all, 2)[sel]
-    retained = X is not None if stored is None else stored
+    retained = pop.genomes_stored
     if not retained and n and positions is not None:  # a pruned generation's front: its genomes are kept
         if with_genomes:
-            kept = queries.front_genomes(session, job_id=job.id, keys=origin)
+            kept = reads.front_genomes(session, job_id=job.id, keys=origin)
             if len(kept) == n:
                 X = np.array([kept[(int(g), int(i))] for g, i in origin], dtype=np.float64).reshape(n, -1)
                 retained = True
         else:
-            retained = api_reads.front_genomes_stored(session, job_id=job.id, keys=origin) == n
+            retained = reads.front_genomes_stored(session, job_id=job.id, keys=origin) == n
     if X is not None and genes is not None:
         X = X[:, genes]
     if not with_genomes:
@@ -225,7 +223,7 @@ def parse_genes(text: str | None, n_var: int) -> np.ndarray | None:
     return np.asarray(out, dtype=np.int64)
 
 
-def first_front_positions(pop: queries.Population) -> np.ndarray:
+def first_front_positions(pop: reads.Population) -> np.ndarray:
     return np.flatnonzero(pop.rank.reshape(-1) == 0)
 
 
@@ -277,12 +275,12 @@ def downsample(gens: list[int], max_points: int) -> list[int]:
 GENERATION_COUNTERS = hvmod.LRUCache(maxsize=256)
 
 
-def _counters(session: Session, job: JobRow, cache_ns: str) -> list[tuple[int, int]]:
+def _counters(session: Session, job: JobView, cache_ns: str) -> list[tuple[int, int]]:
     entry: dict[str, Any] = GENERATION_COUNTERS.get_or_compute(
         ("counters", cache_ns, job.id, job.created_at), lambda: {"rows": [], "lock": threading.Lock()})
     with entry["lock"]:
         rows: list[tuple[int, int]] = entry["rows"]
-        rows.extend(queries.generation_counters(session, job_id=job.id, since_gen=rows[-1][0] if rows else 0))
+        rows.extend(reads.generation_counters(session, job_id=job.id, since_gen=rows[-1][0] if rows else 0))
         return list(rows)
 
 
@@ -292,7 +290,7 @@ def history_out(
     """Generations >= `since` (for incremental polling), at most `max_points` of them evenly spread
     when given (a 2000-generation job: read and score only those); evaluations per generation are
     the deltas of NSGA-II's cumulative count, read from the scalar counters of every generation."""
-    job = repo.get_job(session, job_id=job_id)
+    job = reads.get_job(session, job_id=job_id)
     d = job.description
     names = list(d.objective_names)
     ref = hv_reference(session, job, cache_ns)
@@ -310,29 +308,29 @@ def history_out(
     key = ("history", cache_ns, job.id, job.created_at)
     cached = {g: p for g in wanted if (p := HISTORY_POINTS.get((*key, g))) is not None}
     missing = [g for g in wanted if g not in cached]
-    rows = queries.history(session, job_id=job_id, since_gen=since - 1, gens=missing) if missing else []
+    rows = reads.history(session, job_id=job_id, since_gen=since - 1, gens=missing) if missing else []
     for r in rows:
-        n_eval = int(r["n_eval"] or 0)
-        in_gen = in_gen_of.get(r["gen"], n_eval)
-        F = np.asarray(r["F"]).reshape(len(r["F"]), -1)
-        CV = np.asarray(r["CV"]).reshape(-1)
+        n_eval = int(r.n_eval or 0)
+        in_gen = in_gen_of.get(r.gen, n_eval)
+        F = np.asarray(r.F).reshape(len(r.F), -1)
+        CV = np.asarray(r.CV).reshape(-1)
         n_feasible, stats = objective_stats(F, CV, names)
         points.append(
             HistoryPoint(
-                generation=r["gen"],
+                generation=r.gen,
                 evaluations=n_eval,
                 evaluations_in_generation=in_gen,
-                wall_s=r["wall_s"],
-                eval_s=r["eval_s"],
-                committed_at=float(r["committed_at"] or 0.0),
+                wall_s=r.wall_s,
+                eval_s=r.eval_s,
+                committed_at=float(r.committed_at or 0.0),
                 n_feasible=n_feasible,
-                hypervolume=generation_hv(session, job, r["gen"], cache_ns, F=F, CV=CV) if ref is not None else None,
+                hypervolume=generation_hv(session, job, r.gen, cache_ns, F=F, CV=CV) if ref is not None else None,
                 objectives=stats,
-                genomes_retained=bool(r["genomes_kept"]),
+                genomes_retained=r.genomes_kept,
             )
         )
-        if r["gen"] < newest and ref is not None:
-            HISTORY_POINTS.put((*key, r["gen"]), points[-1])
+        if r.gen < newest and ref is not None:
+            HISTORY_POINTS.put((*key, r.gen), points[-1])
     points = sorted([*points, *cached.values()], key=lambda p: p.generation)
     return HistoryOut(
         job_id=job.id,
@@ -349,8 +347,8 @@ def history_out(
 
 
 def individual_out(session: Session, job_id: int, gen: int, index: int) -> IndividualOut:
-    job = repo.get_job(session, job_id=job_id)
-    ind = queries.get_individual(session, job_id=job_id, gen=gen, index=index)
+    job = reads.get_job(session, job_id=job_id)
+    ind = reads.get_individual(session, job_id=job_id, gen=gen, index=index)
     d = job.description
     onames, cnames = list(d.objective_names), list(d.constraint_names)
     f = None if ind.f is None else np.asarray(ind.f).reshape(-1)
@@ -377,14 +375,14 @@ def individual_out(session: Session, job_id: int, gen: int, index: int) -> Indiv
 
 
 def members_out(
-    session: Session, job: JobRow, pop: queries.Population, metric_keys: list[str] | None = None
+    session: Session, job: JobView, pop: reads.Population, metric_keys: list[str] | None = None
 ) -> MembersOut:
     """Every member with its evaluation; `metric_keys`: only these metrics (a cpg-gru rollout's
     metrics hold a 2 kB speed trace, 2.8 MB for a population of 1000; the table shows four numbers)."""
     d = job.description
     n = len(pop.F)
     origin = pop.origin.reshape(n, 2)
-    evals = api_reads.evaluations_by_key(session, job_id=job.id, keys=origin)
+    evals = reads.evaluations_by_key(session, job_id=job.id, keys=origin)
     F, G, CV = pop.F.reshape(n, -1), pop.G.reshape(n, -1), pop.CV.reshape(-1)
     crowd = _floats(pop.crowding.reshape(-1))
     members = []
@@ -410,10 +408,10 @@ def members_out(
 EVALUATION_SUMMARIES = hvmod.LRUCache(maxsize=256)
 
 
-def _merge_workers(into: dict[Any, list[Any]], rows: list[dict[str, Any]]) -> None:
+def _merge_workers(into: dict[Any, list[Any]], rows: list[reads.WorkerThroughput]) -> None:
     for w in rows:
-        n, nf, busy, first, last = w["evaluations"], w["failed"], w["busy_s"], w["first_at"], w["last_at"]
-        acc = into.setdefault(w["worker"], [0, 0, 0.0, None, None])
+        n, nf, busy, first, last = w.evaluations, w.failed, w.busy_s, w.first_at, w.last_at
+        acc = into.setdefault(w.worker, [0, 0, 0.0, None, None])
         acc[0] += n
         acc[1] += nf
         acc[2] += busy
@@ -421,7 +419,7 @@ def _merge_workers(into: dict[Any, list[Any]], rows: list[dict[str, Any]]) -> No
         acc[4] = last if acc[4] is None else (acc[4] if last is None else max(acc[4], last))
 
 
-def _evaluation_summary(session: Session, job: JobRow, cache_ns: str) -> dict[str, Any]:
+def _evaluation_summary(session: Session, job: JobView, cache_ns: str) -> dict[str, Any]:
     """The cached aggregates of the job's final evaluations, brought up to date: `upto` (generations
     <= upto are final), `counts`, `problems` (newest 200), `workers` (worker -> [n, failed, busy_s,
     first_at, last_at])."""
@@ -431,21 +429,21 @@ def _evaluation_summary(session: Session, job: JobRow, cache_ns: str) -> dict[st
     with summary["lock"]:
         lo, hi = summary["upto"], int(job.generations_done)
         if hi > lo:
-            pending = api_reads.oldest_pending_gen(session, job_id=job.id, gen_lo=lo, gen_hi=hi)
+            pending = reads.oldest_pending_gen(session, job_id=job.id, gen_lo=lo, gen_hi=hi)
             hi = hi if pending is None else pending - 1
         if hi > lo:
-            for k, v in api_reads.evaluation_counts(session, job_id=job.id, gen_lo=lo, gen_hi=hi).items():
+            for k, v in reads.evaluation_counts(session, job_id=job.id, gen_lo=lo, gen_hi=hi).items():
                 summary["counts"][k] = summary["counts"].get(k, 0) + v
-            new = [_problem_out(r) for r in api_reads.failed_evaluations(session, job_id=job.id, gen_lo=lo, gen_hi=hi)]
+            new = [_problem_out(r) for r in reads.failed_evaluations(session, job_id=job.id, gen_lo=lo, gen_hi=hi)]
             summary["problems"] = (new + summary["problems"])[:200]
-            rows = api_reads.worker_throughput(session, job_id=job.id, gen_lo=lo, gen_hi=hi)
+            rows = reads.worker_throughput(session, job_id=job.id, gen_lo=lo, gen_hi=hi)
             _merge_workers(summary["workers"], rows)
             summary["upto"] = hi
         return {"upto": summary["upto"], "counts": dict(summary["counts"]), "problems": list(summary["problems"]),
                 "workers": {w: list(v) for w, v in summary["workers"].items()}}
 
 
-def _problem_out(r: Any) -> FailedEvaluationOut:
+def _problem_out(r: reads.ProblemEvaluation) -> FailedEvaluationOut:
     return FailedEvaluationOut(generation=r.gen, index=r.idx, status=r.status, attempts=r.attempts,
                                dispatches=r.dispatches, error=(r.error or "").splitlines()[0] if r.error else None,
                                worker=r.worker)
@@ -459,16 +457,16 @@ def _pick_metrics(metrics: dict[str, Any] | None, keys: list[str] | None) -> dic
 def evaluations_out(session: Session, job_id: int, cache_ns: str = "") -> EvaluationsOut:
     """Counts by status, problem evaluations (newest 200) and per-worker throughput over the whole
     job: the cached final part plus the rows of generations not final yet, read now."""
-    job = repo.get_job(session, job_id=job_id)
+    job = reads.get_job(session, job_id=job_id)
     base = _evaluation_summary(session, job, cache_ns)
     upto = base["upto"]
     counts = base["counts"]
-    for k, v in api_reads.evaluation_counts(session, job_id=job_id, gen_lo=upto).items():
+    for k, v in reads.evaluation_counts(session, job_id=job_id, gen_lo=upto).items():
         counts[k] = counts.get(k, 0) + v
-    live = [_problem_out(r) for r in api_reads.failed_evaluations(session, job_id=job_id, gen_lo=upto)]
+    live = [_problem_out(r) for r in reads.failed_evaluations(session, job_id=job_id, gen_lo=upto)]
     problems = (live + base["problems"])[:200]
     merged = base["workers"]
-    _merge_workers(merged, api_reads.worker_throughput(session, job_id=job_id, gen_lo=upto))
+    _merge_workers(merged, reads.worker_throughput(session, job_id=job_id, gen_lo=upto))
     workers = []
     for name in sorted(merged, key=lambda w: (w is None, w or "")):
         n, nf, busy, first, last = merged[name]

@@ -63,7 +63,7 @@ def pick_from_job(db_url: str | None, job_id: int, speeds: tuple[float, float]) 
     The whole population, not only rank 0: with constraint domination a short job's first front can
     be a single feasible point, and a speed-spread pick needs two."""
     from service.settings import Settings
-    from service.storage import queries
+    from service.storage import reads
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
 
@@ -71,13 +71,13 @@ def pick_from_job(db_url: str | None, job_id: int, speeds: tuple[float, float]) 
     try:
         sessions = session_factory(get_engine(settings.db_url))
         with sessions() as s:
-            job = repo.get_job(s, job_id=job_id)
-            problem = repo.job_spec(job).problem
+            job = reads.get_job(s, job_id=job_id)
+            problem = job.job_spec.problem
             if problem != "fixed-speed":
                 raise CLIError(f"job {job_id} is a {problem!r} job; --from-job needs a fixed-speed job")
             if job.status != "completed":
                 raise CLIError(f"job {job_id} is {job.status}, not completed")
-            front = queries.get_population(s, job_id=job_id)
+            front = reads.get_population(s, job_id=job_id)
     except repo.JobNotFound as exc:
         raise CLIError(str(exc)) from None
     except CLIError:

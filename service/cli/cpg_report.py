@@ -49,20 +49,20 @@ def _check_seeded(job_id: int, spec: dict[str, Any]) -> None:
 def runs_from_db(db_url: str, job_id: int) -> list[dict[str, Any]]:
     """[initialised, best optimised] from a database."""
     from service.cli.report_commands import _existing_db
-    from service.storage import queries
+    from service.storage import reads
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
 
     try:
         with session_factory(get_engine(_existing_db(db_url)))() as s:
-            spec = repo.job_spec(repo.get_job(s, job_id=job_id))
+            spec = reads.get_job(s, job_id=job_id).job_spec
             _check_seeded(job_id, spec.model_dump())
-            seed = queries.get_individual(s, job_id=job_id, gen=SEED[0], index=SEED[1])
-            pop = queries.get_population(s, job_id=job_id)
+            seed = reads.get_individual(s, job_id=job_id, gen=SEED[0], index=SEED[1])
+            pop = reads.get_population(s, job_id=job_id)
             cvs = pop.CV.reshape(-1)
             members = []
             for (g, i), cv in zip(pop.origin, cvs, strict=True):
-                ind = queries.get_individual(s, job_id=job_id, gen=int(g), index=int(i))
+                ind = reads.get_individual(s, job_id=job_id, gen=int(g), index=int(i))
                 members.append((ind.gen, ind.index, [float(v) for v in ind.f], float(cv), ind.metrics or {}))
     except repo.JobNotFound as exc:
         raise CLIError(str(exc).strip("'\"")) from None

@@ -105,19 +105,19 @@ def _existing_db(db_url: str) -> str:
 
 def job_points(db_url: str, job_id: int) -> list[dict[str, Any]]:
     """One row per feasible survivor of the job's latest generation: speed, stride, phase durations."""
-    from service.storage import queries
+    from service.storage import reads
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
 
     try:
         with session_factory(get_engine(_existing_db(db_url)))() as s:
-            problem = repo.job_spec(repo.get_job(s, job_id=job_id)).problem
+            problem = reads.get_job(s, job_id=job_id).job_spec.problem
             if problem == "cpg-gru":
                 raise _CpgJob()
             if problem != "fixed-speed":
                 raise CLIError(f"job {job_id} is a {problem!r} job; the report is for fixed-speed jobs")
-            pop = queries.get_population(s, job_id=job_id)
-            members = [queries.get_individual(s, job_id=job_id, gen=int(g), index=int(i)) for g, i in pop.origin]
+            pop = reads.get_population(s, job_id=job_id)
+            members = [reads.get_individual(s, job_id=job_id, gen=int(g), index=int(i)) for g, i in pop.origin]
     except repo.JobNotFound as exc:
         raise CLIError(str(exc).strip("'\"")) from None
     except LookupError as exc:  # no committed generation yet

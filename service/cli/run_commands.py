@@ -30,6 +30,7 @@ def _evaluator(kind: str, workers: int | None, ray_address: str | None = None,  
 
 def _run(args: argparse.Namespace) -> int:
     from service.runner.runner import JobRunner
+    from service.storage import reads
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
     from service.storage.migrate import SchemaNotCurrent, ensure_current
@@ -62,7 +63,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.job is not None:
         with sessions() as s:
             try:
-                repo.get_job(s, job_id=args.job)
+                reads.get_job(s, job_id=args.job)
             except repo.JobNotFound as exc:
                 raise CLIError(str(exc)) from None
     if args.ray_address is not None and args.evaluator != "ray":

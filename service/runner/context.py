@@ -24,6 +24,7 @@ from service.jobs.state import AlgorithmState
 from service.runner.archive import Archive
 from service.runner.writer import ResultWriter
 from service.storage import generations as gen_store
+from service.storage import reads
 from service.storage import repository as repo
 from workers.base import EvalOutcome, Evaluator, ProblemSpec, failed_evaluation
 
@@ -127,7 +128,7 @@ class JobContext:
 
     # ------------------------------------------------------------------------------- the steps
 
-    def store(self, gen: int, outcome: EvalOutcome) -> gen_store.StoredResult:
+    def store(self, gen: int, outcome: EvalOutcome) -> reads.StoredResult:
         """Queue one outcome for storing (failures as infeasible with their error); return it."""
         problem = self.problem
         ev, error = outcome.evaluation, outcome.error
@@ -160,7 +161,7 @@ class JobContext:
             duration_s=outcome.duration_s,
             worker=outcome.worker,
         )
-        return gen_store.StoredResult(outcome.index, "failed" if failed else "done", f, g, error)
+        return reads.StoredResult(outcome.index, "failed" if failed else "done", f, g, error)
 
     def commit(
         self,

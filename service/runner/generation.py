@@ -13,6 +13,7 @@ from service import telemetry
 from service.runner.algorithm import Nsga2Driver
 from service.runner.context import JobContext
 from service.storage import generations as gen_store
+from service.storage import reads
 from workers.base import EvalTask
 
 log = logging.getLogger("catgait.runner")
@@ -26,7 +27,7 @@ def run_generation(ctx: JobContext, gen: int, driver: Nsga2Driver) -> str | None
     keep = gen == 1 or gen % ctx.spec.keep_every_k == 0
     X = gen_store.store_offspring(s, job_id=job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=keep)
     driver.replace_offspring(X)
-    results = gen_store.load_results(s, job_id=job_id, gen=gen)
+    results = reads.load_results(s, job_id=job_id, gen=gen)
     s.rollback()
     todo = [i for i in range(len(X)) if i not in results]
     eval_s = 0.0
@@ -56,7 +57,7 @@ def run_generation(ctx: JobContext, gen: int, driver: Nsga2Driver) -> str | None
                 gen,
                 [i for _, i in conflicts],
             )
-            stored = gen_store.load_results(s, job_id=job_id, gen=gen)
+            stored = reads.load_results(s, job_id=job_id, gen=gen)
             s.rollback()
             for _, i in conflicts:
                 results[i] = stored[i]

@@ -27,7 +27,7 @@ from service.runner.context import Heartbeat, JobContext, RunResult
 from service.runner.generation import run_generation
 from service.runner.steady import run_steady
 from service.runner.writer import ResultWriter
-from service.storage import generations as gen_store
+from service.storage import reads
 from service.storage import repository as repo
 from workers.base import Evaluator, EvaluatorUnavailable, ProblemSpec
 
@@ -85,7 +85,7 @@ class JobRunner:
                     job = repo.claim_job(s, owner=self.owner, lease_seconds=self.lease_seconds, job_id=job_id)
                     terminal = False
                     if job is None and job_id is not None:
-                        terminal = repo.get_job(s, job_id=job_id).status in repo.TERMINAL_STATUSES
+                        terminal = reads.get_job(s, job_id=job_id).status in repo.TERMINAL_STATUSES
             except OperationalError:  # database restarting or unreachable: keep polling, never die
                 log.warning("cannot reach the database; retrying in %.1f s", self.poll_seconds, exc_info=True)
                 self._stop.wait(self.poll_seconds)
@@ -119,14 +119,14 @@ class JobRunner:
         ctx: JobContext | None = None
         try:
             with self.sessions() as s:
-                job = repo.get_job(s, job_id=job_id)
-                spec = repo.job_spec(job)
+                job = reads.get_job(s, job_id=job_id)
+                spec = job.job_spec
                 # the config recorded at submission (simulation settings included) rebuilds the problem,
                 # so a job keeps its settings when the code's defaults change between runs
                 config = job.description.config or spec.problem_kwargs()
                 problem = make_problem(spec.problem, **config)
-                state = gen_store.load_latest_generation(s, job_id=job_id)
-                keys, aF, aG = gen_store.load_archive_objectives(s, job_id=job_id)
+                state = reads.load_latest_generation(s, job_id=job_id)
+                keys, aF, aG = reads.load_archive_objectives(s, job_id=job_id)
                 s.rollback()
             archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
             with self.sessions() as s, closing(ResultWriter(self.sessions.kw["bind"])) as rs:

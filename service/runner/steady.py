@@ -35,8 +35,6 @@ from typing import Any
 import numpy as np
 from pymoo.core.population import Population
 from pymoo.problems.static import StaticProblem
-from sqlalchemy import select
-from sqlalchemy.orm import Session
 
 from catgait_core.problems.base import Problem
 from service import telemetry
@@ -46,9 +44,7 @@ from service.runner.algorithm import DeterminismError, Nsga2Driver
 from service.runner.context import JobContext, RunResult
 from service.runner.generation import run_generation
 from service.storage import generations as gen_store
-from service.storage import repository as repo
-from service.storage.arrays import unpack
-from service.storage.models import GenerationRow
+from service.storage import reads
 from workers.base import EvalTask
 from workers.stream import open_stream
 
@@ -127,27 +123,10 @@ def asked_count(spec: JobSpec, committed: int, inflight: int) -> int:
     return max(0, min(spec.pop_size, still_applied) - inflight)
 
 
-def _load_genomes(s: Session, job_id: int, keys: list[Key]) -> dict[Key, np.ndarray]:
-    gens = sorted({g for g, _ in keys})
-    rows = s.execute(
-        select(GenerationRow.gen, GenerationRow.offspring_x).where(
-            GenerationRow.job_id == job_id, GenerationRow.gen.in_(gens)
-        )
-    ).all()
-    offspring = {r.gen: unpack(r.offspring_x) for r in rows}
-    out = {}
-    for g, i in keys:
-        X = offspring.get(g)
-        if X is None:
-            raise repo.StorageError(f"job {job_id}: genomes of generation {g} still in flight were pruned")
-        out[(g, i)] = X[i]
-    return out
-
-
 @dataclass
 class _Pending:
     x: np.ndarray
-    result: gen_store.StoredResult | None = None
+    result: reads.StoredResult | None = None
 
 
 def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
@@ -163,7 +142,7 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
         state = first.capture()
     driver = SteadyDriver.restore(spec, problem, state)
     _, inflight_keys = bookkeeping(state)
-    genomes = _load_genomes(s, job_id, inflight_keys)
+    genomes = reads.load_offspring_genomes(s, job_id=job_id, keys=inflight_keys)
     s.rollback()
     pending: dict[Key, _Pending] = {k: _Pending(genomes[k]) for k in inflight_keys}  # in flight, in order
     arrived: list[Key] = []  # results in, not yet applied, in arrival order
@@ -191,7 +170,7 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
             if first_step:  # after a restart: results stored before the kill come first, in flight order
                 first_step = False
                 for g in sorted({g for g, _ in pending}):
-                    for i, res in gen_store.load_results(s, job_id=job_id, gen=g).items():
+                    for i, res in reads.load_results(s, job_id=job_id, gen=g).items():
                         if (g, i) in pending:
                             pending[(g, i)].result = res
                 s.rollback()
@@ -222,7 +201,7 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                     ctx.writer.flush()
                     return ctx.halt(ctx.reason() or "stopped")
             for g, i in ctx.writer.flush():  # a retry brought a different result: the first stored one wins
-                stored = gen_store.load_results(s, job_id=job_id, gen=g)
+                stored = reads.load_results(s, job_id=job_id, gen=g)
                 s.rollback()
                 pending[(g, i)].result = stored[i]
             batch, arrived = arrived[:b], arrived[b:]

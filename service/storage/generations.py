@@ -20,7 +20,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from service.jobs.state import AlgorithmState
-from service.storage.arrays import pack, rng_state_from_json, rng_state_to_json, unpack
+from service.storage.arrays import pack, rng_state_to_json, unpack
 from service.storage.models import (
     ArchiveRow,
     EvaluationRow,
@@ -28,21 +28,9 @@ from service.storage.models import (
     GenerationRow,
     JobRow,
     db_epoch,
-    population_arrays,
     population_values,
 )
 from service.storage.repository import LeaseLost, StorageError, Undo, db_now, dialect, fence, transaction
-
-
-@dataclass(frozen=True)
-class StoredResult:
-    """A completed evaluation as stored (the authoritative value for `tell`)."""
-
-    index: int
-    status: str  # done | failed
-    f: np.ndarray
-    g: np.ndarray
-    error: str | None
 
 
 @dataclass(frozen=True)
@@ -197,18 +185,6 @@ def store_evaluations(session: Session, items: Sequence[dict[str, Any]]) -> list
     return [store_evaluation(session, **it) for it in items]
 
 
-def load_results(session: Session, *, job_id: int, gen: int) -> dict[int, StoredResult]:
-    """The completed (done or failed) evaluations of one generation, by index."""
-    rows = session.execute(
-        select(EvaluationRow.idx, EvaluationRow.status, EvaluationRow.f, EvaluationRow.g, EvaluationRow.error).where(
-            EvaluationRow.job_id == job_id, EvaluationRow.gen == gen, EvaluationRow.status != "pending"
-        )
-    ).all()
-    return {
-        r.idx: StoredResult(index=r.idx, status=r.status, f=unpack(r.f), g=unpack(r.g), error=r.error) for r in rows
-    }
-
-
 def commit_generation(
     session: Session,
     *,
@@ -355,42 +331,3 @@ def _keep_front_genomes(session: Session, *, job_id: int, state: AlgorithmState)
     ]
     if new:
         session.execute(insert(FrontGenomeRow), new)
-
-
-def _state_from_row(row: GenerationRow) -> AlgorithmState:
-    return AlgorithmState(
-        gen=row.gen,
-        **population_arrays(row),
-        rng_state=rng_state_from_json(row.rng_state or "{}"),
-        n_iter=int(row.n_iter or 0),
-        n_eval=int(row.n_eval or 0),
-    )
-
-
-def load_latest_generation(session: Session, *, job_id: int) -> AlgorithmState | None:
-    """The state of the newest committed generation (what a resumed runner continues from)."""
-    row = session.scalars(
-        select(GenerationRow)
-        .where(GenerationRow.job_id == job_id, GenerationRow.state == "committed")
-        .order_by(GenerationRow.gen.desc())
-        .limit(1)
-        .execution_options(populate_existing=True)
-    ).first()
-    if row is None:
-        return None
-    if row.pop_x is None:
-        raise StorageError(f"job {job_id}: latest generation {row.gen} lost its genomes")
-    return _state_from_row(row)
-
-
-def load_archive_objectives(session: Session, *, job_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Archive keys (m, 2), F (m, n_obj) and G (m, n_constr), ordered by key (no genomes)."""
-    rows = session.execute(
-        select(ArchiveRow.gen, ArchiveRow.idx, ArchiveRow.f, ArchiveRow.g)
-        .where(ArchiveRow.job_id == job_id)
-        .order_by(ArchiveRow.gen, ArchiveRow.idx)
-    ).all()
-    keys = np.array([(r.gen, r.idx) for r in rows], dtype=np.int64).reshape(-1, 2)
-    F = np.array([unpack(r.f) for r in rows], dtype=np.float64)
-    G = np.array([unpack(r.g) for r in rows], dtype=np.float64)
-    return keys, F, G

@@ -21,9 +21,10 @@ from sqlalchemy import (
     MetaData,
     String,
     Text,
+    select,
 )
 from sqlalchemy.ext.compiler import compiles
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column
 from sqlalchemy.sql.functions import FunctionElement
 
 from service.jobs.description import ProblemDescription
@@ -52,6 +53,11 @@ def _epoch_pg(_element: Any, _compiler: Any, **_kw: Any) -> str:
 @compiles(db_epoch, "sqlite")
 def _epoch_sqlite(_element: Any, _compiler: Any, **_kw: Any) -> str:
     return "((julianday('now') - 2440587.5) * 86400.0)"
+
+
+def db_now(session: Session) -> float:
+    """The database server's clock in epoch seconds."""
+    return float(session.execute(select(db_epoch())).scalar_one())
 
 
 class Base(DeclarativeBase):

@@ -1,4 +1,5 @@
-"""Repository functions: every read and write of jobs, generations and evaluations goes through here.
+"""Repository functions: the writes of jobs and leases, and the one transaction helper. Reads are in
+`storage.reads`, the writes of generations and results in `storage.generations`.
 
 Write functions commit their own transaction before returning (a returned write is durable), take
 keyword-only arguments, and follow the storage contract in docs/storage.md:
@@ -18,8 +19,14 @@ from typing import Any
 from sqlalchemy import case, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
-from service.jobs.spec import JobSpec, ValidJob
+from service.jobs.spec import ValidJob
+from service.storage.errors import IllegalTransition as IllegalTransition
+from service.storage.errors import JobNotFound as JobNotFound
+from service.storage.errors import LeaseLost as LeaseLost
+from service.storage.errors import StorageError as StorageError
 from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow, JobRow, db_epoch
+from service.storage.models import db_now as db_now
+from service.storage.reads.jobs import JobView, get_job
 
 JOB_STATUSES = ("queued", "running", "paused", "cancelled", "completed", "failed")
 TERMINAL_STATUSES = ("cancelled", "completed", "failed")
@@ -31,22 +38,6 @@ TRANSITIONS: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "resume": (("paused", "failed"), "queued", ("queued", "running")),
     "cancel": (("queued", "running", "paused", "failed"), "cancelled", ("cancelled",)),
 }
-
-
-class StorageError(Exception):
-    """Base class of the storage layer's errors."""
-
-
-class JobNotFound(StorageError, LookupError):
-    pass
-
-
-class IllegalTransition(StorageError):
-    """A pause/resume/cancel that the job's current status does not allow."""
-
-
-class LeaseLost(StorageError):
-    """The caller no longer owns the job's lease (expired and taken over, or released)."""
 
 
 class Undo(Exception):
@@ -78,11 +69,6 @@ def transaction(session: Session, *, read_only: bool = False) -> Iterator[Sessio
         raise
 
 
-def db_now(session: Session) -> float:
-    """The database server's clock in epoch seconds."""
-    return float(session.execute(select(db_epoch())).scalar_one())
-
-
 def dialect(session: Session) -> str:
     return session.get_bind().dialect.name
 
@@ -90,7 +76,7 @@ def dialect(session: Session) -> str:
 # --------------------------------------------------------------------------------------------- jobs
 
 
-def create_job(session: Session, *, job: ValidJob, name: str | None = None) -> JobRow:
+def create_job(session: Session, *, job: ValidJob, name: str | None = None) -> JobView:
     """Queue a new job for a validated spec (`validate_job`), recording the problem as it was built."""
     spec = job.spec
     now = db_now(session)
@@ -108,31 +94,10 @@ def create_job(session: Session, *, job: ValidJob, name: str | None = None) -> J
     )
     with transaction(session):
         session.add(row)
-    return row
+    return JobView.from_row(row)
 
 
-def get_job(session: Session, *, job_id: int) -> JobRow:
-    row = session.get(JobRow, job_id, populate_existing=True)
-    if row is None:
-        raise JobNotFound(f"job {job_id} not found")
-    return row
-
-
-def list_jobs(session: Session, *, status: str | None = None, limit: int = 100, offset: int = 0) -> list[JobRow]:
-    """Newest first."""
-    q = select(JobRow).order_by(JobRow.id.desc()).limit(limit).offset(offset)
-    if status is not None:
-        q = q.where(JobRow.status == status)
-    return list(session.scalars(q.execution_options(populate_existing=True)))
-
-
-def job_spec(job: JobRow) -> JobSpec:
-    return JobSpec.model_validate(job.spec)
-
-
-
-
-def set_status(session: Session, *, job_id: int, action: str) -> JobRow:
+def set_status(session: Session, *, job_id: int, action: str) -> JobView:
     """pause | resume | cancel, atomically; IllegalTransition says why not (e.g. job completed)."""
     if action not in TRANSITIONS:
         raise ValueError(f"unknown action {action!r}; expected pause, resume or cancel")
@@ -169,7 +134,7 @@ def _lease_free(now: Any) -> Any:
     return or_(JobRow.lease_owner.is_(None), JobRow.lease_expires_at.is_(None), JobRow.lease_expires_at < now)
 
 
-def claim_job(session: Session, *, owner: str, lease_seconds: float, job_id: int | None = None) -> JobRow | None:
+def claim_job(session: Session, *, owner: str, lease_seconds: float, job_id: int | None = None) -> JobView | None:
     """Take the lease of one claimable job (queued, or running with an expired lease), oldest first.
 
     The claim is one conditional UPDATE: of two runners racing for a job exactly one sees rowcount 1.

@@ -16,7 +16,7 @@ from sqlalchemy import select
 from catgait_core.problems.registry import make_problem
 from service.jobs.spec import validate_job
 from service.runner.algorithm import Nsga2Driver
-from service.storage import generations as gen_store
+from service.storage import reads
 from service.storage.arrays import unpack
 from service.storage.engine import get_engine, session_factory
 from service.storage.models import EvaluationRow, GenerationRow
@@ -78,7 +78,7 @@ def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -
         assert [g for g, _ in rows] == [st.gen for st in ref]
         for (_, pop_f), st in zip(rows, ref, strict=True):  # every generation, not only the last
             assert unpack(pop_f).tobytes() == st.F.tobytes()
-        final = gen_store.load_latest_generation(s, job_id=r.job_id)
+        final = reads.load_latest_generation(s, job_id=r.job_id)
         assert final is not None
         assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
         workers_gen1 = set(

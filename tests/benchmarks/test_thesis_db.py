@@ -1,5 +1,5 @@
 """The thesis-sized database builder at toy size: every generation committed through the storage
-layer, retention applied exactly as the runner applies it, rows readable by the API's queries."""
+layer, retention applied exactly as the runner applies it, rows readable by the API's reads."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from sqlalchemy import func, select
 
 from service.storage import generations as gen_store
-from service.storage import queries
+from service.storage import reads
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
 from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow
@@ -26,7 +26,7 @@ def test_toy_thesis_db_has_the_runner_retention(db_url: str) -> None:
     job_id = _builder().build(db_url, generations=12, pop=8, keep_every_k=5, seed=2, budget_s=None)
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.status == "completed" and job.generations_done == 12 and job.evaluations_done == 96
         rows = s.execute(
             select(GenerationRow.gen, GenerationRow.state, GenerationRow.pop_x.is_not(None).label("px"),
@@ -40,12 +40,12 @@ def test_toy_thesis_db_has_the_runner_retention(db_url: str) -> None:
                                                       EvaluationRow.status == "done")).scalar_one()
         assert n_done == 96
         assert 0 < s.execute(select(func.count()).where(ArchiveRow.job_id == job_id)).scalar_one() <= 8
-        latest = gen_store.load_latest_generation(s, job_id=job_id)
+        latest = reads.load_latest_generation(s, job_id=job_id)
         assert latest is not None and latest.X.shape == (8, 2407)
         assert np.all(np.diff(latest.rank[np.argsort(latest.rank)]) >= 0)
-        hist = queries.history(s, job_id=job_id)
-        assert [h["gen"] for h in hist] == list(range(1, 13))
-        assert [h["gen"] for h in queries.history(s, job_id=job_id, gens=[1, 7, 12])] == [1, 7, 12]
+        hist = reads.history(s, job_id=job_id)
+        assert [h.gen for h in hist] == list(range(1, 13))
+        assert [h.gen for h in reads.history(s, job_id=job_id, gens=[1, 7, 12])] == [1, 7, 12]
 
 
 def test_individual_genomes_read_by_row_equal_the_stored_arrays(db_url: str) -> None:
@@ -58,11 +58,11 @@ def test_individual_genomes_read_by_row_equal_the_stored_arrays(db_url: str) -> 
         for gen in (1, 5):  # keyframes: offspring kept
             X = unpack(rows[gen].offspring_x)
             for i in range(6):
-                assert queries.get_individual(s, job_id=job_id, gen=gen, index=i).x.tobytes() == X[i].tobytes()
+                assert reads.get_individual(s, job_id=job_id, gen=gen, index=i).x.tobytes() == X[i].tobytes()
         pop_x, origin = unpack(rows[7].pop_x), unpack(rows[7].pop_origin)  # the newest population
         for k, (g, i) in enumerate(origin):
-            assert queries.get_individual(s, job_id=job_id, gen=int(g), index=int(i)).x.tobytes() == pop_x[k].tobytes()
-        lost = queries.get_individual(s, job_id=job_id, gen=6, index=0)  # pruned, unless archived or on a front
+            assert reads.get_individual(s, job_id=job_id, gen=int(g), index=int(i)).x.tobytes() == pop_x[k].tobytes()
+        lost = reads.get_individual(s, job_id=job_id, gen=6, index=0)  # pruned, unless archived or on a front
         archived = s.scalar(select(func.count()).where(ArchiveRow.job_id == job_id, ArchiveRow.gen == 6,
                                                        ArchiveRow.idx == 0))
         fronted = s.scalar(select(func.count()).where(FrontGenomeRow.job_id == job_id, FrontGenomeRow.gen == 6,
@@ -78,7 +78,7 @@ def test_a_resumed_build_writes_what_an_uninterrupted_one_writes(db_url: str) ->
     part = b.build(db_url, generations=11, pop=8, keep_every_k=5, seed=3, budget_s=None, until=6)
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
-        assert repo.get_job(s, job_id=part).status == "paused" and repo.get_job(s, job_id=part).generations_done == 6
+        assert reads.get_job(s, job_id=part).status == "paused" and reads.get_job(s, job_id=part).generations_done == 6
     assert b.build(db_url, generations=1, pop=4, keep_every_k=1, seed=0, budget_s=None, resume=part) == part
 
     def rows(job_id: int) -> tuple[list[tuple], list[tuple], list[tuple], list[tuple]]:
@@ -104,7 +104,7 @@ def test_a_resumed_build_writes_what_an_uninterrupted_one_writes(db_url: str) ->
     for x, y in zip(a, c, strict=True):
         assert x == y
     with sessions() as s:
-        assert repo.get_job(s, job_id=part).status == "completed"
+        assert reads.get_job(s, job_id=part).status == "completed"
 
 
 def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str) -> None:
@@ -131,7 +131,7 @@ def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str
     same("5 committed")
     with sessions() as s:  # generation 6 in flight: two results stored (one failed), one dispatched twice
         owner = "evaluations-test"
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         job.status, job.lease_owner, job.lease_expires_at = "queued", None, None
         s.commit()
         assert repo.claim_job(s, owner=owner, lease_seconds=600, job_id=job_id) is not None

@@ -17,6 +17,7 @@ import numpy as np
 from service.jobs.spec import validate_job
 from service.jobs.state import AlgorithmState
 from service.storage import generations as gen_store
+from service.storage import reads
 from service.storage import repository as repo
 
 OWNER = "state-builder"
@@ -47,10 +48,10 @@ def _population(sessions, job_id: int, gen: int, rng: np.random.Generator, feasi
     """Store offspring and results of `gen` and commit it, exactly in the runner's order."""
     job = None
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         xl = np.asarray(job.problem_description["xl"])
         xu = np.asarray(job.problem_description["xu"])
-        spec = repo.job_spec(job)
+        spec = job.job_spec
         keep = gen == 1 or gen % spec.keep_every_k == 0
         n = spec.pop_size
         X = xl + (xu - xl) * rng.random((n, N_VAR))

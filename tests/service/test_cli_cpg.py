@@ -191,7 +191,7 @@ def test_init_cpg_from_job_initialises_from_two_feasible_members(tmp_path: Path)
     the reference walk and the speed ladder up to 0.8 m/s), then `catgait init-cpg --from-job`: the
     genome file's anchors are two feasible members of the job's last population, the ones nearest the
     requested speeds."""
-    from service.storage import queries
+    from service.storage import reads
     from service.storage import repository as repo
     from service.storage.engine import dispose_engines, get_engine, session_factory
     from service.storage.migrate import upgrade
@@ -205,7 +205,7 @@ def test_init_cpg_from_job_initialises_from_two_feasible_members(tmp_path: Path)
     proc = run("run-job", "--db", db, "--job", str(job_id))
     assert proc.returncode == 0, proc.stderr
     with session_factory(get_engine(db))() as s:
-        pop = queries.get_population(s, job_id=job_id)
+        pop = reads.get_population(s, job_id=job_id)
     dispose_engines()
     feasible = np.flatnonzero(pop.CV <= 0)
     assert feasible.size >= 2  # the seeds walk their 1 s trials

@@ -24,7 +24,7 @@ pytestmark = pytest.mark.timeout(300)
 
 
 def test_report_draws_fig16_for_the_initialised_and_the_best_member(tmp_path: Path, capsys) -> None:
-    from service.storage import queries
+    from service.storage import reads
     from service.storage.engine import dispose_engines, get_engine, session_factory
 
     x, pm = anchors.initialised()
@@ -44,9 +44,9 @@ def test_report_draws_fig16_for_the_initialised_and_the_best_member(tmp_path: Pa
     assert (out / "fig16.png").stat().st_size > 10_000
     initial, best = json.loads((out / "fig16.json").read_text())
     with session_factory(get_engine(db))() as s:
-        seed = queries.get_individual(s, job_id=job_id, gen=1, index=0)
-        first = queries.get_population(s, job_id=job_id, gen=1)
-        last = queries.get_population(s, job_id=job_id)
+        seed = reads.get_individual(s, job_id=job_id, gen=1, index=0)
+        first = reads.get_population(s, job_id=job_id, gen=1)
+        last = reads.get_population(s, job_id=job_id)
     dispose_engines()
     # the seed is the initialised genome itself, and its panel is its own stored rollout
     np.testing.assert_array_equal(seed.x, x)

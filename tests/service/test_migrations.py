@@ -14,7 +14,7 @@ from sqlalchemy import inspect, text
 
 from service.jobs.spec import SpecError, validate_job
 from service.runner.runner import JobRunner
-from service.storage import queries
+from service.storage import reads
 from service.storage import repository as repo
 from service.storage.arrays import pack
 from service.storage.engine import create_db_engine, get_engine, session_factory
@@ -75,14 +75,14 @@ def test_upgrade_old_database_keeps_data_and_resumes(blank_db_url: str) -> None:
     upgrade(blank_db_url)
     sessions = session_factory(get_engine(blank_db_url))
     with sessions() as s:
-        job = repo.get_job(s, job_id=1)
+        job = reads.get_job(s, job_id=1)
         assert job.claims == 0 and job.name == "old"
     JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=10, heartbeat_seconds=1).run_forever(
         job_id=1
     )
     with sessions() as s:
-        assert repo.get_job(s, job_id=1).status == "completed"
-        assert len(queries.archive(s, job_id=1)["keys"]) > 0  # the 0002 table is in use
+        assert reads.get_job(s, job_id=1).status == "completed"
+        assert len(reads.archive(s, job_id=1).keys) > 0  # the 0002 table is in use
 
 
 # a job spec exactly as the code before migration 0004 stored it (`JobSpec.model_dump(mode="json")`), with
@@ -117,14 +117,14 @@ def test_old_trial_length_spelling_is_rewritten_and_the_job_runs_as_before(blank
     sessions = session_factory(get_engine(blank_db_url))
     with sessions() as s:
         old_id = 1
-        spec = repo.job_spec(repo.get_job(s, job_id=old_id))
+        spec = reads.get_job(s, job_id=old_id).job_spec
         assert spec == today.spec and spec.trial_seconds == 0.4 and "seconds" not in spec.problem_config
         new_id = repo.create_job(s, job=today).id
     runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=10, heartbeat_seconds=1)
     for job_id in (old_id, new_id):
         assert runner.run_forever(job_id=job_id)[0].outcome == "completed"
     with sessions() as s:
-        old, new = (queries.get_population(s, job_id=j, gen=2) for j in (old_id, new_id))
+        old, new = (reads.get_population(s, job_id=j, gen=2) for j in (old_id, new_id))
         assert old.F.tobytes() == new.F.tobytes() and old.G.tobytes() == new.G.tobytes()
 
 

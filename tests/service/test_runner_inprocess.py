@@ -13,8 +13,7 @@ from sqlalchemy import func, select, update
 
 from service.jobs.spec import validate_job
 from service.runner.runner import JobRunner, RunResult
-from service.storage import generations as gen_store
-from service.storage import queries
+from service.storage import reads
 from service.storage import repository as repo
 from service.storage.models import EvaluationRow, JobRow
 from tests.service.helpers import reference_run
@@ -75,15 +74,15 @@ def test_pause_mid_generation_and_resume_exactly(sessions) -> None:  # type: ign
     t.join(10)
     assert out[0][0].outcome == "paused"
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.status == "paused" and job.lease_owner is None and job.generations_done == 2
-        progress = queries.job_progress(s, job_id=job_id)
+        progress = reads.job_progress(s, job_id=job_id)
         assert progress.pending_generation == 3 and 3 <= progress.pending_done < 10
         repo.set_status(s, job_id=job_id, action="resume")
     assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
     ref = reference_run(spec)
     with sessions() as s:
-        final = gen_store.load_latest_generation(s, job_id=job_id)
+        final = reads.load_latest_generation(s, job_id=job_id)
         assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
         assert s.execute(select(func.max(EvaluationRow.dispatches)).where(EvaluationRow.job_id == job_id)).scalar() <= 2
 
@@ -99,7 +98,7 @@ def test_cancel_stops_between_evaluations(sessions) -> None:  # type: ignore[no-
     assert out[0][0].outcome == "cancelled"
     assert _stored(sessions, job_id, 1) < 10
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.status == "cancelled" and job.lease_owner is None and job.finished_at is not None
         assert repo.claim_job(s, owner="x", lease_seconds=5) is None
 
@@ -127,11 +126,11 @@ def test_failed_evaluations_are_recorded_and_the_job_goes_on(sessions) -> None: 
             select(EvaluationRow).where(EvaluationRow.job_id == job_id, EvaluationRow.status == "failed")
         ).all()
         assert failed and all("SimulatorCrash" in r.error and r.attempts == 2 for r in failed)
-        ind = queries.get_individual(s, job_id=job_id, gen=failed[0].gen, index=failed[0].idx)
+        ind = reads.get_individual(s, job_id=job_id, gen=failed[0].gen, index=failed[0].idx)
         assert ind.f is not None and np.all(ind.f >= 1e12) and ind.metrics == {"failed": True}
-        arch = queries.archive(s, job_id=job_id)
-        assert not np.any(arch["F"] >= 1e12)  # failures never enter the Pareto archive
-        assert repo.get_job(s, job_id=job_id).generations_done == 4
+        arch = reads.archive(s, job_id=job_id)
+        assert not np.any(arch.F >= 1e12)  # failures never enter the Pareto archive
+        assert reads.get_job(s, job_id=job_id).generations_done == 4
 
 
 def test_runner_stops_when_its_lease_is_taken(sessions) -> None:  # type: ignore[no-untyped-def]
@@ -143,11 +142,11 @@ def test_runner_stops_when_its_lease_is_taken(sessions) -> None:  # type: ignore
     with sessions() as s:  # someone else owns the job now (as after an expiry + takeover)
         s.execute(update(JobRow).where(JobRow.id == job_id).values(lease_owner="thief"))
         s.commit()
-        done_at_theft = repo.get_job(s, job_id=job_id).generations_done
+        done_at_theft = reads.get_job(s, job_id=job_id).generations_done
     t.join(10)
     assert out[0][0].outcome == "lost"
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.lease_owner == "thief" and job.generations_done <= done_at_theft + 1
 
 
@@ -162,7 +161,7 @@ def test_pool_evaluator_gives_the_serial_result(sessions) -> None:  # type: igno
         pool.close()
     ref = reference_run(spec)
     with sessions() as s:
-        final = gen_store.load_latest_generation(s, job_id=job_id)
+        final = reads.load_latest_generation(s, job_id=job_id)
     assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
 
 
@@ -186,18 +185,18 @@ def test_fixed_speed_job_seeded_with_reference_resumes_exactly(tmp_path) -> None
     }
     with sessions() as s:
         job_id = repo.create_job(s, job=validate_job(spec)).id
-        assert repo.get_job(s, job_id=job_id).problem_description["config"]["seconds"] == 0.4
+        assert reads.get_job(s, job_id=job_id).problem_description["config"]["seconds"] == 0.4
     runner = _runner(sessions, on_generation=lambda j, g: runner.stop())
     assert runner.run_forever(job_id=job_id, once=True)[0].outcome == "stopped"
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.generations_done == 1 and job.status == "queued" and job.lease_owner is None
     assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
     ref = reference_run(spec)
     problem = make_problem("fixed-speed", seconds=0.4)
     with sessions() as s:
-        final = gen_store.load_latest_generation(s, job_id=job_id)
-        first = queries.get_individual(s, job_id=job_id, gen=1, index=0)
+        final = reads.load_latest_generation(s, job_id=job_id)
+        first = reads.get_individual(s, job_id=job_id, gen=1, index=0)
     assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
     assert first.x is not None and first.x.tobytes() == problem.seed_genomes()[0].tobytes()
     assert "mean_speed" in first.metrics and first.g is not None and first.g.shape == (problem.n_constr,)
@@ -219,12 +218,12 @@ def test_background_runner_thread_runs_queued_jobs(db_url: str) -> None:
     try:
         _wait_for(lambda: _stored(sessions, slow, 1) >= 1)
         with sessions() as s:
-            assert repo.get_job(s, job_id=quick).status == "completed"
+            assert reads.get_job(s, job_id=quick).status == "completed"
     finally:
         thread.stop(timeout=10)
     assert not thread.is_alive() and thread.error is None
     with sessions() as s:
-        job = repo.get_job(s, job_id=slow)
+        job = reads.get_job(s, job_id=slow)
         assert job.status == "queued" and job.lease_owner is None  # handed back for the next start
 
 
@@ -247,12 +246,12 @@ def test_unavailable_evaluator_requeues_the_job_instead_of_failing_it(sessions) 
     result = _runner(sessions, stand_in).run_forever(job_id=job_id, once=True)[0]
     assert result.outcome == "stopped" and stand_in.calls == 1
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.status == "queued" and job.lease_owner is None
     # once workers are back, the same job runs to the uninterrupted result
     assert _runner(sessions).run_forever(job_id=job_id)[0].outcome == "completed"
     with sessions() as s:
-        final = gen_store.load_latest_generation(s, job_id=job_id)
+        final = reads.load_latest_generation(s, job_id=job_id)
     expected = reference_run(_spec())[-1]
     assert final.X.tobytes() == expected.X.tobytes() and final.F.tobytes() == expected.F.tobytes()
 
@@ -276,7 +275,7 @@ def test_idle_runner_releases_its_workers_once_after_a_job(sessions) -> None:  #
     try:
         _wait_for(lambda: ev.releases >= 1)
         with sessions() as s:
-            assert repo.get_job(s, job_id=job_id).status == "completed"
+            assert reads.get_job(s, job_id=job_id).status == "completed"
         time.sleep(0.3)  # many idle polls later: still released only once
         assert ev.releases == 1
     finally:
@@ -310,8 +309,8 @@ def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path, push) 
     problem = make_problem("fixed-speed", seconds=0.3, **config)
     seeds = problem.seed_genomes()
     with sessions() as s:
-        final = gen_store.load_latest_generation(s, job_id=job_id)
-        gen1 = np.stack([queries.get_individual(s, job_id=job_id, gen=1, index=i).x for i in range(6)])
+        final = reads.load_latest_generation(s, job_id=job_id)
+        gen1 = np.stack([reads.get_individual(s, job_id=job_id, gen=1, index=i).x for i in range(6)])
     assert final.X.tobytes() == ref[-1].X.tobytes() and final.F.tobytes() == ref[-1].F.tobytes()
     assert gen1[: len(seeds)].tobytes() == seeds.tobytes()
     assert len(np.unique(gen1, axis=0)) == 6

@@ -15,7 +15,7 @@ import pytest
 from sqlalchemy import func, select
 
 from service.jobs.spec import validate_job
-from service.storage import generations as gen_store
+from service.storage import reads
 from service.storage import repository as repo
 from service.storage.arrays import unpack
 from service.storage.engine import get_engine, session_factory
@@ -29,7 +29,7 @@ LEASE = ["--lease-seconds", "1.2", "--heartbeat-seconds", "0.2", "--poll-seconds
 
 def _snapshot(sessions, job_id: int) -> dict:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         pending = s.execute(
             select(GenerationRow.gen, GenerationRow.n_offspring).where(
                 GenerationRow.job_id == job_id, GenerationRow.state == "pending"
@@ -121,14 +121,14 @@ def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
     assert any(k == "mid" and 0 < s["stored_pending"] for k, s in kills), kills
     ref = reference_run(spec)
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.status == "completed" and job.generations_done == 7
         rows = s.scalars(select(GenerationRow).where(GenerationRow.job_id == job_id).order_by(GenerationRow.gen)).all()
         assert [r.gen for r in rows] == list(range(1, 8))
         for r, st in zip(rows, ref, strict=True):  # every generation's population, not just the last
             assert unpack(r.pop_f).tobytes() == st.F.tobytes(), f"generation {r.gen} F differs"
             assert unpack(r.pop_rank).tobytes() == st.rank.tobytes()
-        final = gen_store.load_latest_generation(s, job_id=job_id)
+        final = reads.load_latest_generation(s, job_id=job_id)
         assert final is not None
         assert final.X.tobytes() == ref[-1].X.tobytes()
         assert final.F.tobytes() == ref[-1].F.tobytes()

@@ -10,6 +10,7 @@ import pytest
 from sqlalchemy import select
 
 from service.jobs.spec import validate_job
+from service.storage import reads
 from service.storage import repository as repo
 from service.storage.arrays import unpack
 from service.storage.engine import get_engine, session_factory
@@ -42,7 +43,7 @@ def test_sigkilled_chunked_ray_runner_resumes_bit_identically(db_url: str, tmp_p
     assert killed_mid == 2
     ref = reference_run(spec)
     with sessions() as s:
-        assert repo.get_job(s, job_id=job_id).status == "completed"
+        assert reads.get_job(s, job_id=job_id).status == "completed"
         rows = list(s.scalars(select(GenerationRow).where(GenerationRow.job_id == job_id).order_by(GenerationRow.gen)))
         assert [r.gen for r in rows] == [1, 2, 3, 4]
         for r, st in zip(rows, ref, strict=True):

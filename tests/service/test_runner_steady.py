@@ -21,6 +21,7 @@ from catgait_core.problems.registry import make_problem
 from service.jobs.spec import validate_job
 from service.runner.runner import JobRunner
 from service.runner.steady import bookkeeping, replay
+from service.storage import reads
 from service.storage import repository as repo
 from service.storage.arrays import rng_state_from_json, unpack
 from service.storage.engine import get_engine, session_factory
@@ -122,7 +123,7 @@ LEASE = ["--lease-seconds", "1.2", "--heartbeat-seconds", "0.2", "--poll-seconds
 
 def _progress(sessions, job_id: int) -> tuple[str, int, int]:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         done = s.execute(
             select(func.count()).where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending")
         ).scalar_one()

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from service.jobs.spec import validate_job
-from service.storage import generations as gen_store
+from service.storage import reads
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
 from tests.service.helpers import read_eval_log, reference_run, sigkill, start_runner
@@ -43,7 +43,7 @@ def test_two_runners_takeover_after_lease_expiry(pg_db_url: str, tmp_path: Path)
         deadline = time.monotonic() + 60
         while True:
             with sessions() as s:
-                job = repo.get_job(s, job_id=job_id)
+                job = reads.get_job(s, job_id=job_id)
             if job.lease_owner and (not owners_seen or owners_seen[-1] != job.lease_owner):
                 owners_seen.append(job.lease_owner)
             if job.generations_done >= 2:
@@ -55,7 +55,7 @@ def test_two_runners_takeover_after_lease_expiry(pg_db_url: str, tmp_path: Path)
         other = "runner-b" if owner == "runner-a" else "runner-a"
         time.sleep(0.1)  # now mid generation 3
         with sessions() as s:
-            expires_at = repo.get_job(s, job_id=job_id).lease_expires_at
+            expires_at = reads.get_job(s, job_id=job_id).lease_expires_at
             killed_at_db = repo.db_now(s)
         killed_pid = procs[owner].pid
         sigkill(procs[owner])
@@ -67,8 +67,8 @@ def test_two_runners_takeover_after_lease_expiry(pg_db_url: str, tmp_path: Path)
                 sigkill(p)
 
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
-        final = gen_store.load_latest_generation(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
+        final = reads.load_latest_generation(s, job_id=job_id)
     assert job.status == "completed" and job.claims == 2
     ref = reference_run(spec)
     assert final is not None

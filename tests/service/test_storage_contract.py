@@ -12,6 +12,7 @@ from sqlalchemy import select, text, update
 from service.jobs.spec import validate_job
 from service.jobs.state import AlgorithmState
 from service.storage import generations as gen_store
+from service.storage import reads
 from service.storage import repository as repo
 from service.storage.arrays import unpack
 from service.storage.models import EvaluationRow, GenerationRow, JobRow
@@ -59,15 +60,15 @@ def test_create_list_get_job_records_spec_and_problem(sessions) -> None:  # type
     with sessions() as s:
         a = repo.create_job(s, job=validate_job(SPEC), name="first")
         b = repo.create_job(s, job=validate_job({**SPEC, "seed": 2}))
-        assert [j.id for j in repo.list_jobs(s)] == [b.id, a.id]
-        assert [j.id for j in repo.list_jobs(s, status="queued", limit=1)] == [b.id]
-        got = repo.get_job(s, job_id=a.id)
+        assert [j.id for j in reads.list_jobs(s)] == [b.id, a.id]
+        assert [j.id for j in reads.list_jobs(s, status="queued", limit=1)] == [b.id]
+        got = reads.get_job(s, job_id=a.id)
         assert got.status == "queued" and got.name == "first"
-        assert repo.job_spec(got).crossover_prob == 0.3 and repo.job_spec(got).mutation_prob == 0.1
+        assert got.job_spec.crossover_prob == 0.3 and got.job_spec.mutation_prob == 0.1
         assert got.problem_description["var_names"] == ["x0", "x1", "x2", "x3"]
         assert abs(got.created_at - time.time()) < 60
         with pytest.raises(repo.JobNotFound):
-            repo.get_job(s, job_id=9999)
+            reads.get_job(s, job_id=9999)
 
 
 def test_claim_is_exclusive_and_lease_uses_database_clock(sessions) -> None:  # type: ignore[no-untyped-def]
@@ -85,10 +86,10 @@ def test_claim_is_exclusive_and_lease_uses_database_clock(sessions) -> None:  # 
         taken = repo.claim_job(s, owner="B", lease_seconds=30)
         assert taken is not None and taken.lease_owner == "B" and taken.claims == 2
         assert repo.renew_lease(s, job_id=job_id, owner="A", lease_seconds=30) is None
-        before = repo.get_job(s, job_id=job_id).lease_expires_at
+        before = reads.get_job(s, job_id=job_id).lease_expires_at
         time.sleep(0.05)
         assert repo.renew_lease(s, job_id=job_id, owner="B", lease_seconds=30) == "running"
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.lease_expires_at > before
         assert job.heartbeat_at == pytest.approx(repo.db_now(s), abs=2)
 
@@ -121,7 +122,7 @@ def test_status_transitions(sessions) -> None:  # type: ignore[no-untyped-def]
         assert repo.claim_job(s, owner="B", lease_seconds=30) is None  # paused jobs are not claimable
         assert repo.renew_lease(s, job_id=job_id, owner="A", lease_seconds=30) == "paused"
         assert repo.release_job(s, job_id=job_id, owner="A")
-        assert repo.get_job(s, job_id=job_id).status == "paused"  # release keeps a pause
+        assert reads.get_job(s, job_id=job_id).status == "paused"  # release keeps a pause
         assert repo.set_status(s, job_id=job_id, action="resume").status == "queued"
         assert repo.set_status(s, job_id=job_id, action="cancel").status == "cancelled"
         with pytest.raises(repo.IllegalTransition, match=f"cannot resume job {job_id}: it is cancelled"):
@@ -158,14 +159,14 @@ def test_evaluation_results_are_idempotent(sessions) -> None:  # type: ignore[no
         assert gen_store.store_evaluation(s, f=f + 1e-9, **kw) == "conflict"
         assert gen_store.store_evaluation(s, f=f, failed=True, error="boom", **kw) == "conflict"
         gen_store.mark_dispatched(s, job_id=job_id, gen=1, indices=[3, 4])
-        res = gen_store.load_results(s, job_id=job_id, gen=1)
+        res = reads.load_results(s, job_id=job_id, gen=1)
         assert list(res) == [3] and res[3].f.tobytes() == f.tobytes()
         row = s.get(EvaluationRow, (job_id, 1, 3))
         assert row.dispatches == 1 and row.metrics == {"speed": 1.5} and row.status == "done"
         assert s.get(EvaluationRow, (job_id, 1, 4)).dispatches == 2
         stored = gen_store.store_evaluation(s, job_id=job_id, gen=1, index=5, f=f, g=g, failed=True, error="E")
         assert stored == "stored"
-        assert gen_store.load_results(s, job_id=job_id, gen=1)[5].status == "failed"
+        assert reads.load_results(s, job_id=job_id, gen=1)[5].status == "failed"
 
 
 def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type: ignore[no-untyped-def]
@@ -175,11 +176,11 @@ def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type
         gen_store.store_offspring(s, job_id=job_id, owner="A", gen=1, x=st.X, keep_genomes=True)
         with pytest.raises(repo.LeaseLost):
             gen_store.commit_generation(s, job_id=job_id, owner="B", state=st)
-        assert gen_store.load_latest_generation(s, job_id=job_id) is None
+        assert reads.load_latest_generation(s, job_id=job_id) is None
         gen_store.commit_generation(s, job_id=job_id, owner="A", state=st, wall_s=1.0, eval_s=0.9)
         with pytest.raises(repo.LeaseLost):  # a committed generation is never committed again
             gen_store.commit_generation(s, job_id=job_id, owner="A", state=_state(1))
-        back = gen_store.load_latest_generation(s, job_id=job_id)
+        back = reads.load_latest_generation(s, job_id=job_id)
         assert back is not None
         for name in ("X", "F", "G", "CV", "rank", "crowding", "origin"):
             a, b = getattr(back, name), getattr(st, name)
@@ -187,7 +188,7 @@ def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type
         assert back.rng_state == st.rng_state  # PCG64's 128-bit integers survive exactly
         assert np.isinf(back.crowding[0])
         assert (back.n_iter, back.n_eval) == (2, 8)
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.generations_done == 1 and job.evaluations_done == 8
         row = s.scalars(select(GenerationRow).where(GenerationRow.job_id == job_id)).one()
         assert row.overhead_s == pytest.approx(0.1)
@@ -198,5 +199,5 @@ def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type
         s.commit()
         with pytest.raises(repo.LeaseLost):
             gen_store.commit_generation(s, job_id=job_id, owner="A", state=st2)
-        assert gen_store.load_latest_generation(s, job_id=job_id).gen == 1
+        assert reads.load_latest_generation(s, job_id=job_id).gen == 1
         assert unpack(s.get(GenerationRow, (job_id, 2), populate_existing=True).offspring_x) is not None

@@ -19,12 +19,11 @@ from catgait_core.cpg import init
 from catgait_core.reference import reference_params
 from service.main import create_app
 from service.settings import Settings
-from service.storage import generations as gen_store
-from service.storage import repository as repo
+from service.storage import reads
 from service.storage.engine import dispose_engines, get_engine, session_factory
 from service.storage.migrate import upgrade
 from service.storage.models import EvaluationRow
-from service.storage.queries import job_progress
+from service.storage.reads import job_progress
 from tests.service.helpers import reference_run, sigkill, start_runner
 from tests.workers.helpers import local_cluster
 
@@ -98,9 +97,9 @@ def test_cpg_gru_job_on_ray_resumes_after_sigkill(tmp_path: Path) -> None:
         assert proc.wait(timeout=600) == 0, log.read_text()[-3000:]
 
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
+        job = reads.get_job(s, job_id=job_id)
         assert job.status == "completed" and job.generations_done == 2 and job.claims == 2
-        final = gen_store.load_latest_generation(s, job_id=job_id)
+        final = reads.load_latest_generation(s, job_id=job_id)
         assert final is not None and final.X.shape == (6, 2407)
         assert final.X.tobytes() == ref[-1].X.tobytes()
         assert final.F.tobytes() == ref[-1].F.tobytes()

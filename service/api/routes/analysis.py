@@ -22,8 +22,7 @@ from service.api.individual_analysis import AnalysisCache, NoRollout, Subject
 from service.api.routes.jobs import JobId
 from service.api.schemas import INT32_MAX
 from service.api.views import GenomesPruned, retention_note
-from service.storage import queries
-from service.storage import repository as repo
+from service.storage import reads
 
 router = APIRouter(prefix="/api/jobs/{job_id}/individuals/{generation}/{index}", tags=["analysis"])
 Gen = Annotated[int, Path(ge=1, le=INT32_MAX, description="generation of the evaluation (as in `origin`)")]
@@ -81,15 +80,15 @@ def _load_subject(request: Request, job_id: int, generation: int, index: int) ->
     """The problem as the job built it and the individual's genome; 404/409 with a reason otherwise.
     Its own short session: the rollout that follows may take seconds and needs no connection."""
     with request.app.state.sessions() as session:
-        job = repo.get_job(session, job_id=job_id)
-        ind = queries.get_individual(session, job_id=job_id, gen=generation, index=index)
+        job = reads.get_job(session, job_id=job_id)
+        ind = reads.get_individual(session, job_id=job_id, gen=generation, index=index)
         if ind.status != "done" or ind.f is None:
             why = f": {ind.error.splitlines()[0]}" if ind.error else ""
             raise HTTPException(status.HTTP_409_CONFLICT,
                                 detail=f"individual {generation}/{index} of job {job_id} is {ind.status}{why}")
         if ind.x is None:
             raise GenomesPruned(retention_note(job, generation))
-        spec = repo.job_spec(job)
+        spec = job.job_spec
         return Subject(problem=spec.problem, config=spec.problem_kwargs(), x=np.asarray(ind.x, dtype=np.float64),
                        stored_f=np.asarray(ind.f, dtype=np.float64).reshape(-1))
 
@@ -136,12 +135,12 @@ def get_genome_file(job_id: JobId, generation: Gen, index: Index, session: Sessi
     """The genome as a file `catgait evaluate --genome FILE` accepts, at full float64 precision:
     `{"variables": {name: value}}` for fixed-speed, `{"x": [...]}` otherwise; `source` says where
     it came from (extra keys are ignored by the CLI)."""
-    job = repo.get_job(session, job_id=job_id)
-    ind = queries.get_individual(session, job_id=job_id, gen=generation, index=index)
+    job = reads.get_job(session, job_id=job_id)
+    ind = reads.get_individual(session, job_id=job_id, gen=generation, index=index)
     if ind.x is None:
         raise GenomesPruned(retention_note(job, generation))
     x = np.asarray(ind.x, dtype=np.float64).reshape(-1)
-    spec = repo.job_spec(job)
+    spec = job.job_spec
     d = job.description
     doc: dict[str, Any] = {}
     if spec.problem == "fixed-speed":

@@ -18,8 +18,8 @@ from fastapi import APIRouter, Request, Response
 from fastapi.responses import HTMLResponse
 
 from service.api.deps import SessionDep
-from service.storage import repository as repo
-from service.storage.models import EvaluationRow
+from service.storage import reads
+from service.storage.errors import JobNotFound
 
 STATIC_DIR = FsPath(__file__).resolve().parents[2] / "static"
 CONTENT_TYPES = {
@@ -95,8 +95,8 @@ def _missing_job(job_id: str, jid: int | None, session: SessionDep) -> Response 
     if jid is None:
         return not_found_page("No such job", f"“{job_id}” is not a job id (job ids are positive integers).")
     try:
-        repo.get_job(session, job_id=jid)
-    except repo.JobNotFound:
+        reads.get_job(session, job_id=jid)
+    except JobNotFound:
         return not_found_page("No such job", f"There is no job {jid} in this database.")
     return None
 
@@ -122,7 +122,7 @@ def individual_page(job_id: str, generation: str, index: str, session: SessionDe
     if gen is None or idx is None:
         detail = f"“{generation}/{index}” is not a generation (≥ 1) and an index (≥ 0)."
         return not_found_page("No such individual", detail, back)
-    if session.get(EvaluationRow, (jid, gen, idx)) is None:
+    if not reads.has_evaluation(session, job_id=jid, gen=gen, index=idx):
         return not_found_page("No such individual", f"Job {jid} has no evaluated individual {idx} in generation {gen}.",
                               back)
     return _page("individual.html")

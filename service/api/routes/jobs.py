@@ -10,7 +10,7 @@ from service.api.deps import Authorized, CacheNs, SessionDep, SettingsDep
 from service.api.errors import R400, R409, READ, WRITE
 from service.api.schemas import INT32_MAX, JobCreate, JobOut, JobPage, JobStatus
 from service.api.views import job_out
-from service.storage import api_reads
+from service.storage import reads
 from service.storage import repository as repo
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
@@ -36,12 +36,8 @@ def list_jobs(
     q: Annotated[str | None, Query(max_length=200, description="name or problem contains this (any case)")] = None,
 ) -> JobPage:
     """Jobs newest first, `limit` per page; `status` and `q` (search in name and problem) filter."""
-    if q:
-        rows = api_reads.search_jobs(session, q=q, status=job_status, limit=limit, offset=offset)
-        total = api_reads.count_search(session, q=q, status=job_status)
-    else:
-        rows = repo.list_jobs(session, status=job_status, limit=limit, offset=offset)
-        total = api_reads.count_jobs(session, status=job_status)
+    rows = reads.list_jobs(session, status=job_status, q=q, limit=limit, offset=offset)
+    total = reads.count_jobs(session, status=job_status, q=q)
     return JobPage(items=[job_out(session, r.id, ns) for r in rows], total=total, limit=limit, offset=offset)
 
 

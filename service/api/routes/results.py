@@ -32,9 +32,7 @@ from service.api.views import (
     population_out,
     retention_note,
 )
-from service.storage import api_reads, queries
-from service.storage import repository as repo
-from service.storage.models import JobRow
+from service.storage import reads
 
 router = APIRouter(prefix="/api/jobs/{job_id}", tags=["results"])
 Gen = Annotated[int, Path(ge=1, le=INT32_MAX, description="generation (1 = initial population)")]
@@ -52,7 +50,7 @@ Genes = Annotated[
 ]
 
 
-def _genes(job: JobRow, genes: str | None) -> np.ndarray | None:
+def _genes(job: reads.JobView, genes: str | None) -> np.ndarray | None:
     """The parsed `genes` selection, or a 422 naming the query parameter."""
     try:
         return parse_genes(genes, job.description.n_var)
@@ -69,10 +67,10 @@ def get_generation(
     """The population of a committed generation: objectives, constraints, rank, crowding and origin
     always; genomes unless retention pruned them (then `genomes` is null and `genome_note` says why)
     or `genomes=false`; `genes=` keeps only some genome columns."""
-    job = repo.get_job(session, job_id=job_id)
+    job = reads.get_job(session, job_id=job_id)
     cols = _genes(job, genes)
-    pop, stored = api_reads.population(session, job_id=job_id, gen=generation, with_x=genomes)
-    return population_out(session, job, pop, ns, with_genomes=genomes, genes=cols, stored=stored)
+    pop = reads.get_population(session, job_id=job_id, gen=generation, with_x=genomes)
+    return population_out(session, job, pop, ns, with_genomes=genomes, genes=cols)
 
 
 @router.get("/generations/{generation}/genomes", response_model=GenomesOut, responses=READ)
@@ -86,12 +84,12 @@ def get_generation_genomes(
 ) -> GenomesOut:
     """Just the genomes of a committed generation, optionally a page of rows (`offset`, `limit`:
     only those rows are read) and some columns (`genes`); 404 naming the retention policy if pruned."""
-    job = repo.get_job(session, job_id=job_id)
+    job = reads.get_job(session, job_id=job_id)
     cols = _genes(job, genes)
     stop = INT32_MAX if limit is None else offset + limit
-    got = api_reads.genome_rows(session, job_id=job_id, gen=generation, start=offset, stop=stop)
+    got = reads.genome_rows(session, job_id=job_id, gen=generation, start=offset, stop=stop)
     if got is None:
-        queries.get_population(session, job_id=job_id, gen=generation)  # 404 if not committed
+        reads.get_population(session, job_id=job_id, gen=generation, with_x=False)  # 404 if not committed
         raise GenomesPruned(retention_note(job, generation))
     X, total = got
     if cols is not None:
@@ -113,11 +111,11 @@ def get_pareto(
 ) -> PopulationOut:
     """The first front (rank 0, as NSGA-II ranked the population) of a committed generation;
     `genomes` and `genes` as for the population."""
-    job = repo.get_job(session, job_id=job_id)
+    job = reads.get_job(session, job_id=job_id)
     cols = _genes(job, genes)
-    pop, stored = api_reads.population(session, job_id=job_id, gen=generation, with_x=genomes)
+    pop = reads.get_population(session, job_id=job_id, gen=generation, with_x=genomes)
     return population_out(session, job, pop, ns, positions=first_front_positions(pop), with_genomes=genomes,
-                          genes=cols, stored=stored)
+                          genes=cols)
 
 
 @router.get("/history", response_model=HistoryOut, responses=READ)
@@ -161,8 +159,8 @@ def get_generation_members(
 ) -> MembersOut:
     """Every member of a committed generation with its evaluation's metrics, status, worker and
     duration (one request for a table of the population, not one per individual)."""
-    job = repo.get_job(session, job_id=job_id)
-    pop, _ = api_reads.population(session, job_id=job_id, gen=generation, with_x=False)
+    job = reads.get_job(session, job_id=job_id)
+    pop = reads.get_population(session, job_id=job_id, gen=generation, with_x=False)
     return members_out(session, job, pop, None if metrics is None else metrics.split(","))
 
 

@@ -27,7 +27,7 @@ from service.api.schemas import (
     StatusesOut,
     TransitionOut,
 )
-from service.storage import api_reads
+from service.storage import reads
 from service.storage.repository import JOB_STATUSES, TERMINAL_STATUSES, TRANSITIONS
 
 router = APIRouter(tags=["system"])
@@ -71,7 +71,7 @@ def metrics(session: SessionDep) -> PlainTextResponse:
     they happen (`service.telemetry`): results by status and worker, failures, evaluation
     latency per problem, generation commit time."""
     scrape = CollectorRegistry(auto_describe=True)
-    scrape.register(_JobTable(api_reads.jobs_by_status(session), api_reads.job_totals(session)))
+    scrape.register(_JobTable(reads.jobs_by_status(session), reads.job_totals(session)))
     body = generate_latest(scrape) + telemetry.render()
     return PlainTextResponse(body, media_type=PROMETHEUS)
 

@@ -1,0 +1,212 @@
+"""Reads of the evaluations table: one individual, a population's members, and the aggregates the
+evaluations card and the storage budget need (counts, problems, per-worker throughput, bytes).
+
+Ranges of generations are given as gen_lo < gen <= gen_hi (either end open when None): a range of
+the evaluations table's primary key, so a slice of a 2-million-row job costs only its own rows."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from sqlalchemy import case, func, select
+from sqlalchemy.orm import Session
+
+from service.storage.arrays import unpack
+from service.storage.errors import JobNotFound
+from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow
+from service.storage.reads.genomes import find_genome
+from service.storage.reads.jobs import get_job
+
+
+@dataclass(frozen=True)
+class Individual:
+    gen: int
+    index: int
+    x: np.ndarray | None  # None if retention pruned it and it is in no kept population/archive
+    f: np.ndarray | None
+    g: np.ndarray | None
+    status: str
+    metrics: dict[str, Any] = field(default_factory=dict)
+    error: str | None = None
+    attempts: int = 0
+    dispatches: int = 0
+    duration_s: float | None = None
+    worker: str | None = None
+
+
+@dataclass(frozen=True)
+class MemberEvaluation:
+    """What a population's members table shows of each member's evaluation."""
+
+    status: str
+    metrics: dict[str, Any] | None
+    duration_s: float | None
+    worker: str | None
+    attempts: int
+
+
+@dataclass(frozen=True)
+class ProblemEvaluation:
+    """An evaluation that failed after the evaluator's retries or was dispatched more than once."""
+
+    gen: int
+    idx: int
+    status: str
+    attempts: int
+    dispatches: int
+    error: str | None
+    worker: str | None
+
+
+@dataclass(frozen=True)
+class WorkerThroughput:
+    """One worker's share of a range of generations (from the stored per-result durations)."""
+
+    worker: str | None
+    evaluations: int
+    failed: int
+    busy_s: float
+    first_at: float | None
+    last_at: float | None
+
+
+def get_individual(session: Session, *, job_id: int, gen: int, index: int) -> Individual:
+    """One evaluated individual with its metrics and (if retained anywhere) its genome."""
+    job_id, gen, index = int(job_id), int(gen), int(index)
+    row = session.get(EvaluationRow, (job_id, gen, index))
+    if row is None:
+        get_job(session, job_id=job_id)
+        raise JobNotFound(f"job {job_id} has no individual {index} in generation {gen}")
+    return Individual(
+        gen=gen,
+        index=index,
+        x=find_genome(session, job_id=job_id, gen=gen, index=index),
+        f=unpack(row.f),
+        g=unpack(row.g),
+        status=row.status,
+        metrics=dict(row.metrics or {}),
+        error=row.error,
+        attempts=row.attempts,
+        dispatches=row.dispatches,
+        duration_s=row.duration_s,
+        worker=row.worker,
+    )
+
+
+def has_evaluation(session: Session, *, job_id: int, gen: int, index: int) -> bool:
+    """Whether evaluation (gen, index) of the job exists (a key lookup, no blobs)."""
+    return session.execute(select(EvaluationRow.status).where(
+        EvaluationRow.job_id == job_id, EvaluationRow.gen == gen, EvaluationRow.idx == index)).first() is not None
+
+
+def evaluations_by_key(session: Session, *, job_id: int, keys: np.ndarray) -> dict[tuple[int, int], MemberEvaluation]:
+    """The evaluations of the (generation, index) pairs in `keys` (a population's origin), one query
+    per origin generation (a population holds members from a handful of generations). Only the
+    columns the members table shows are read: whole ORM rows took twice as long for a population of
+    1000 (211 vs 98 ms on a 2000-generation SQLite job)."""
+    keys = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+    out: dict[tuple[int, int], MemberEvaluation] = {}
+    e = EvaluationRow
+    for gen in np.unique(keys[:, 0]):
+        idx = [int(i) for i in keys[keys[:, 0] == gen, 1]]
+        rows = session.execute(
+            select(e.gen, e.idx, e.status, e.metrics, e.duration_s, e.worker, e.attempts)
+            .where(e.job_id == job_id, e.gen == int(gen), e.idx.in_(idx))
+        )
+        out.update({(int(r.gen), int(r.idx)): MemberEvaluation(r.status, r.metrics, r.duration_s, r.worker,
+                                                              int(r.attempts or 0)) for r in rows})
+    return out
+
+
+def _gens(lo: int | None, hi: int | None) -> list[Any]:
+    cond: list[Any] = []
+    if lo is not None:
+        cond.append(EvaluationRow.gen > lo)
+    if hi is not None:
+        cond.append(EvaluationRow.gen <= hi)
+    return cond
+
+
+def failed_evaluations(session: Session, *, job_id: int, limit: int = 200, gen_lo: int | None = None,
+                       gen_hi: int | None = None) -> list[ProblemEvaluation]:
+    """Evaluations of a job that failed after the evaluator's retries, or were dispatched more than
+    once (a lost worker, a quarantined genome), newest first."""
+    e = EvaluationRow
+    rows = session.execute(
+        select(e.gen, e.idx, e.status, e.attempts, e.dispatches, e.error, e.worker)
+        .where(e.job_id == job_id, *_gens(gen_lo, gen_hi), (e.status == "failed") | (e.dispatches > 1))
+        .order_by(e.gen.desc(), e.idx)
+        .limit(limit)
+    )
+    return [ProblemEvaluation(gen=r.gen, idx=r.idx, status=r.status, attempts=r.attempts, dispatches=r.dispatches,
+                              error=r.error, worker=r.worker) for r in rows]
+
+
+def evaluation_counts(session: Session, *, job_id: int, gen_lo: int | None = None,
+                      gen_hi: int | None = None) -> dict[str, int]:
+    """Stored evaluations by status."""
+    rows = session.execute(
+        select(EvaluationRow.status, func.count())
+        .where(EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi))
+        .group_by(EvaluationRow.status)
+    ).all()
+    return {str(k): int(v) for k, v in rows}
+
+
+def oldest_pending_gen(session: Session, *, job_id: int, gen_lo: int | None, gen_hi: int | None) -> int | None:
+    """The oldest generation in the range with an evaluation still pending, if any."""
+    got = session.execute(
+        select(func.min(EvaluationRow.gen)).where(
+            EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi), EvaluationRow.status == "pending")
+    ).scalar_one_or_none()
+    return None if got is None else int(got)
+
+
+def worker_throughput(session: Session, *, job_id: int, gen_lo: int | None = None,
+                      gen_hi: int | None = None) -> list[WorkerThroughput]:
+    """Per worker: evaluations done and failed, summed evaluation seconds, first and last result
+    (covers the whole job, committed or not)."""
+    rows = session.execute(
+        select(
+            EvaluationRow.worker,
+            func.count(),
+            func.sum(case((EvaluationRow.status == "failed", 1), else_=0)),
+            func.coalesce(func.sum(EvaluationRow.duration_s), 0.0),
+            func.min(EvaluationRow.finished_at),
+            func.max(EvaluationRow.finished_at),
+        )
+        .where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending", *_gens(gen_lo, gen_hi))
+        .group_by(EvaluationRow.worker)
+        .order_by(EvaluationRow.worker)
+    ).all()
+    return [WorkerThroughput(worker=w, evaluations=int(n), failed=int(nf or 0), busy_s=float(busy or 0.0),
+                             first_at=first, last_at=last) for w, n, nf, busy, first, last in rows]
+
+
+def storage_stats(session: Session, *, job_id: int) -> dict[str, int]:
+    """Rows and blob bytes stored for a job (for the retention test and the storage budget)."""
+
+    def total(*cols: Any) -> int:
+        q = [select(func.coalesce(func.sum(func.length(c)), 0)).where(c.class_.job_id == job_id) for c in cols]
+        return int(sum(session.execute(one).scalar_one() for one in q))
+
+    def count(model: Any, *where: Any) -> int:
+        return int(session.execute(select(func.count()).where(model.job_id == job_id, *where)).scalar_one())
+
+    g, e, a = GenerationRow, EvaluationRow, ArchiveRow
+    gen_cols = (g.offspring_x, g.pop_x, g.pop_f, g.pop_g, g.pop_cv, g.pop_rank, g.pop_crowding, g.pop_origin)
+    return {
+        "generations": count(g),
+        "generations_with_x": count(g, g.pop_x.is_not(None)),
+        "offspring_with_x": count(g, g.offspring_x.is_not(None)),
+        "evaluations": count(e),
+        "archive": count(a),
+        "genome_bytes": total(g.offspring_x, g.pop_x),
+        "generation_bytes": total(*gen_cols),
+        "evaluation_bytes": total(e.f, e.g),
+        "archive_bytes": total(a.x, a.f, a.g),
+        "front_genomes": count(FrontGenomeRow),
+        "front_genome_bytes": total(FrontGenomeRow.x),
+    }
