@@ -9,9 +9,21 @@ infinity at a front's boundary) are sent as null: JSON has no infinity.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+import inspect
+from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    GetJsonSchemaHandler,
+    ModelWrapValidatorHandler,
+    TypeAdapter,
+    ValidationError,
+    model_validator,
+)
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import CoreSchema
 
 from catgait_core.problems.registry import PROBLEM_NAMES
 from service.api.catalogue import check_api_config
@@ -43,30 +55,70 @@ class ValidationErrorOut(_Out):
     errors: list[FieldError] = Field(default_factory=list, description="the same, one entry per field")
 
 
-class JobCreate(JobSpec):
+DisplayName = Annotated[
+    str | None, Field(max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$", description="display name")
+]
+_DISPLAY_NAME: TypeAdapter[str | None] = TypeAdapter(DisplayName)
+
+
+def _model_fields(schema: Any) -> Any:
+    """The `model-fields` core schema inside a model's (its validators wrap it)."""
+    while schema["type"] != "model-fields":
+        schema = schema["schema"]
+    return schema
+
+
+class JobCreate(BaseModel):
     """The request body: a job spec (`service.jobs.JobSpec`, so the API accepts exactly what a runner can
     run) plus a display name, on the wire as one flat object. `seed` defaults to a random one, which is
     then stored: every job is reproducible. `validated()` is the one step from a request to a job."""
 
-    model_config = ConfigDict(
-        extra="forbid",
-        frozen=True,
-        json_schema_extra={"examples": [{"problem": "zdt1", "pop_size": 20, "generations": 10, "seed": 1}]},
-    )
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    EXAMPLE: ClassVar[dict[str, Any]] = {"problem": "zdt1", "pop_size": 20, "generations": 10, "seed": 1}
 
-    problem: str = Field(description="registered problem name", json_schema_extra={"enum": list(PROBLEM_NAMES)})
-    name: str | None = Field(None, max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$", description="display name")
+    spec: JobSpec
+    name: DisplayName = None
 
-    @model_validator(mode="after")
-    def _api_safe_config(self) -> JobCreate:
-        check_api_config(self.problem, self.problem_config)
-        return self
+    @model_validator(mode="wrap")
+    @classmethod
+    def _from_wire(cls, data: Any, handler: ModelWrapValidatorHandler[JobCreate]) -> JobCreate:
+        """The one place the flat wire object becomes a JobSpec and a name. Errors name the wire's
+        fields (`pop_size`, not `spec.pop_size`); as for any model, a field error stops the
+        model-level checks."""
+        if not isinstance(data, dict) or isinstance(data.get("spec"), JobSpec):
+            return handler(data)
+        fields = dict(data)
+        name = fields.pop("name", None)
+        errors: list[Any] = []
+        try:
+            spec = JobSpec.model_validate(fields)
+        except ValidationError as exc:
+            errors = exc.errors()
+        try:
+            _DISPLAY_NAME.validate_python(name)
+        except ValidationError as exc:
+            errors = [e for e in errors if e["loc"]] + [{**e, "loc": ("name", *e["loc"])} for e in exc.errors()]
+        if errors:
+            raise ValidationError.from_exception_data(cls.__name__, errors)
+        check_api_config(spec.problem, spec.problem_config)
+        return handler({"spec": spec, "name": name})
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, schema: CoreSchema, handler: GetJsonSchemaHandler) -> JsonSchemaValue:
+        """The wire form: the spec's fields and `name` side by side; `problem` one of the known names."""
+        wire = dict(_model_fields(JobSpec.__pydantic_core_schema__))
+        wire["fields"] = {**wire["fields"], "name": _model_fields(cls.__pydantic_core_schema__)["fields"]["name"]}
+        out = handler(wire)
+        out["properties"]["problem"]["enum"] = list(PROBLEM_NAMES)
+        out.update(title=cls.__name__, description=inspect.cleandoc(cls.__doc__ or ""), additionalProperties=False,
+                   examples=[cls.EXAMPLE])
+        return out
 
     def validated(self, *, default_keep_every_k: int) -> ValidJob:
         """The one step from a request to a job: the spec (the server's `keep_every_k` unless the
         request set it) with its problem built once (`validate_job`; SpecError is a 400)."""
-        spec = JobSpec.model_validate(self.model_dump(exclude={"name"}))
-        if "keep_every_k" not in self.model_fields_set:
+        spec = self.spec
+        if "keep_every_k" not in spec.model_fields_set:
             spec = spec.model_copy(update={"keep_every_k": default_keep_every_k})
         return validate_job(spec)
 
