@@ -14,6 +14,7 @@ from service.runner.algorithm import Nsga2Driver
 from service.runner.context import JobContext
 from service.storage import generations as gen_store
 from service.storage import reads
+from service.storage import repository as repo
 from workers.base import EvalTask
 
 log = logging.getLogger("catgait.runner")
@@ -27,8 +28,8 @@ def run_generation(ctx: JobContext, gen: int, driver: Nsga2Driver) -> str | None
     keep = gen == 1 or gen % ctx.spec.keep_every_k == 0
     X = gen_store.store_offspring(s, job_id=job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=keep)
     driver.replace_offspring(X)
-    results = reads.load_results(s, job_id=job_id, gen=gen)
-    s.rollback()
+    with repo.reading(s):
+        results = reads.load_results(s, job_id=job_id, gen=gen)
     todo = [i for i in range(len(X)) if i not in results]
     eval_s = 0.0
     if todo:
@@ -57,8 +58,8 @@ def run_generation(ctx: JobContext, gen: int, driver: Nsga2Driver) -> str | None
                 gen,
                 [i for _, i in conflicts],
             )
-            stored = reads.load_results(s, job_id=job_id, gen=gen)
-            s.rollback()
+            with repo.reading(s):
+                stored = reads.load_results(s, job_id=job_id, gen=gen)
             for _, i in conflicts:
                 results[i] = stored[i]
         if len(results) < len(X):

@@ -118,7 +118,7 @@ class JobRunner:
         hb.start()
         ctx: JobContext | None = None
         try:
-            with self.sessions() as s:
+            with self.sessions() as s, repo.reading(s):
                 job = reads.get_job(s, job_id=job_id)
                 spec = job.job_spec
                 # the config recorded at submission (simulation settings included) rebuilds the problem,
@@ -127,7 +127,6 @@ class JobRunner:
                 problem = make_problem(spec.problem, **config)
                 state = reads.load_latest_generation(s, job_id=job_id)
                 keys, aF, aG = reads.load_archive_objectives(s, job_id=job_id)
-                s.rollback()
             archive = Archive(keys, aF.reshape(len(keys), problem.n_obj), aG.reshape(len(keys), problem.n_constr))
             with self.sessions() as s, closing(ResultWriter(self.sessions.kw["bind"])) as rs:
                 ctx = JobContext(

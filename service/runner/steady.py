@@ -45,6 +45,7 @@ from service.runner.context import JobContext, RunResult
 from service.runner.generation import run_generation
 from service.storage import generations as gen_store
 from service.storage import reads
+from service.storage import repository as repo
 from workers.base import EvalTask
 from workers.stream import open_stream
 
@@ -142,8 +143,8 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
         state = first.capture()
     driver = SteadyDriver.restore(spec, problem, state)
     _, inflight_keys = bookkeeping(state)
-    genomes = reads.load_offspring_genomes(s, job_id=job_id, keys=inflight_keys)
-    s.rollback()
+    with repo.reading(s):
+        genomes = reads.load_offspring_genomes(s, job_id=job_id, keys=inflight_keys)
     pending: dict[Key, _Pending] = {k: _Pending(genomes[k]) for k in inflight_keys}  # in flight, in order
     arrived: list[Key] = []  # results in, not yet applied, in arrival order
     tokens: dict[int, Key] = {}  # EvalTask.index -> key, for what is submitted and not back yet
@@ -169,11 +170,11 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                 pending[(gen, i)] = _Pending(x)
             if first_step:  # after a restart: results stored before the kill come first, in flight order
                 first_step = False
-                for g in sorted({g for g, _ in pending}):
-                    for i, res in reads.load_results(s, job_id=job_id, gen=g).items():
-                        if (g, i) in pending:
-                            pending[(g, i)].result = res
-                s.rollback()
+                with repo.reading(s):
+                    for g in sorted({g for g, _ in pending}):
+                        for i, res in reads.load_results(s, job_id=job_id, gen=g).items():
+                            if (g, i) in pending:
+                                pending[(g, i)].result = res
                 arrived = [k for k, p in pending.items() if p.result is not None]
             todo = [k for k, p in pending.items() if p.result is None and k not in submitted]
             for g in sorted({g for g, _ in todo}):
@@ -201,8 +202,8 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                     ctx.writer.flush()
                     return ctx.halt(ctx.reason() or "stopped")
             for g, i in ctx.writer.flush():  # a retry brought a different result: the first stored one wins
-                stored = reads.load_results(s, job_id=job_id, gen=g)
-                s.rollback()
+                with repo.reading(s):
+                    stored = reads.load_results(s, job_id=job_id, gen=g)
                 pending[(g, i)].result = stored[i]
             batch, arrived = arrived[:b], arrived[b:]
             applied = [pending.pop(k) for k in batch]

@@ -30,7 +30,7 @@ from service.storage.models import (
     db_epoch,
     population_values,
 )
-from service.storage.repository import LeaseLost, StorageError, Undo, db_now, dialect, fence, transaction
+from service.storage.repository import LeaseLost, StorageError, Undo, db_now, dialect, fence, reading, transaction
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,7 @@ def store_offspring(
 ) -> np.ndarray:
     """Record generation `gen`'s offspring before any of them is evaluated; returns the stored ones
     (which win: after a crash the restored algorithm must ask for exactly these)."""
-    with transaction(session, read_only=True):
+    with reading(session):
         existing = session.execute(
             select(GenerationRow.offspring_x, GenerationRow.state).where(
                 GenerationRow.job_id == job_id, GenerationRow.gen == gen

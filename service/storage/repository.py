@@ -46,10 +46,9 @@ class Undo(Exception):
 
 
 @contextmanager
-def transaction(session: Session, *, read_only: bool = False) -> Iterator[Session]:
-    """The one place a transaction ends: commit when the block finishes (also by `return`), roll back
-    when it raises, so no write is ever left half done in the session; `read_only` ends it with a
-    rollback (a read that must not hold a snapshot or locks). Modelled on Optuna's
+def transaction(session: Session) -> Iterator[Session]:
+    """The one place a write ends: commit when the block finishes (also by `return`), roll back when
+    it raises, so no write is ever left half done in the session. Modelled on Optuna's
     `_create_scoped_session`, for a session the caller owns."""
     try:
         yield session
@@ -59,14 +58,21 @@ def transaction(session: Session, *, read_only: bool = False) -> Iterator[Sessio
     except BaseException:
         session.rollback()
         raise
-    if read_only:
-        session.rollback()
-        return
     try:
         session.commit()
     except BaseException:  # e.g. a unique key taken at flush: the caller sees the error, the session is clean
         session.rollback()
         raise
+
+
+@contextmanager
+def reading(session: Session) -> Iterator[Session]:
+    """The one place a block that only reads ends: with a rollback, however it ends, so the session
+    holds no snapshot or lock while its owner goes on (evaluating for minutes, streaming an export)."""
+    try:
+        yield session
+    finally:
+        session.rollback()
 
 
 def dialect(session: Session) -> str:

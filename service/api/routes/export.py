@@ -12,6 +12,7 @@ from service.api.errors import READ
 from service.api.export import EXPORTERS, MEDIA_TYPES, ExportFormat
 from service.api.routes.jobs import JobId
 from service.storage import reads
+from service.storage import repository as repo
 
 router = APIRouter(prefix="/api/jobs/{job_id}", tags=["export"])
 
@@ -28,8 +29,8 @@ def export_job(
     format: Annotated[ExportFormat, Query(description="csv, json or npz")] = "json",  # noqa: A002 - API name
 ) -> StreamingResponse:
     """One row per member of every committed generation (+ job and Pareto archive in JSON/NPZ)."""
-    job = reads.get_job(session, job_id=job_id)
-    session.rollback()
+    with repo.reading(session):  # the export streams from sessions of its own: hold nothing here
+        job = reads.get_job(session, job_id=job_id)
     body = EXPORTERS[format](request.app.state.sessions, job_id)
     filename = f"catgait-job-{job.id}.{format}"
     return StreamingResponse(
