@@ -48,13 +48,13 @@ def _check_seeded(job_id: int, spec: dict[str, Any]) -> None:
 
 def runs_from_db(db_url: str, job_id: int) -> list[dict[str, Any]]:
     """[initialised, best optimised] from a database."""
-    from service.cli.report_commands import _existing_db
+    from service.cli.job_db import existing_db
     from service.storage import reads
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
 
     try:
-        with session_factory(get_engine(_existing_db(db_url)))() as s:
+        with session_factory(get_engine(existing_db(db_url)))() as s:
             spec = reads.get_job(s, job_id=job_id).job_spec
             _check_seeded(job_id, spec.model_dump())
             seed = reads.get_individual(s, job_id=job_id, gen=SEED[0], index=SEED[1])

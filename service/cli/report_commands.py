@@ -87,30 +87,15 @@ class _CpgJob(Exception):
         self.job = job
 
 
-def _existing_db(db_url: str) -> str:
-    """`db_url` if it names a database that exists; a read must never create an empty SQLite file."""
-    from sqlalchemy.engine import make_url
-
-    try:
-        url = make_url(db_url)
-    except Exception as exc:  # noqa: BLE001 - any unparsable URL: one line
-        raise CLIError(f"--db: not a database URL: {db_url!r} ({exc})") from None
-    if url.get_backend_name() == "sqlite":
-        path = url.database or ""
-        if not path or path == ":memory:" or not Path(path).is_file():
-            raise CLIError(f"--db: no database at {path or '(empty path)'!s} (a report never creates one; "
-                           "use --server, or the path of an existing catgait database)")
-    return db_url
-
-
 def job_points(db_url: str, job_id: int) -> list[dict[str, Any]]:
     """One row per feasible survivor of the job's latest generation: speed, stride, phase durations."""
+    from service.cli.job_db import existing_db
     from service.storage import reads
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
 
     try:
-        with session_factory(get_engine(_existing_db(db_url)))() as s:
+        with session_factory(get_engine(existing_db(db_url)))() as s:
             problem = reads.get_job(s, job_id=job_id).job_spec.problem
             if problem == "cpg-gru":
                 raise _CpgJob()

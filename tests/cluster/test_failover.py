@@ -21,15 +21,7 @@ import io
 import json
 import os
 import secrets
-import shutil
-import signal
-import socket
-import subprocess
-import sys
-import tempfile
-import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -38,127 +30,23 @@ import numpy as np
 import psycopg
 import pytest
 
+from tests.cluster.fleet import (
+    API_TOKEN,
+    BIN,
+    FAST_HEALTH_CHECKS,
+    LEASE_S,
+    SPEC,
+    Fleet,
+    base_env,
+    free_port,
+    ray_temp_dir,
+    session_pids,
+    wait_for,
+)
 from tests.service.conftest import _drop, _pg_available, _pg_state, _pg_url, create_pg_database
 from tests.service.helpers import reference_run
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgres, pytest.mark.timeout(300)]
-
-BIN = Path(sys.executable).parent
-REPO = Path(__file__).resolve().parents[2]
-LEASE_S = 3.0
-API_TOKEN = "failover-test-token"
-SPEC = {
-    "problem": "fixed-speed",
-    "pop_size": 8,
-    "generations": 10,
-    "seed": 20240611,
-    "trial_seconds": 1.0,
-    "seed_with_reference": True,
-    "keep_every_k": 1,  # every generation's genomes stay, so every population can be compared
-}
-# The GCS declares a node dead after ~1.5 s instead of Ray's default ~30 s (as tests/workers do).
-FAST_HEALTH_CHECKS = {
-    "health_check_initial_delay_ms": 0,
-    "health_check_period_ms": 500,
-    "health_check_timeout_ms": 500,
-    "health_check_failure_threshold": 3,
-}
-
-
-# ------------------------------------------------------------------------------------ processes
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stat(pid: int) -> tuple[str, int] | None:
-    """(state, session id) of a process, None if it is gone."""
-    try:
-        raw = Path(f"/proc/{pid}/stat").read_text()
-    except (FileNotFoundError, ProcessLookupError):
-        return None
-    fields = raw[raw.rindex(")") + 2 :].split()  # after "pid (comm) "
-    return fields[0], int(fields[3])
-
-
-def session_pids(sid: int) -> set[int]:
-    """Live processes of session `sid`: a node's raylet, agents and worker processes all stay in it."""
-    pids = set()
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            st = _stat(int(entry))
-            if st is not None and st[1] == sid and st[0] != "Z":
-                pids.add(int(entry))
-    return pids
-
-
-def kill_session(sid: int, timeout_s: float = 20.0) -> None:
-    """SIGKILL every process of a session this test started and wait until none is left."""
-    deadline = time.monotonic() + timeout_s
-    while pids := session_pids(sid):
-        for pid in pids:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        assert time.monotonic() < deadline, f"session {sid} still has processes {pids}"
-        time.sleep(0.05)
-
-
-@dataclass
-class Fleet:
-    """The processes of the test, one session each; `stop()` kills them all (idempotent)."""
-
-    log_dir: Path
-    temp_dirs: list[str] = field(default_factory=list)
-    procs: dict[str, subprocess.Popen] = field(default_factory=dict)
-    alive: set[str] = field(default_factory=set)  # names whose exit would be a failure
-
-    def start(self, name: str, cmd: list[str], env: dict[str, str], *, daemon: bool = True) -> subprocess.Popen:
-        with open(self.log_dir / f"{name}.log", "wb") as out:
-            proc = subprocess.Popen(
-                cmd, stdout=out, stderr=subprocess.STDOUT, env=env, cwd=REPO, start_new_session=True
-            )
-        self.procs[name] = proc
-        if daemon:
-            self.alive.add(name)
-        return proc
-
-    def log(self, name: str) -> str:
-        path = self.log_dir / f"{name}.log"
-        return path.read_text(errors="replace") if path.exists() else ""
-
-    def logs(self) -> str:
-        return "\n".join(f"--- {n} (exit {p.poll()}) ---\n{self.log(n)[-2500:]}" for n, p in self.procs.items())
-
-    def kill(self, name: str) -> None:
-        self.alive.discard(name)
-        proc = self.procs[name]
-        kill_session(proc.pid)
-        proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        for name in sorted(self.procs, key=lambda n: not n.startswith("coord")):  # drivers before nodes
-            self.kill(name)
-        for d in self.temp_dirs:
-            shutil.rmtree(d, ignore_errors=True)
-        self.temp_dirs.clear()
-
-
-def wait_for(what: str, cond: Callable[[], Any], fleet: Fleet, timeout_s: float, every_s: float = 0.05) -> Any:
-    """Poll `cond` until it returns something truthy; fail with every log if it never does."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = cond()
-        if value:
-            return value
-        for name in fleet.alive:
-            assert fleet.procs[name].poll() is None, f"{name} exited while waiting for {what}\n{fleet.logs()}"
-        assert time.monotonic() < deadline, f"timed out after {timeout_s:g} s waiting for {what}\n{fleet.logs()}"
-        time.sleep(every_s)
 
 
 # -------------------------------------------------------------------------------------- fixtures
@@ -195,19 +83,6 @@ def fleet(tmp_path: Path) -> Iterator[Fleet]:
 # ------------------------------------------------------------------------------------------ test
 
 
-def _base_env() -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("RAY_", "CATGAIT_"))}
-    env.update(PYTHONUNBUFFERED="1", RAY_USAGE_STATS_ENABLED="0")
-    return env
-
-
-def _ray_temp_dir(fleet: Fleet, prefix: str) -> str:
-    path = tempfile.mkdtemp(prefix=prefix, dir="/tmp")  # short: Ray's unix sockets live under it
-    fleet.temp_dirs.append(path)
-    os.makedirs(os.path.join(path, "ray"))  # $RAY_TMPDIR/ray replaces /tmp/ray
-    return path
-
-
 def _job(db: psycopg.Connection, job_id: int) -> dict[str, Any]:
     row = db.execute(
         "SELECT status, lease_owner, lease_expires_at, generations_done, claims, error,"
@@ -234,14 +109,14 @@ def _pid(worker: str | None) -> int | None:
 
 def test_coordinator_failover_and_node_loss_give_the_uninterrupted_result(pg_url: str, fleet: Fleet) -> None:
     # ---- Ray head: token authentication, private temp dir, every port chosen free
-    head_dir = _ray_temp_dir(fleet, "cfh")
+    head_dir = ray_temp_dir(fleet, "cfh")
     token_path = os.path.join(head_dir, "auth_token")
     fd = os.open(token_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "w") as f:
         f.write(secrets.token_hex(32))
     gcs_port = free_port()
     head_addr = f"127.0.0.1:{gcs_port}"
-    ray_env = {**_base_env(), "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": token_path, "RAY_TMPDIR": head_dir}
+    ray_env = {**base_env(), "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": token_path, "RAY_TMPDIR": head_dir}
     ports = {
         flag: str(free_port())
         for flag in (
@@ -288,9 +163,9 @@ def test_coordinator_failover_and_node_loss_give_the_uninterrupted_result(pg_url
     wait_for("the Ray head", lambda: "Ray runtime started" in fleet.log("ray-head"), fleet, 90, 0.2)
 
     # ---- second machine: `catgait worker`, its own temp dir, the token copied into its environment
-    node_dir = _ray_temp_dir(fleet, "cfn")
+    node_dir = ray_temp_dir(fleet, "cfn")
     node_env = {
-        **_base_env(),
+        **base_env(),
         "RAY_AUTH_MODE": "token",
         "RAY_AUTH_TOKEN": Path(token_path).read_text(),
         "RAY_TMPDIR": node_dir,
@@ -334,7 +209,7 @@ def test_coordinator_failover_and_node_loss_give_the_uninterrupted_result(pg_url
     no_token = fleet.start(
         "ray-status-without-token",
         [str(BIN / "ray"), "status", "--address", head_addr],
-        {**_base_env(), "RAY_TMPDIR": head_dir, "HOME": str(fleet.log_dir / "home")},
+        {**base_env(), "RAY_TMPDIR": head_dir, "HOME": str(fleet.log_dir / "home")},
         daemon=False,
     )
 

@@ -101,14 +101,16 @@ def _missing_job(job_id: str, jid: int | None, session: SessionDep) -> Response 
     return None
 
 
+def _job_page(job_id: str, session: SessionDep, page: str) -> Response:
+    """`page`, or the "no such job" page."""
+    missing = _missing_job(job_id, _int(job_id, 1), session)
+    return missing if missing is not None else _page(page)
+
+
 @router.get("/jobs/{job_id}")
 def job_page(job_id: str, session: SessionDep) -> Response:
     """One job: Pareto front per generation, convergence, hypervolume, controls."""
-    jid = _int(job_id, 1)
-    missing = _missing_job(job_id, jid, session)
-    if missing is not None:
-        return missing
-    return _page("job.html")
+    return _job_page(job_id, session, "job.html")
 
 
 @router.get("/jobs/{job_id}/individuals/{generation}/{index}")
@@ -132,11 +134,7 @@ def individual_page(job_id: str, generation: str, index: str, session: SessionDe
 def compare_page(job_id: str, session: SessionDep) -> Response:
     """Two or more individuals of a job side by side (`?ind=g/i,g/i,...`): objectives, constraints,
     metrics, gait diagrams, and torque and speed traces overlaid."""
-    jid = _int(job_id, 1)
-    missing = _missing_job(job_id, jid, session)
-    if missing is not None:
-        return missing
-    return _page("compare.html")
+    return _job_page(job_id, session, "compare.html")
 
 
 @router.get("/static/vendor/plotly.min.js")

@@ -60,6 +60,16 @@ def _genes(job: reads.JobView, genes: str | None) -> np.ndarray | None:
         ) from None
 
 
+def _population(session: SessionDep, ns: str, job_id: int, generation: int | None, genomes: bool, genes: str | None,
+                *, front: bool) -> PopulationOut:
+    """A committed population, or (`front`) its first front, with the genome options of the request."""
+    job = reads.get_job(session, job_id=job_id)
+    cols = _genes(job, genes)
+    pop = reads.get_population(session, job_id=job_id, gen=generation, with_x=genomes)
+    positions = first_front_positions(pop) if front else None
+    return population_out(session, job, pop, ns, positions, with_genomes=genomes, genes=cols)
+
+
 @router.get("/generations/{generation}", response_model=PopulationOut, responses=READ)
 def get_generation(
     job_id: JobId, generation: Gen, session: SessionDep, ns: CacheNs, genomes: WithGenomes = True, genes: Genes = None
@@ -67,10 +77,7 @@ def get_generation(
     """The population of a committed generation: objectives, constraints, rank, crowding and origin
     always; genomes unless retention pruned them (then `genomes` is null and `genome_note` says why)
     or `genomes=false`; `genes=` keeps only some genome columns."""
-    job = reads.get_job(session, job_id=job_id)
-    cols = _genes(job, genes)
-    pop = reads.get_population(session, job_id=job_id, gen=generation, with_x=genomes)
-    return population_out(session, job, pop, ns, with_genomes=genomes, genes=cols)
+    return _population(session, ns, job_id, generation, genomes, genes, front=False)
 
 
 @router.get("/generations/{generation}/genomes", response_model=GenomesOut, responses=READ)
@@ -111,11 +118,7 @@ def get_pareto(
 ) -> PopulationOut:
     """The first front (rank 0, as NSGA-II ranked the population) of a committed generation;
     `genomes` and `genes` as for the population."""
-    job = reads.get_job(session, job_id=job_id)
-    cols = _genes(job, genes)
-    pop = reads.get_population(session, job_id=job_id, gen=generation, with_x=genomes)
-    return population_out(session, job, pop, ns, positions=first_front_positions(pop), with_genomes=genomes,
-                          genes=cols)
+    return _population(session, ns, job_id, generation, genomes, genes, front=True)
 
 
 @router.get("/history", response_model=HistoryOut, responses=READ)
