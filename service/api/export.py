@@ -24,7 +24,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import tempfile
 from collections.abc import Iterator
 from typing import Any, Literal
@@ -32,6 +31,7 @@ from typing import Any, Literal
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
+from service.api.views.common import finite_or_none
 from service.storage import reads
 
 ExportFormat = Literal["csv", "json", "npz"]
@@ -56,10 +56,6 @@ def _job_meta(session: Session, job_id: int) -> dict[str, Any]:
 def _names(meta: dict[str, Any]) -> tuple[list[str], list[str], list[str]]:
     d = meta["problem_description"] or {}
     return list(d.get("objective_names", [])), list(d.get("constraint_names", [])), list(d.get("var_names", []))
-
-
-def _finite_or_none(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
 
 
 def iter_csv(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
@@ -97,7 +93,7 @@ def _generation_json(pop: reads.Population) -> dict[str, Any]:
         "genomes_retained": pop.X is not None,
         "origin": pop.origin.astype(int).tolist(),
         "rank": pop.rank.astype(int).tolist(),
-        "crowding": [_finite_or_none(float(v)) for v in pop.crowding],
+        "crowding": finite_or_none(pop.crowding),
         "cv": pop.CV.astype(float).tolist(),
         "objectives": pop.F.tolist(),
         "constraints": pop.G.tolist(),

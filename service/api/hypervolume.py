@@ -120,6 +120,17 @@ class LRUCache:
                 self._data.popitem(last=False)
         return value
 
+    def get(self, key: Hashable) -> Any:
+        """The kept value, or None (and no entry is made)."""
+        with self._lock:
+            if key in self._data:
+                self._data.move_to_end(key)
+                return self._data[key]
+        return None
+
+    def put(self, key: Hashable, value: Any) -> None:
+        self.get_or_compute(key, lambda: value)
+
     def discard(self, key: Hashable) -> None:
         with self._lock:
             self._data.pop(key, None)

@@ -1,1 +1,2 @@
-"""Storage: SQLAlchemy models, engines, array codecs and the repository functions (see docs/storage.md)."""
+"""Storage: SQLAlchemy models, engines, array codecs; `repository` and `generations` write, `reads` reads
+(see docs/storage.md)."""

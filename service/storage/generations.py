@@ -1,5 +1,6 @@
-"""The runner's writes and reads of a job's generations and evaluation results: offspring stored
-before they are evaluated, each result stored once, a generation committed in one transaction.
+"""The runner's writes of a job's generations and evaluation results: offspring stored before they
+are evaluated, each result stored once, a generation committed in one transaction (what the runner
+reads back to go on is in `reads.resume`).
 
 The rules every write here follows (lease fencing, immutability, idempotent results) are the storage
 contract stated in `repository.py` and docs/storage.md; the transaction helper and the lease fence

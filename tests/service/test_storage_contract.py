@@ -71,6 +71,20 @@ def test_create_list_get_job_records_spec_and_problem(sessions) -> None:  # type
             reads.get_job(s, job_id=9999)
 
 
+def test_job_search_is_a_case_insensitive_substring_with_wildcards_taken_literally(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        ids = {name: repo.create_job(s, job=validate_job(SPEC), name=name).id
+               for name in ("Short Walk", "100% done", "a_b", "axb", None)}
+        found = {q: [j.id for j in reads.list_jobs(s, q=q)] for q in ("short WALK", "0%", "a_b", "ZDT1", "/")}
+        counts = {q: reads.count_jobs(s, q=q) for q in found}
+    assert found["short WALK"] == [ids["Short Walk"]]
+    assert found["0%"] == [ids["100% done"]]  # not "0 and anything"
+    assert found["a_b"] == [ids["a_b"]]  # `_` is not "any one character": axb is not found
+    assert sorted(found["ZDT1"]) == sorted(ids.values())  # the problem's name is searched too
+    assert found["/"] == []  # the escape character itself matches only itself
+    assert counts == {q: len(v) for q, v in found.items()}
+
+
 def test_claim_is_exclusive_and_lease_uses_database_clock(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
         job_id = repo.create_job(s, job=validate_job(SPEC)).id

@@ -43,21 +43,9 @@ def objective_stats(F: np.ndarray, CV: np.ndarray, names: list[str]) -> tuple[in
     return n, out
 
 
-class _PointCache(hvmod.LRUCache):
-    def get(self, key: Any) -> Any:
-        with self._lock:
-            if key in self._data:
-                self._data.move_to_end(key)
-                return self._data[key]
-        return None
-
-    def put(self, key: Any, value: Any) -> None:
-        self.get_or_compute(key, lambda: value)
-
-
 # History points of generations older than the newest are immutable (retention has already run on
 # them): a poll of a 2000-generation job then reads and scores only what it has not seen.
-HISTORY_POINTS = _PointCache(maxsize=50_000)
+HISTORY_POINTS = hvmod.LRUCache(maxsize=50_000)
 
 
 def downsample(gens: list[int], max_points: int) -> list[int]:

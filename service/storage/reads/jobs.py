@@ -87,11 +87,9 @@ def _job_filter(q: str | None, status: str | None) -> list[Any]:
     cond: list[Any] = []
     if status is not None:
         cond.append(JobRow.status == status)
-    if q:
-        escaped = q.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
-        like = "%" + escaped + "%"
-        cond.append(func.lower(func.coalesce(JobRow.name, "")).like(like, escape="\\")
-                    | func.lower(JobRow.problem).like(like, escape="\\"))
+    if q:  # case-insensitive substring; autoescape: `%` and `_` in q are matched as themselves
+        cond.append(func.coalesce(JobRow.name, "").icontains(q, autoescape=True)
+                    | JobRow.problem.icontains(q, autoescape=True))
     return cond
 
 
