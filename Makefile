@@ -20,7 +20,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	bash scripts/ensure-system-deps.sh
 	$(BIN)/ruff check .
-	$(BIN)/mypy catgait_core workers service/jobs
+	$(BIN)/mypy catgait_core workers service/jobs service/storage/reads
 	$(BIN)/python -m pytest -q -ra
 
 lint: $(STAMP)

@@ -57,6 +57,14 @@ def unpack(blob: bytes | memoryview | None) -> np.ndarray | None:
     return arr.astype(dtype.newbyteorder("="), copy=True)
 
 
+def unpack_kept(blob: bytes | memoryview | None) -> np.ndarray:
+    """`unpack` of a column retention never prunes (objectives, constraints, ranks, origins)."""
+    arr = unpack(blob)
+    if arr is None:
+        raise ArrayFormatError("an array column that is always kept is empty")
+    return arr
+
+
 MAX_HEADER = 6 + 4 * 8  # magic, dtype code, ndim, up to 8 uint32 dimensions
 
 
@@ -95,4 +103,5 @@ def rng_state_to_json(state: dict[str, Any]) -> str:
 
 
 def rng_state_from_json(text: str) -> dict[str, Any]:
-    return _str_to_ints(json.loads(text))
+    state: dict[str, Any] = _str_to_ints(json.loads(text))
+    return state

@@ -38,7 +38,7 @@ NAMING = {
 }
 
 
-class db_epoch(FunctionElement):  # noqa: N801 - reads like the SQL function it is
+class db_epoch(FunctionElement[float]):  # noqa: N801 - reads like the SQL function it is
     """The database server's current time in epoch seconds (float)."""
 
     type = Float()

@@ -10,7 +10,7 @@ import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from service.storage.arrays import MAX_HEADER, parse_header, unpack
+from service.storage.arrays import MAX_HEADER, parse_header, unpack, unpack_kept
 from service.storage.models import ArchiveRow, FrontGenomeRow, GenerationRow
 from service.storage.reads.populations import COMMITTED
 
@@ -74,7 +74,7 @@ def find_genome(session: Session, *, job_id: int, gen: int, index: int) -> np.nd
         .where(GenerationRow.job_id == job_id, GenerationRow.gen >= gen, GenerationRow.pop_x.is_not(None))
         .order_by(GenerationRow.gen)
     ):
-        origin = unpack(row.pop_origin)
+        origin = unpack_kept(row.pop_origin)
         hit = np.flatnonzero((origin[:, 0] == gen) & (origin[:, 1] == index))
         if len(hit):
             return _blob_row(session, GenerationRow.pop_x, job_id, row.gen, int(hit[0]))
@@ -96,7 +96,7 @@ def _front_keys(session: Session, job_id: int, keys: np.ndarray, *cols: Any) -> 
 def front_genomes(session: Session, *, job_id: int, keys: np.ndarray) -> dict[tuple[int, int], np.ndarray]:
     """Kept first-front genomes of the evaluations `keys` ((generation, index) rows), where stored."""
     rows = _front_keys(session, job_id, keys, FrontGenomeRow.gen, FrontGenomeRow.idx, FrontGenomeRow.x)
-    return {(int(r.gen), int(r.idx)): unpack(r.x) for r in rows}
+    return {(int(r.gen), int(r.idx)): unpack_kept(r.x) for r in rows}
 
 
 def front_genomes_stored(session: Session, *, job_id: int, keys: np.ndarray) -> int:

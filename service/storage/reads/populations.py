@@ -15,7 +15,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session, defer
 
-from service.storage.arrays import unpack
+from service.storage.arrays import unpack, unpack_kept
 from service.storage.errors import JobNotFound
 from service.storage.models import POPULATION_COLUMNS, ArchiveRow, GenerationRow
 from service.storage.reads.jobs import get_job
@@ -55,7 +55,7 @@ def _population(row: GenerationRow, *, with_x: bool, genomes_stored: bool) -> Po
     """The one place a committed generation row becomes a Population: F (n, n_obj), G (n, n_constr),
     CV, rank and crowding (n,), origin (n, 2). `with_x=False` leaves the (deferred) genome column
     unread: X is None."""
-    a = {attr: unpack(getattr(row, column)) for attr, column in POPULATION_COLUMNS.items() if attr != "X"}
+    a = {attr: unpack_kept(getattr(row, column)) for attr, column in POPULATION_COLUMNS.items() if attr != "X"}
     n = len(a["F"])
     return Population(
         gen=row.gen,
@@ -159,8 +159,8 @@ def history(
     ).all()
     return [
         GenerationSummary(gen=r.gen, n_eval=r.n_eval, committed_at=r.committed_at, wall_s=r.wall_s,
-                          eval_s=r.eval_s, overhead_s=r.overhead_s, F=unpack(r.pop_f), CV=unpack(r.pop_cv),
-                          rank=unpack(r.pop_rank), genomes_kept=bool(r.has_x))
+                          eval_s=r.eval_s, overhead_s=r.overhead_s, F=unpack_kept(r.pop_f), CV=unpack_kept(r.pop_cv),
+                          rank=unpack_kept(r.pop_rank), genomes_kept=bool(r.has_x))
         for r in rows
     ]
 
@@ -174,7 +174,7 @@ def generation_objectives(session: Session, *, job_id: int, gen: int) -> tuple[n
     ).one_or_none()
     if row is None:
         return None
-    F, CV = unpack(row.pop_f), unpack(row.pop_cv)
+    F, CV = unpack_kept(row.pop_f), unpack_kept(row.pop_cv)
     return F.reshape(len(F), -1), CV.reshape(-1)
 
 
@@ -187,9 +187,9 @@ def first_feasible_objectives(session: Session, *, job_id: int) -> tuple[int, np
         .execution_options(yield_per=50)
     )
     for row in rows:
-        CV = unpack(row.pop_cv).reshape(-1)
+        CV = unpack_kept(row.pop_cv).reshape(-1)
         if np.any(CV <= 0.0):
-            F = unpack(row.pop_f)
+            F = unpack_kept(row.pop_f)
             rows.close()
             return int(row.gen), F.reshape(len(F), -1), CV
     return None
@@ -223,11 +223,11 @@ def archive(session: Session, *, job_id: int) -> ArchiveMembers:
     )
 
 
-def export_arrays(session: Session, *, job_id: int) -> dict[str, np.ndarray]:
+def export_arrays(session: Session, *, job_id: int) -> dict[str, np.ndarray | None]:
     """Everything committed as flat arrays: every generation's objectives, the latest population with
     genomes, and the Pareto archive."""
     rows = history(session, job_id=job_id)
-    out: dict[str, np.ndarray] = {}
+    out: dict[str, np.ndarray | None] = {}
     if rows:
         out["history_gen"] = np.concatenate([np.full(len(r.F), r.gen) for r in rows])
         out["history_F"] = np.vstack([r.F for r in rows])

@@ -11,7 +11,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from service.jobs.state import AlgorithmState
-from service.storage.arrays import rng_state_from_json, unpack
+from service.storage.arrays import rng_state_from_json, unpack, unpack_kept
 from service.storage.errors import StorageError
 from service.storage.models import ArchiveRow, EvaluationRow, GenerationRow, population_arrays
 
@@ -34,9 +34,8 @@ def load_results(session: Session, *, job_id: int, gen: int) -> dict[int, Stored
             EvaluationRow.job_id == job_id, EvaluationRow.gen == gen, EvaluationRow.status != "pending"
         )
     ).all()
-    return {
-        r.idx: StoredResult(index=r.idx, status=r.status, f=unpack(r.f), g=unpack(r.g), error=r.error) for r in rows
-    }
+    return {r.idx: StoredResult(index=r.idx, status=r.status, f=unpack_kept(r.f), g=unpack_kept(r.g), error=r.error)
+            for r in rows}
 
 
 def _state_from_row(row: GenerationRow) -> AlgorithmState:
