@@ -32,6 +32,7 @@ import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
 from service.api.views.common import finite_or_none
+from service.jobs.description import ProblemDescription
 from service.storage import reads
 
 ExportFormat = Literal["csv", "json", "npz"]
@@ -54,8 +55,8 @@ def _job_meta(session: Session, job_id: int) -> dict[str, Any]:
 
 
 def _names(meta: dict[str, Any]) -> tuple[list[str], list[str], list[str]]:
-    d = meta["problem_description"] or {}
-    return list(d.get("objective_names", [])), list(d.get("constraint_names", [])), list(d.get("var_names", []))
+    d = ProblemDescription.from_stored(meta["problem_description"])
+    return list(d.objective_names), list(d.constraint_names), list(d.var_names)
 
 
 def iter_csv(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:

@@ -7,10 +7,10 @@ page that says what was not found, not a JSON error or a blank page.
 
 from __future__ import annotations
 
+import functools
 import gzip
 import hashlib
 import html
-import threading
 from importlib import resources
 from pathlib import Path as FsPath
 
@@ -35,26 +35,11 @@ INT32_MAX = 2**31 - 1
 router = APIRouter(include_in_schema=False)
 
 
-class _Vendor:
-    """plotly.min.js read once from the plotly package, with a gzip copy (4.8 MB -> ~1.4 MB)."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._raw: bytes | None = None
-        self._gz: bytes | None = None
-        self.etag = ""
-
-    def load(self) -> tuple[bytes, bytes]:
-        with self._lock:
-            if self._raw is None:
-                self._raw = (resources.files("plotly") / "package_data" / "plotly.min.js").read_bytes()
-                self._gz = gzip.compress(self._raw, compresslevel=6, mtime=0)
-                self.etag = '"plotly-' + hashlib.sha256(self._raw).hexdigest()[:16] + '"'
-            assert self._gz is not None
-            return self._raw, self._gz
-
-
-_VENDOR = _Vendor()
+@functools.cache
+def _plotly() -> tuple[bytes, bytes, str]:
+    """plotly.min.js read once from the plotly package, its gzip copy (4.8 MB -> ~1.4 MB) and ETag."""
+    raw = (resources.files("plotly") / "package_data" / "plotly.min.js").read_bytes()
+    return raw, gzip.compress(raw, compresslevel=6, mtime=0), '"plotly-' + hashlib.sha256(raw).hexdigest()[:16] + '"'
 
 
 def not_found_page(title: str, detail: str, back: tuple[str, str] = ("/", "all jobs")) -> HTMLResponse:
@@ -140,9 +125,9 @@ def compare_page(job_id: str, session: SessionDep) -> Response:
 @router.get("/static/vendor/plotly.min.js")
 def plotly_js(request: Request) -> Response:
     """Plotly from the installed Python package; gzip when the browser accepts it; cached a day."""
-    raw, gz = _VENDOR.load()
-    headers = {"ETag": _VENDOR.etag, "Cache-Control": "public, max-age=86400", "Vary": "Accept-Encoding"}
-    if request.headers.get("if-none-match") == _VENDOR.etag:
+    raw, gz, etag = _plotly()
+    headers = {"ETag": etag, "Cache-Control": "public, max-age=86400", "Vary": "Accept-Encoding"}
+    if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
     if "gzip" in request.headers.get("accept-encoding", ""):
         return Response(gz, media_type=CONTENT_TYPES[".js"], headers={**headers, "Content-Encoding": "gzip"})
