@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 
 from service.storage import generations as gen_store
 from service.storage import reads
 from service.storage import repository as repo
 from service.storage.engine import get_engine, session_factory
-from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow
+from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow, JobRow
 from tests.benchmarks.loader import load
 
 pytestmark = pytest.mark.timeout(120)
@@ -131,8 +131,8 @@ def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str
     same("5 committed")
     with sessions() as s:  # generation 6 in flight: two results stored (one failed), one dispatched twice
         owner = "evaluations-test"
-        job = reads.get_job(s, job_id=job_id)
-        job.status, job.lease_owner, job.lease_expires_at = "queued", None, None
+        s.execute(update(JobRow).where(JobRow.id == job_id).values(status="queued", lease_owner=None,
+                                                                     lease_expires_at=None))
         s.commit()
         assert repo.claim_job(s, owner=owner, lease_seconds=600, job_id=job_id) is not None
         gen_store.store_offspring(s, job_id=job_id, owner=owner, gen=6, x=np.zeros((6, 2407)), keep_genomes=False)
