@@ -20,11 +20,17 @@ Configurations:
   target speed up to 10 % above their own); docs/science.md has what it did at two budgets;
 - `catgait-reference`: `catgait` with the reference walk as the only seed;
 - `catgait-thesis`: the reference seed only, with the thesis's operators (pc 0.3, pm 0.1);
+- `catgait-climb`: the speed climb (`catgait climb`): an open job, then jobs pinned to faster and faster
+  speed windows, each seeded with the speed ladder and the fastest gaits that walked before it;
+  stages from `--climb-stages` (their total is its budget, printed), scored on every stage's final
+  population and archive; the "feasible" column counts its union front;
 - `pymoo`: plain pymoo NSGA-II with its defaults, no seeds, no repair, same problem, evaluated by a
   multiprocessing pool of the same size.
 
     python benchmarks/front.py                        # pop 60 x 40 generations x 4 s trials per config
     python benchmarks/front.py --pop 20 --generations 5 --seconds 2 --configs catgait,pymoo   # a quick look
+    python benchmarks/front.py --pop 60 --generations 100 --configs catgait-climb,pymoo \
+        --climb-stages open:40x30,1.4-1.6:24x12,1.65-1.85:24x12,1.9-2.1:24x12,auto:32x15*8     # 6 000 rollouts
 """
 
 from __future__ import annotations
@@ -39,11 +45,15 @@ from typing import Any
 
 import numpy as np
 
+from catgait_core.climb import StageOutcome, parse_stages, union_front
 from catgait_core.problems.fixed_speed import FixedSpeedProblem
 from catgait_core.thesis import N_JOINTS, fig10c_torque_at
 from service.jobs.spec import validate_job
 
 SPEEDS = (0.5, 1.0, 1.5, 2.0)
+CONSTRAINTS = FixedSpeedProblem().constraint_names
+#: The climb's default stages: 2 304 rollouts, within the default budget of 2 400 (pop 60 x 40).
+CLIMB_STAGES = "open:40x30,1.4-1.6:24x10,1.9-2.1:24x12,auto:24x12*2"
 CONFIGS: dict[str, dict[str, Any]] = {
     "catgait": {"seeds": "ladder", "seed_spread": 0.02, "crossover_prob": 0.9, "mutation_prob": 1.0},
     "catgait-push": {"seeds": "ladder", "seed_spread": 0.02, "crossover_prob": 0.9, "mutation_prob": 1.0,
@@ -53,42 +63,101 @@ CONFIGS: dict[str, dict[str, Any]] = {
 }
 
 
-def run_catgait(name: str, pop: int, generations: int, seconds: float, workers: int, seed: int) -> dict[str, Any]:
-    """One job through the service's own runner and storage; returns the feasible (F) it kept."""
-    from service.runner.runner import JobRunner
-    from service.storage import generations as gen_store
-    from service.storage import repository as repo
-    from service.storage.engine import get_engine, session_factory
-    from service.storage.migrate import upgrade
-    from workers.local import ProcessPoolEvaluator
-
+def _spec(name: str, pop: int, generations: int, seconds: float, seed: int) -> dict[str, Any]:
     cfg = CONFIGS[name]
-    spec = {"problem": "fixed-speed", "pop_size": pop, "generations": generations, "seed": seed,
+    return {"problem": "fixed-speed", "pop_size": pop, "generations": generations, "seed": seed,
             "trial_seconds": seconds, "seed_with_reference": True, "seed_spread": cfg["seed_spread"],
             "crossover_prob": cfg["crossover_prob"], "mutation_prob": cfg["mutation_prob"],
             "problem_config": {"seeds": cfg["seeds"], **cfg.get("problem_config", {})}, "keep_every_k": 1}
-    with tempfile.TemporaryDirectory() as tmp:
-        url = f"sqlite:///{Path(tmp) / 'front.sqlite'}"
+
+
+class InProcessStages:
+    """Runs jobs through the service's own runner and storage (one SQLite file, process-pool workers).
+
+    It is also the climb's `StageRunner`: a stage is one job."""
+
+    def __init__(self, url: str, workers: int) -> None:
+        from service.storage.engine import get_engine, session_factory
+        from service.storage.migrate import upgrade
+
         upgrade(url)
-        sessions = session_factory(get_engine(url))
-        with sessions() as s:
+        self.sessions = session_factory(get_engine(url))
+        self.workers = workers
+        self.archive_F: list[np.ndarray] = []
+        self.archive_G: list[np.ndarray] = []
+        self.n_feasible = 0
+
+    def run_job(self, *, name: str, spec: dict[str, Any]) -> Any:
+        """Run one job to its end; returns its final population (an AlgorithmState), keeps its archive."""
+        from service.runner.runner import JobRunner
+        from service.storage import generations as gen_store
+        from service.storage import repository as repo
+        from workers.local import ProcessPoolEvaluator
+
+        with self.sessions() as s:
             job_id = repo.create_job(s, job=validate_job(spec), name=name).id
-        evaluator = ProcessPoolEvaluator(processes=workers)
-        t0 = time.perf_counter()
+        evaluator = ProcessPoolEvaluator(processes=self.workers)
         try:
-            JobRunner(sessions=sessions, evaluator=evaluator, poll_seconds=0.05).run_forever(job_id=job_id)
+            JobRunner(sessions=self.sessions, evaluator=evaluator, poll_seconds=0.05).run_forever(job_id=job_id)
         finally:
             evaluator.close()
-        wall = time.perf_counter() - t0
-        with sessions() as s:
+        with self.sessions() as s:
             final = gen_store.load_latest_generation(s, job_id=job_id)
             _, aF, aG = gen_store.load_archive_objectives(s, job_id=job_id)
-    assert final is not None
-    n_obj = final.F.shape[1]
-    F = np.vstack([final.F, aF.reshape(-1, n_obj)])
-    G = np.vstack([final.G, aG.reshape(len(aF), -1)])
-    return {"F": F[(G <= 0).all(axis=1)], "n_feasible": int((final.CV.ravel() <= 0).sum()), "wall": wall,
-            "spec": spec}
+        assert final is not None
+        self.archive_F.append(aF.reshape(-1, final.F.shape[1]))
+        self.archive_G.append(aG.reshape(len(aF), final.G.shape[1]))
+        self.n_feasible = int((final.CV.ravel() <= 0).sum())
+        return final
+
+    def run_stage(self, *, name: str, spec: dict[str, Any]) -> StageOutcome:
+        final = self.run_job(name=name, spec=spec)
+        return StageOutcome.from_population(final.X, final.F, final.G, CONSTRAINTS)
+
+    def feasible_F(self, finals: list[np.ndarray], final_G: list[np.ndarray]) -> np.ndarray:
+        F = np.vstack([*finals, *self.archive_F])
+        G = np.vstack([*final_G, *self.archive_G])
+        return F[(G <= 0).all(axis=1)]
+
+
+def run_catgait(name: str, pop: int, generations: int, seconds: float, workers: int, seed: int) -> dict[str, Any]:
+    """One job through the service's own runner and storage; returns the feasible (F) it kept."""
+    spec = _spec(name, pop, generations, seconds, seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        jobs = InProcessStages(f"sqlite:///{Path(tmp) / 'front.sqlite'}", workers)
+        t0 = time.perf_counter()
+        final = jobs.run_job(name=name, spec=spec)
+        wall = time.perf_counter() - t0
+        F = jobs.feasible_F([final.F], [final.G])
+    return {"F": F, "n_feasible": jobs.n_feasible, "wall": wall, "spec": spec, "rollouts": pop * generations}
+
+
+def run_climb(stages_text: str, seconds: float, workers: int, seed: int) -> dict[str, Any]:
+    """The speed climb (`catgait climb`): stage jobs through the same runner, from the reference walk's
+    speed ladder only; scored on every stage's final population and archive."""
+    from service.jobs.climb import run_climb as climb
+
+    stages = parse_stages(stages_text)
+    base = {**_spec("catgait", 4, 1, seconds, seed), "seed_spread": 0.02}
+    with tempfile.TemporaryDirectory() as tmp:
+        jobs = InProcessStages(f"sqlite:///{Path(tmp) / 'climb.sqlite'}", workers)
+        t0 = time.perf_counter()
+
+        def report(r: Any) -> None:
+            print(f"  climb stage {r.name}: window {r.window}, fastest feasible {r.fastest_feasible:.3f} m/s "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+
+        records = climb(stages=stages, runner=jobs, base=base, name="climb", progress=report)
+        wall = time.perf_counter() - t0
+        finals = [np.column_stack([r.outcome.torque, -r.outcome.speed]) for r in records]
+        F = np.vstack(finals + jobs.archive_F)
+        feasible = np.concatenate([r.outcome.feasible for r in records]
+                                  + [(G <= 0).all(axis=1) for G in jobs.archive_G])
+        F = F[feasible]
+    n_feasible = len(union_front([r.outcome for r in records])[1])
+    return {"F": F, "n_feasible": n_feasible, "wall": wall, "rollouts": sum(s.rollouts for s in stages),
+            "stages": [{"name": r.name, "window": r.window, "fastest_feasible": r.fastest_feasible}
+                       for r in records]}
 
 
 _PROBLEM: FixedSpeedProblem | None = None
@@ -132,7 +201,8 @@ def run_pymoo(pop: int, generations: int, seconds: float, workers: int, seed: in
     wall = time.perf_counter() - t0
     F, G = np.vstack(seen_F), np.vstack(seen_G)
     pop_G = res.pop.get("G")
-    return {"F": F[(G <= 0).all(axis=1)], "n_feasible": int((pop_G <= 0).all(axis=1).sum()), "wall": wall}
+    return {"F": F[(G <= 0).all(axis=1)], "n_feasible": int((pop_G <= 0).all(axis=1).sum()), "wall": wall,
+            "rollouts": pop * generations}
 
 
 def score(F: np.ndarray, force_limit: float) -> dict[str, Any]:
@@ -157,6 +227,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--configs", default="catgait,catgait-push,catgait-reference,catgait-thesis,pymoo")
+    ap.add_argument("--climb-stages", default=CLIMB_STAGES,
+                    help="stages of catgait-climb (see `catgait climb --help`); its own budget, printed")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
     force_limit = FixedSpeedProblem().settings.force_limit
@@ -167,13 +239,17 @@ def main() -> None:
     for name in args.configs.split(","):
         if name == "pymoo":
             r = run_pymoo(args.pop, args.generations, args.seconds, args.workers, args.seed)
+        elif name == "catgait-climb":
+            r = run_climb(args.climb_stages, args.seconds, args.workers, args.seed)
         elif name in CONFIGS:
             r = run_catgait(name, args.pop, args.generations, args.seconds, args.workers, args.seed)
         else:
-            raise SystemExit(f"unknown configuration {name!r}; known: {', '.join([*CONFIGS, 'pymoo'])}")
+            known = ", ".join([*CONFIGS, "catgait-climb", "pymoo"])
+            raise SystemExit(f"unknown configuration {name!r}; known: {known}")
         s = score(r["F"], force_limit)
-        results[name] = {**s, "n_feasible": r["n_feasible"], "wall_s": r["wall"]}
-        print(f"{name}: done in {r['wall']:.0f} s", flush=True)
+        results[name] = {**s, "n_feasible": r["n_feasible"], "wall_s": r["wall"], "rollouts": r["rollouts"],
+                         **({"stages": r["stages"]} if "stages" in r else {})}
+        print(f"{name}: {r['rollouts']} rollouts, done in {r['wall']:.0f} s", flush=True)
     head = f"{'configuration':<18} {'max m/s':>7} {'HV':>7} {'feasible':>8} " + " ".join(
         f"{'Γ_T@' + str(v):>9}" for v in SPEEDS)
     print(head)

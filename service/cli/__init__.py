@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     what a command needs (FastAPI, Ray, PyBullet, PyTorch) is imported when it runs."""
     from service.cli import (
         client_commands,
+        climb_commands,
         core_commands,
         cpg_commands,
         db_commands,
@@ -40,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="catgait", description="Distributed evolutionary gait optimisation")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for module in (core_commands, db_commands, run_commands, client_commands, serve_commands, cpg_commands,
-                   replay_commands, gaits_commands, report_commands):
+                   replay_commands, gaits_commands, report_commands, climb_commands):
         module.register(sub)
     return parser
 
