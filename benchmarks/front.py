@@ -27,10 +27,9 @@ Configurations:
 - `pymoo`: plain pymoo NSGA-II with its defaults, no seeds, no repair, same problem, evaluated by a
   multiprocessing pool of the same size.
 
-    python benchmarks/front.py                        # pop 60 x 40 generations x 4 s trials per config
+    python benchmarks/front.py          # catgait-climb and pymoo, 6 000 rollouts of 4 s each (pop 60 x 100)
+    python benchmarks/front.py --pop 60 --generations 40 --configs catgait,catgait-push,pymoo   # 2 400 each
     python benchmarks/front.py --pop 20 --generations 5 --seconds 2 --configs catgait,pymoo   # a quick look
-    python benchmarks/front.py --pop 60 --generations 100 --configs catgait-climb,pymoo \
-        --climb-stages open:40x30,1.4-1.6:24x12,1.65-1.85:24x12,1.9-2.1:24x12,auto:32x15*8     # 6 000 rollouts
 """
 
 from __future__ import annotations
@@ -45,15 +44,15 @@ from typing import Any
 
 import numpy as np
 
-from catgait_core.climb import StageOutcome, parse_stages, union_front
+from catgait_core.climb import DEFAULT_STAGES, StageOutcome, parse_stages, union_front
 from catgait_core.problems.fixed_speed import FixedSpeedProblem
 from catgait_core.thesis import N_JOINTS, fig10c_torque_at
 from service.jobs.spec import validate_job
 
 SPEEDS = (0.5, 1.0, 1.5, 2.0)
 CONSTRAINTS = FixedSpeedProblem().constraint_names
-#: The climb's default stages: 2 304 rollouts, within the default budget of 2 400 (pop 60 x 40).
-CLIMB_STAGES = "open:40x30,1.4-1.6:24x10,1.9-2.1:24x12,auto:24x12*2"
+#: The climb's default stages: 5 904 rollouts, within the default budget of 6 000 (pop 60 x 100).
+CLIMB_STAGES = DEFAULT_STAGES
 CONFIGS: dict[str, dict[str, Any]] = {
     "catgait": {"seeds": "ladder", "seed_spread": 0.02, "crossover_prob": 0.9, "mutation_prob": 1.0},
     "catgait-push": {"seeds": "ladder", "seed_spread": 0.02, "crossover_prob": 0.9, "mutation_prob": 1.0,
@@ -209,7 +208,8 @@ def score(F: np.ndarray, force_limit: float) -> dict[str, Any]:
     """Max speed, hypervolume and Γ_T at the benchmark speeds of a set of feasible (torque, -speed)."""
     from pymoo.indicators.hv import HV
 
-    out: dict[str, Any] = {"max_speed": float(-F[:, 1].min()) if len(F) else float("nan")}
+    out: dict[str, Any] = {"max_speed": float(-F[:, 1].min()) if len(F) else float("nan"),
+                           "min_speed": float(-F[:, 1].max()) if len(F) else float("nan")}
     ideal, ref = np.array([0.0, -3.5]), np.array([N_JOINTS * force_limit**2, 0.0])
     inside = F[(F < ref).all(axis=1)] if len(F) else F
     out["hv"] = float(HV(ref_point=np.ones(2))((inside - ideal) / (ref - ideal))) if len(inside) else 0.0
@@ -222,11 +222,13 @@ def score(F: np.ndarray, force_limit: float) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pop", type=int, default=60)
-    ap.add_argument("--generations", type=int, default=40)
+    ap.add_argument("--generations", type=int, default=100)
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--configs", default="catgait,catgait-push,catgait-reference,catgait-thesis,pymoo")
+    ap.add_argument("--configs", default="catgait-climb,pymoo",
+                    help="comma-separated: catgait-climb, catgait, catgait-push, catgait-reference, catgait-thesis, "
+                    "pymoo")
     ap.add_argument("--climb-stages", default=CLIMB_STAGES,
                     help="stages of catgait-climb (see `catgait climb --help`); its own budget, printed")
     ap.add_argument("--json", type=Path, help="also write the results here")
@@ -250,19 +252,19 @@ def main() -> None:
         results[name] = {**s, "n_feasible": r["n_feasible"], "wall_s": r["wall"], "rollouts": r["rollouts"],
                          **({"stages": r["stages"]} if "stages" in r else {})}
         print(f"{name}: {r['rollouts']} rollouts, done in {r['wall']:.0f} s", flush=True)
-    head = f"{'configuration':<18} {'max m/s':>7} {'HV':>7} {'feasible':>8} " + " ".join(
+    head = f"{'configuration':<18} {'min m/s':>7} {'max m/s':>7} {'HV':>7} {'feasible':>8} " + " ".join(
         f"{'Γ_T@' + str(v):>9}" for v in SPEEDS)
     print(head)
     for name, r in results.items():
         cells = " ".join(f"{r[f'torque@{v}']:>9.2f}" if r[f"torque@{v}"] is not None else f"{'—':>9}"
                          for v in SPEEDS)
-        print(f"{name:<18} {r['max_speed']:>7.3f} {r['hv']:>7.4f} {r['n_feasible']:>8d} {cells}")
+        print(f"{name:<18} {r['min_speed']:>7.3f} {r['max_speed']:>7.3f} {r['hv']:>7.4f} {r['n_feasible']:>8d} {cells}")
     thesis = " ".join(f"{fig10c_torque_at(v):>9.2f}" for v in SPEEDS)
-    print(f"{'thesis Fig. 10c':<18} {2.55:>7.3f} {'':>7} {'':>8} {thesis}")
+    print(f"{'thesis Fig. 10c':<18} {0.2:>7.3f} {2.55:>7.3f} {'':>7} {'':>8} {thesis}")
     for name, r in results.items():
         cells = " ".join(f"{r[f'torque@{v}'] / N_JOINTS:>9.2f}" if r[f"torque@{v}"] is not None else f"{'—':>9}"
                          for v in SPEEDS)
-        print(f"{name + ' /12':<18} {'':>7} {'':>7} {'':>8} {cells}")
+        print(f"{name + ' /12':<18} {'':>7} {'':>7} {'':>7} {'':>8} {cells}")
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
 

@@ -26,6 +26,9 @@ from catgait_core.reference import reference_genome
 
 I_SPEED = genome.VAR_NAMES.index("speed")
 
+#: The stages that took the front benchmark's climb past 2 m/s: 5 904 rollouts (docs/science.md §7).
+DEFAULT_STAGES = "open:40x30,1.4-1.6:24x12,1.65-1.85:24x12,1.9-2.1:24x12,auto:32x15*8"
+
 #: An `auto` stage's window, from the fastest feasible speed v found so far: [v + GAP, v + GAP + WIDTH].
 AUTO_GAP = 0.05
 AUTO_WIDTH = 0.45

@@ -20,8 +20,6 @@ import numpy as np
 from service.cli import CLIError
 from service.cli.client_commands import DEFAULT_SERVER, ApiClient, _config_items, client_from_args, follow_job
 
-DEFAULT_STAGES = "open:40x30,1.4-1.6:24x12,1.9-2.1:24x12,auto:32x15*4"
-
 
 def _same_spec(stored: dict[str, Any], wanted: dict[str, Any]) -> bool:
     """Whether a stored job is the one asked for (the server fills in defaults the request left out)."""
@@ -75,8 +73,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "seeded with the reference walk's speed ladder and the fastest gaits that walked before it. "
                        "Stage jobs are named NAME/0, NAME/1, ...; run the same command again to resume.")
     p.add_argument("name", help="the climb's name (its stage jobs are NAME/0, NAME/1, ...)")
+    from catgait_core.climb import DEFAULT_STAGES
+
     p.add_argument("--stages", default=DEFAULT_STAGES,
-                   help="comma-separated WINDOW:POPxGENS[*REPEAT]; WINDOW is lo-hi (m/s; a side may be empty) "
+                   help="comma-separated WINDOW:POPxGENS[*REPEAT]; WINDOW is lo-hi (m/s; a side may be empty), open "
                    "or auto (just above the fastest feasible gait so far); default %(default)s")
     p.add_argument("--seconds", type=float, default=5.0, help="trial length (s), default %(default)s")
     p.add_argument("--seed", type=int, default=1, help="RNG seed of stage 0 (stage k: seed + k)")
