@@ -68,20 +68,29 @@ class LegPlan:
     swing_time: float
 
 
+def aep_level_pose(
+    leg: int, theta: np.ndarray, pitch: float, c: float, s: float, model: RoverModel = ROVER
+) -> tuple[float, float, float]:
+    """Touchdown toe (x, z) and foot angle of leg `leg` in its level hip frame, from its touchdown
+    angles and the body pitch (c, s = cos, sin of it). Shared with the batched reach check, which
+    must compute these exactly so."""
+    th1, th2, th3 = theta
+    xb, zb, psib = kinematics.forward(leg, th1, th2, th3, model=model)
+    x_a, z_a = c * xb - s * zb, s * xb + c * zb  # body -> level frame (rotate by +psi_B)
+    return float(x_a), float(z_a), float(psib) + pitch
+
+
 def leg_plans(p: GaitParams, model: RoverModel = ROVER) -> list[LegPlan]:
     plans = []
     c, s = np.cos(p.body_pitch), np.sin(p.body_pitch)
     for k in range(4):
-        th1, th2, th3 = p.theta_aep[k]
-        xb, zb, psib = kinematics.forward(k, th1, th2, th3, model=model)
-        x_a, z_a = c * xb - s * zb, s * xb + c * zb  # body -> level frame (rotate by +psi_B)
-        psi_a = float(psib) + p.body_pitch
+        x_a, z_a, psi_a = aep_level_pose(k, p.theta_aep[k], p.body_pitch, c, s, model)
         t_c = p.cycle_period
         plans.append(
             LegPlan(
-                x_aep=float(x_a), z_aep=float(z_a), psi_aep=psi_a,
-                x_pep=float(x_a) - p.speed * p.duty[k] * t_c,
-                z_pep=float(z_a) - p.z_net[k],
+                x_aep=x_a, z_aep=z_a, psi_aep=psi_a,
+                x_pep=x_a - p.speed * p.duty[k] * t_c,
+                z_pep=z_a - p.z_net[k],
                 psi_pep=psi_a + p.psi_net[k],
                 stance_time=p.duty[k] * t_c,
                 swing_time=(1.0 - p.duty[k]) * t_c,

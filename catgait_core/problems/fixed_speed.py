@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from catgait_core import genome
+from catgait_core import cycle_reach, genome
 from catgait_core.gaits import gait_library, speed_ladder
 from catgait_core.metrics import rollout_metrics
 from catgait_core.problems.base import Evaluation
@@ -48,9 +48,48 @@ def _scaled_motion(x: np.ndarray, factor: float, xl: np.ndarray) -> np.ndarray:
 
 
 def _cycle_reach(x: np.ndarray) -> float:
-    """Reach violation of one gait cycle (the trajectory is periodic, so one cycle decides)."""
+    """Reach violation of one gait cycle (the trajectory is periodic, so one cycle decides); the
+    per-genome definition of what `cycle_reach.cycle_reach` computes for many rows."""
     p = genome.decode(x)
-    return reach_violation(p, p.cycle_period + 2e-3, 1e-3)
+    return reach_violation(p, p.cycle_period + cycle_reach.CYCLE_EXTRA_S, cycle_reach.DT)
+
+
+def _scaled_rows(X: np.ndarray, factor: np.ndarray, xl: np.ndarray) -> np.ndarray:
+    """`_scaled_motion` of every row by its own factor: the same elementwise arithmetic."""
+    Y = X.copy()
+    Y[:, _I_STRIDE] = xl[_I_STRIDE] + factor * (X[:, _I_STRIDE] - xl[_I_STRIDE])
+    Y[:, _MOTION] = factor[:, None] * X[:, _MOTION]
+    return Y
+
+
+def repair_motion(X: np.ndarray, xl: np.ndarray) -> np.ndarray:
+    """The stride repair of every row of X (see `FixedSpeedProblem.repair`), all rows at once.
+
+    Row by row it is: keep a row whose one cycle is reachable with the margin; leave a row that is not
+    reachable even at motion factor 0; otherwise bisect the factor in [0, 1] REPAIR_BISECTIONS times.
+    Here every bisection step asks the batched reach check for all rows still bisecting, which gives
+    each row exactly the decisions, hence exactly the factor, of the row-by-row loop
+    (`tests/core/test_repair_batched.py` holds that loop and compares bit for bit).
+    """
+    X = np.array(X, dtype=np.float64, copy=True).reshape(-1, genome.N_VAR)
+    P = cycle_reach.poses(X)
+    # `not (r <= -margin)` and `not (r > -margin)` as the row loop tests them, so a NaN goes the same way
+    cand = np.flatnonzero(~(cycle_reach.cycle_reach(X, P) <= -REPAIR_MARGIN))
+    if len(cand) == 0:
+        return X
+    at_zero = cycle_reach.cycle_reach(_scaled_rows(X[cand], np.zeros(len(cand)), xl), P.take(cand))
+    keep = ~(at_zero > -REPAIR_MARGIN)
+    fix = cand[keep]
+    if len(fix) == 0:
+        return X
+    Xf, Pf = X[fix], P.take(fix)
+    ok, bad = np.zeros(len(fix)), np.ones(len(fix))
+    for _ in range(REPAIR_BISECTIONS):
+        mid = 0.5 * (ok + bad)
+        good = cycle_reach.cycle_reach(_scaled_rows(Xf, mid, xl), Pf) <= -REPAIR_MARGIN
+        ok, bad = np.where(good, mid, ok), np.where(good, bad, mid)
+    X[fix] = _scaled_rows(Xf, ok, xl)
+    return X
 
 
 def plan_from_trajectory(p: genome.GaitParams, traj: JointTrajectory) -> RolloutPlan:
@@ -213,20 +252,7 @@ class FixedSpeedProblem(RolloutProblem):
         X = np.array(X, dtype=np.float64, copy=True).reshape(-1, self.n_var)
         if not self.config["repair_stride"]:
             return X
-        for i, row in enumerate(X):
-            if _cycle_reach(row) <= -REPAIR_MARGIN:
-                continue
-            if _cycle_reach(_scaled_motion(row, 0.0, self.xl)) > -REPAIR_MARGIN:
-                continue  # not a motion problem: leave it to the reachability constraint
-            ok, bad = 0.0, 1.0
-            for _ in range(REPAIR_BISECTIONS):
-                mid = 0.5 * (ok + bad)
-                if _cycle_reach(_scaled_motion(row, mid, self.xl)) <= -REPAIR_MARGIN:
-                    ok = mid
-                else:
-                    bad = mid
-            X[i] = _scaled_motion(row, ok, self.xl)
-        return X
+        return repair_motion(X, self.xl)
 
     def rollout(self, x: np.ndarray, *, record: bool = False, render_every: int = 0,
                 seconds: float | None = None) -> tuple[Evaluation, RolloutTrace | None]:

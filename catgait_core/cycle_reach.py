@@ -1,0 +1,180 @@
+"""One gait cycle's reach violation for many genomes at once, bit for bit what the per-genome
+`trajectory.reach_violation(p, p.cycle_period + 2e-3, 1e-3)` says of each of them.
+
+The stride repair asks this ~6 times per offspring (a bisection over a motion factor), and per genome
+the cost was mostly Python and numpy call overhead on arrays of a few hundred samples. Here the rows
+of a population are stacked into (rows, samples) blocks, padded to the longest cycle of the block and
+masked, so each numpy call covers many genomes.
+
+Why it is the same number: every per-sample step is the same elementwise numpy operation on the same
+operands in the same order (elementwise ufuncs are exact per element, whatever the array's shape);
+the per-genome scalars that involve a transcendental (cos/sin of the body pitch, the forward
+kinematics of the touchdown pose) are computed by the same scalar calls as the per-genome path, not
+as arrays, so no libm-versus-SIMD difference can enter; reductions are maxima (exact) and the legs are
+combined with Python's `max` semantics (a NaN leg is skipped). Rows whose cycle is not a finite,
+moderate number of samples go through the per-genome function itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import comb
+
+import numpy as np
+
+from catgait_core import genome, kinematics
+from catgait_core.rover import LEG_NAMES, ROVER, RoverModel
+from catgait_core.trajectory import aep_level_pose, reach_violation
+
+DT = 1e-3
+CYCLE_EXTRA_S = 2e-3  # one cycle plus two samples, as the repair has always sampled it
+BLOCK_SAMPLES = 1 << 16  # rows x padded samples per block: a few hundred kB per temporary array
+MAX_SAMPLES = 1 << 17  # longer cycles (far outside the genome's bounds) take the per-genome path
+
+_I = {name: i for i, name in enumerate(genome.VAR_NAMES)}
+_THETA = np.arange(12).reshape(3, 4).T  # [leg, joint] -> gene index, as genome.decode lays it out
+
+
+@dataclass(frozen=True)
+class Poses:
+    """The factor-independent part of each row: cos/sin of the body pitch and the touchdown pose of
+    every leg in the level hip frame. The stride repair scales only stride and stance motion, so the
+    rows it tries for one offspring share that offspring's poses."""
+
+    c: np.ndarray  # (rows,)
+    s: np.ndarray
+    x_aep: np.ndarray  # (rows, 4)
+    z_aep: np.ndarray
+    psi_aep: np.ndarray
+
+    def take(self, idx: np.ndarray) -> Poses:
+        return Poses(self.c[idx], self.s[idx], self.x_aep[idx], self.z_aep[idx], self.psi_aep[idx])
+
+
+def poses(X: np.ndarray, model: RoverModel = ROVER) -> Poses:
+    """Per row, the scalars `trajectory.leg_plans` computes from the touchdown angles and the pitch,
+    by the very same scalar calls."""
+    X = np.asarray(X, dtype=np.float64).reshape(-1, genome.N_VAR)
+    n = len(X)
+    c, s = np.empty(n), np.empty(n)
+    xa, za, pa = np.empty((n, 4)), np.empty((n, 4)), np.empty((n, 4))
+    for i, row in enumerate(X):
+        pitch = float(row[_I["body_pitch"]])
+        ci, si = np.cos(pitch), np.sin(pitch)
+        c[i], s[i] = ci, si
+        theta = row[_THETA]
+        for k in range(4):
+            xa[i, k], za[i, k], pa[i, k] = aep_level_pose(k, theta[k], pitch, ci, si, model)
+    return Poses(c, s, xa, za, pa)
+
+
+def _cubic_ctrl(p0: np.ndarray, v0: np.ndarray | float, p1: np.ndarray, v1: np.ndarray | float,
+                duration: np.ndarray) -> list[np.ndarray]:
+    """`trajectory._cubic_ctrl` per row (columns of shape (rows, 1)), the same arithmetic."""
+    return [p0, p0 + v0 * duration / 3.0, p1 - v1 * duration / 3.0, p1]
+
+
+def _powers(s: np.ndarray, m: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """s**k and (1 - s)**k for k = 0..m, each the same numpy power `bezier_value` takes."""
+    one_s = 1.0 - s
+    return [s**k for k in range(m + 1)], [one_s**k for k in range(m + 1)]
+
+
+def _basis(pw: tuple[list[np.ndarray], list[np.ndarray]], m: int) -> list[np.ndarray]:
+    """The Bernstein terms `comb(m, k) * s**k * (1 - s)**(m - k)` exactly as `bezier_value` forms them
+    (left to right), computed once for every curve evaluated at the same `s`."""
+    s_k, one_s_k = pw
+    return [comb(m, k) * s_k[k] * one_s_k[m - k] for k in range(m + 1)]
+
+
+def _mod1(a: np.ndarray) -> np.ndarray:
+    """`np.mod(a, 1.0)` for finite a, cheaper: numpy's float remainder is fmod plus 1 when negative and
+    +0.0 for a zero; fmod(a, 1) = a - trunc(a) exactly (the difference is representable)."""
+    r = a - np.trunc(a)
+    out: np.ndarray = np.where(r < 0.0, r + 1.0, r + 0.0)  # + 0.0: -0.0 -> +0.0 as copysign(0, 1)
+    return out
+
+
+def _curve(basis: list[np.ndarray], ctrl: list[np.ndarray]) -> np.ndarray:
+    """`bezier_value`'s sum: 0 + term_0 * ctrl_0 + term_1 * ctrl_1 + ..., in that order."""
+    value = np.zeros(basis[0].shape)
+    for term, point in zip(basis, ctrl, strict=True):
+        value = value + term * point
+    return value
+
+
+def _block(X: np.ndarray, P: Poses, n: np.ndarray, model: RoverModel) -> np.ndarray:
+    """Reach violation of rows X (all with at least one sample), padded to the longest of them."""
+    col = lambda a: np.ascontiguousarray(a, dtype=np.float64)[:, None]  # noqa: E731 - (rows,) -> (rows, 1)
+    width = int(n.max())
+    t = (np.arange(width) * DT)[None, :]
+    valid = np.arange(width)[None, :] < n[:, None]
+    stride, pitch, V = col(X[:, _I["stride_length"]]), col(X[:, _I["body_pitch"]]), col(X[:, _I["speed"]])
+    t_c = stride / V
+    c, s = col(P.c), col(P.s)
+    worst = np.full(len(X), -np.inf)
+    for k, leg in enumerate(LEG_NAMES):
+        duty = col(X[:, _I[f"duty_{leg}"]])
+        phase = col(X[:, _I[f"phase_{leg}"]]) if k else 0.0
+        x_a, z_a, psi_a = col(P.x_aep[:, k]), col(P.z_aep[:, k]), col(P.psi_aep[:, k])
+        # trajectory.leg_plans
+        x_p = x_a - V * duty * t_c
+        z_p = z_a - col(X[:, _I[f"z_net_{leg}"]])
+        psi_p = psi_a + col(X[:, _I[f"psi_net_{leg}"]])
+        ts = duty * t_c
+        tw = (1.0 - duty) * t_c
+        # trajectory.leg_cartesian (rates=False)
+        cyc = _mod1(t / t_c - phase) * t_c
+        in_stance = cyc < ts
+        s_st = np.clip(cyc / ts, 0.0, 1.0)
+        s_sw = np.clip((cyc - ts) / tw, 0.0, 1.0)
+        zmid = 0.5 * (z_p + z_a) + 8.0 * col(X[:, _I[f"clearance_{leg}"]]) / 3.0
+        pd_a, pd_p = col(X[:, _I[f"psidot_aep_{leg}"]]), col(X[:, _I[f"psidot_pep_{leg}"]])
+        pw_sw = _powers(s_sw, 4)
+        b_st, b_sw, b_sw4 = _basis(_powers(s_st, 3), 3), _basis(pw_sw, 3), _basis(pw_sw, 4)
+        x = np.where(in_stance, _curve(b_st, _cubic_ctrl(x_a, -V, x_p, -V, ts)),
+                     _curve(b_sw, _cubic_ctrl(x_p, -V, x_a, -V, tw)))
+        z = np.where(in_stance, _curve(b_st, _cubic_ctrl(z_a, 0.0, z_p, 0.0, ts)),
+                     _curve(b_sw4, [z_p, z_p, zmid, z_a, z_a]))
+        psi = np.where(in_stance, _curve(b_st, _cubic_ctrl(psi_a, pd_a, psi_p, pd_p, ts)),
+                       _curve(b_sw, _cubic_ctrl(psi_p, pd_p, psi_a, pd_a, tw)))
+        # trajectory.reach_violation: level -> body frame, then the knee cosine
+        xb, zb = c * x + s * z, -s * x + c * z
+        viol = kinematics.reach_violation(k, xb, zb, psi - pitch, model=model)
+        leg_max = np.max(np.where(valid, viol, -np.inf), axis=1)
+        worst = np.where(leg_max > worst, leg_max, worst)  # Python's max(worst, leg_max): NaN skipped
+    return worst
+
+
+def cycle_reach(X: np.ndarray, P: Poses | None = None, model: RoverModel = ROVER) -> np.ndarray:
+    """For every row x of X: `reach_violation(decode(x), decode(x).cycle_period + 2e-3, 1e-3)`.
+
+    `P` are the rows' poses (`poses(X)`), passed in when the caller asks about many rows sharing them.
+    """
+    X = np.asarray(X, dtype=np.float64).reshape(-1, genome.N_VAR)
+    out = np.empty(len(X))
+    if len(X) == 0:
+        return out
+    P = poses(X, model) if P is None else P
+    stride, V = X[:, _I["stride_length"]], X[:, _I["speed"]]
+    with np.errstate(all="ignore"):
+        q = (stride / V + CYCLE_EXTRA_S) / DT
+        sane = np.isfinite(q) & (q >= 0.0) & (q < MAX_SAMPLES)
+    n = np.where(sane, np.rint(np.where(sane, q, 0.0)), 0).astype(np.int64)
+    for i in np.flatnonzero(~sane):  # the per-genome function decides (and raises as it would)
+        p = genome.decode(X[i])
+        out[i] = reach_violation(p, p.cycle_period + CYCLE_EXTRA_S, DT, model)
+    empty = sane & (n == 0)
+    out[empty] = -1.0  # as reach_violation says of an empty trial
+    rows = np.flatnonzero(sane & (n > 0))
+    rows = rows[np.argsort(n[rows], kind="stable")]  # similar lengths together: little padding
+    start = 0
+    while start < len(rows):
+        stop = start + 1
+        while stop < len(rows) and (stop - start + 1) * n[rows[stop]] <= BLOCK_SAMPLES:
+            stop += 1
+        idx = rows[start:stop]
+        with np.errstate(all="ignore"):
+            out[idx] = _block(X[idx], P.take(idx), n[idx], model)
+        start = stop
+    return out
