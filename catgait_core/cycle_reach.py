@@ -28,8 +28,9 @@ from catgait_core.trajectory import aep_level_pose, reach_violation
 
 DT = 1e-3
 CYCLE_EXTRA_S = 2e-3  # one cycle plus two samples, as the repair has always sampled it
-BLOCK_SAMPLES = 1 << 16  # rows x padded samples per block: a few hundred kB per temporary array
+BLOCK_SAMPLES = 1 << 12  # rows x padded samples per block: its temporaries (32 kB each) stay in cache
 MAX_SAMPLES = 1 << 17  # longer cycles (far outside the genome's bounds) take the per-genome path
+COARSE = 8  # within_margin looks at every COARSE-th sample first
 
 _I = {name: i for i, name in enumerate(genome.VAR_NAMES)}
 _THETA = np.arange(12).reshape(3, 4).T  # [leg, joint] -> gene index, as genome.decode lays it out
@@ -103,24 +104,29 @@ def _curve(basis: list[np.ndarray], ctrl: list[np.ndarray]) -> np.ndarray:
     return value
 
 
-def _block(X: np.ndarray, P: Poses, n: np.ndarray, model: RoverModel) -> np.ndarray:
-    """Reach violation of rows X (all with at least one sample), padded to the longest of them."""
-    col = lambda a: np.ascontiguousarray(a, dtype=np.float64)[:, None]  # noqa: E731 - (rows,) -> (rows, 1)
-    width = int(n.max())
-    t = (np.arange(width) * DT)[None, :]
-    valid = np.arange(width)[None, :] < n[:, None]
-    stride, pitch, V = col(X[:, _I["stride_length"]]), col(X[:, _I["body_pitch"]]), col(X[:, _I["speed"]])
+def _col(a: np.ndarray) -> np.ndarray:
+    """(rows,) -> a contiguous (rows, 1) column, broadcast against the samples."""
+    return np.ascontiguousarray(a, dtype=np.float64)[:, None]
+
+
+def _block(X: np.ndarray, P: Poses, n: np.ndarray, step: int, model: RoverModel) -> np.ndarray:
+    """Reach violation of rows X (all with at least one sample) over their samples 0, step, 2 step, ...
+    (step 1: all of them), padded to the longest row and masked."""
+    cols = np.arange(0, int(n.max()), step)
+    t = (cols * DT)[None, :]  # the same values as np.arange(n) * dt
+    valid = cols[None, :] < n[:, None]
+    stride, pitch, V = _col(X[:, _I["stride_length"]]), _col(X[:, _I["body_pitch"]]), _col(X[:, _I["speed"]])
     t_c = stride / V
-    c, s = col(P.c), col(P.s)
+    c, s = _col(P.c), _col(P.s)
     worst = np.full(len(X), -np.inf)
     for k, leg in enumerate(LEG_NAMES):
-        duty = col(X[:, _I[f"duty_{leg}"]])
-        phase = col(X[:, _I[f"phase_{leg}"]]) if k else 0.0
-        x_a, z_a, psi_a = col(P.x_aep[:, k]), col(P.z_aep[:, k]), col(P.psi_aep[:, k])
+        duty = _col(X[:, _I[f"duty_{leg}"]])
+        phase = _col(X[:, _I[f"phase_{leg}"]]) if k else 0.0
+        x_a, z_a, psi_a = _col(P.x_aep[:, k]), _col(P.z_aep[:, k]), _col(P.psi_aep[:, k])
         # trajectory.leg_plans
         x_p = x_a - V * duty * t_c
-        z_p = z_a - col(X[:, _I[f"z_net_{leg}"]])
-        psi_p = psi_a + col(X[:, _I[f"psi_net_{leg}"]])
+        z_p = z_a - _col(X[:, _I[f"z_net_{leg}"]])
+        psi_p = psi_a + _col(X[:, _I[f"psi_net_{leg}"]])
         ts = duty * t_c
         tw = (1.0 - duty) * t_c
         # trajectory.leg_cartesian (rates=False)
@@ -128,8 +134,8 @@ def _block(X: np.ndarray, P: Poses, n: np.ndarray, model: RoverModel) -> np.ndar
         in_stance = cyc < ts
         s_st = np.clip(cyc / ts, 0.0, 1.0)
         s_sw = np.clip((cyc - ts) / tw, 0.0, 1.0)
-        zmid = 0.5 * (z_p + z_a) + 8.0 * col(X[:, _I[f"clearance_{leg}"]]) / 3.0
-        pd_a, pd_p = col(X[:, _I[f"psidot_aep_{leg}"]]), col(X[:, _I[f"psidot_pep_{leg}"]])
+        zmid = 0.5 * (z_p + z_a) + 8.0 * _col(X[:, _I[f"clearance_{leg}"]]) / 3.0
+        pd_a, pd_p = _col(X[:, _I[f"psidot_aep_{leg}"]]), _col(X[:, _I[f"psidot_pep_{leg}"]])
         pw_sw = _powers(s_sw, 4)
         b_st, b_sw, b_sw4 = _basis(_powers(s_st, 3), 3), _basis(pw_sw, 3), _basis(pw_sw, 4)
         x = np.where(in_stance, _curve(b_st, _cubic_ctrl(x_a, -V, x_p, -V, ts)),
@@ -146,6 +152,45 @@ def _block(X: np.ndarray, P: Poses, n: np.ndarray, model: RoverModel) -> np.ndar
     return worst
 
 
+def _samples(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Samples per row as the per-genome path counts them (round half to even, as Python's round),
+    and which rows the batched blocks take (a finite, moderate count)."""
+    stride, V = X[:, _I["stride_length"]], X[:, _I["speed"]]
+    with np.errstate(all="ignore"):
+        q = (stride / V + CYCLE_EXTRA_S) / DT
+        sane = np.isfinite(q) & (q >= 0.0) & (q < MAX_SAMPLES)
+    return np.where(sane, np.rint(np.where(sane, q, 0.0)), 0).astype(np.int64), sane
+
+
+def _per_genome(x: np.ndarray, model: RoverModel) -> float:
+    p = genome.decode(x)
+    return reach_violation(p, p.cycle_period + CYCLE_EXTRA_S, DT, model)
+
+
+def _blocks(rows: np.ndarray, n: np.ndarray, step: int) -> list[np.ndarray]:
+    """`rows` sorted by length (little padding), cut into blocks of about BLOCK_SAMPLES samples."""
+    rows = rows[np.argsort(n[rows], kind="stable")]
+    width = -(-n[rows] // step)
+    out, start = [], 0
+    while start < len(rows):
+        stop = start + 1
+        while stop < len(rows) and (stop - start + 1) * width[stop] <= BLOCK_SAMPLES:
+            stop += 1
+        out.append(rows[start:stop])
+        start = stop
+    return out
+
+
+def _run(X: np.ndarray, P: Poses, n: np.ndarray, rows: np.ndarray, step: int, model: RoverModel) -> np.ndarray:
+    """`_block` over `rows` in blocks; the values in the order of `rows`."""
+    out = np.empty(len(X))
+    with np.errstate(all="ignore"):
+        for idx in _blocks(rows, n, step):
+            out[idx] = _block(X[idx], P.take(idx), n[idx], step, model)
+    picked: np.ndarray = out[rows]
+    return picked
+
+
 def cycle_reach(X: np.ndarray, P: Poses | None = None, model: RoverModel = ROVER) -> np.ndarray:
     """For every row x of X: `reach_violation(decode(x), decode(x).cycle_period + 2e-3, 1e-3)`.
 
@@ -156,25 +201,38 @@ def cycle_reach(X: np.ndarray, P: Poses | None = None, model: RoverModel = ROVER
     if len(X) == 0:
         return out
     P = poses(X, model) if P is None else P
-    stride, V = X[:, _I["stride_length"]], X[:, _I["speed"]]
-    with np.errstate(all="ignore"):
-        q = (stride / V + CYCLE_EXTRA_S) / DT
-        sane = np.isfinite(q) & (q >= 0.0) & (q < MAX_SAMPLES)
-    n = np.where(sane, np.rint(np.where(sane, q, 0.0)), 0).astype(np.int64)
+    n, sane = _samples(X)
     for i in np.flatnonzero(~sane):  # the per-genome function decides (and raises as it would)
-        p = genome.decode(X[i])
-        out[i] = reach_violation(p, p.cycle_period + CYCLE_EXTRA_S, DT, model)
-    empty = sane & (n == 0)
-    out[empty] = -1.0  # as reach_violation says of an empty trial
+        out[i] = _per_genome(X[i], model)
+    out[sane & (n == 0)] = -1.0  # as reach_violation says of an empty trial
     rows = np.flatnonzero(sane & (n > 0))
-    rows = rows[np.argsort(n[rows], kind="stable")]  # similar lengths together: little padding
-    start = 0
-    while start < len(rows):
-        stop = start + 1
-        while stop < len(rows) and (stop - start + 1) * n[rows[stop]] <= BLOCK_SAMPLES:
-            stop += 1
-        idx = rows[start:stop]
-        with np.errstate(all="ignore"):
-            out[idx] = _block(X[idx], P.take(idx), n[idx], model)
-        start = stop
+    out[rows] = _run(X, P, n, rows, 1, model)
+    return out
+
+
+def within_margin(X: np.ndarray, margin: float, P: Poses | None = None, model: RoverModel = ROVER) -> np.ndarray:
+    """`cycle_reach(X, P) <= -margin` per row, with less work: a row one of whose samples already
+    exceeds -margin is out, whatever its other samples, so every COARSE-th sample is looked at first
+    and only the rows that pass it are checked at every sample.
+
+    Exact where every sample is finite (a leg with a NaN sample would be skipped by the maximum, so one
+    sample could not decide): rows with finite genes of moderate size, duty factors strictly inside
+    (0, 1) and a sane cycle; every other row goes through `cycle_reach` itself.
+    """
+    X = np.asarray(X, dtype=np.float64).reshape(-1, genome.N_VAR)
+    if len(X) == 0:
+        return np.zeros(0, dtype=bool)
+    P = poses(X, model) if P is None else P
+    n, sane = _samples(X)
+    duty = X[:, [_I[f"duty_{leg}"] for leg in LEG_NAMES]]
+    finite = np.isfinite(X).all(axis=1) & (np.abs(X) < 1e3).all(axis=1)
+    ok_duty = ((duty > 0.0) & (duty < 1.0)).all(axis=1)
+    fast = sane & (n > 0) & finite & ok_duty
+    out = np.zeros(len(X), dtype=bool)
+    slow = np.flatnonzero(~fast)
+    if len(slow):
+        out[slow] = cycle_reach(X[slow], P.take(slow), model) <= -margin
+    rows = np.flatnonzero(fast)
+    passed = rows[_run(X, P, n, rows, COARSE, model) <= -margin]
+    out[passed] = _run(X, P, n, passed, 1, model) <= -margin
     return out

@@ -73,20 +73,19 @@ def repair_motion(X: np.ndarray, xl: np.ndarray) -> np.ndarray:
     """
     X = np.array(X, dtype=np.float64, copy=True).reshape(-1, genome.N_VAR)
     P = cycle_reach.poses(X)
-    # `not (r <= -margin)` and `not (r > -margin)` as the row loop tests them, so a NaN goes the same way
-    cand = np.flatnonzero(~(cycle_reach.cycle_reach(X, P) <= -REPAIR_MARGIN))
+    # the reach is never NaN (a NaN leg is skipped), so `r > -margin` is `not (r <= -margin)`
+    cand = np.flatnonzero(~cycle_reach.within_margin(X, REPAIR_MARGIN, P))
     if len(cand) == 0:
         return X
-    at_zero = cycle_reach.cycle_reach(_scaled_rows(X[cand], np.zeros(len(cand)), xl), P.take(cand))
-    keep = ~(at_zero > -REPAIR_MARGIN)
-    fix = cand[keep]
+    fix = cand[cycle_reach.within_margin(_scaled_rows(X[cand], np.zeros(len(cand)), xl), REPAIR_MARGIN,
+                                         P.take(cand))]
     if len(fix) == 0:
         return X
     Xf, Pf = X[fix], P.take(fix)
     ok, bad = np.zeros(len(fix)), np.ones(len(fix))
     for _ in range(REPAIR_BISECTIONS):
         mid = 0.5 * (ok + bad)
-        good = cycle_reach.cycle_reach(_scaled_rows(Xf, mid, xl), Pf) <= -REPAIR_MARGIN
+        good = cycle_reach.within_margin(_scaled_rows(Xf, mid, xl), REPAIR_MARGIN, Pf)
         ok, bad = np.where(good, mid, ok), np.where(good, bad, mid)
     X[fix] = _scaled_rows(Xf, ok, xl)
     return X

@@ -119,3 +119,15 @@ def test_batched_repair_with_a_speed_window_and_free_phases() -> None:
     rng = np.random.default_rng(21)
     X = problem.xl + rng.random((80, genome.N_VAR)) * (problem.xu - problem.xl)
     assert problem.repair(X).tobytes() == rowwise_repair(X, problem.xl).tobytes()
+
+
+def test_within_margin_is_the_exact_comparison_also_on_the_boundary() -> None:
+    """The coarse first look decides only rows that some sample already puts out; the rest are
+    compared at every sample, so a row exactly on the margin is still in."""
+    X = _genomes(5)
+    r = _reference_reach(X)
+    for margin in (0.02, 0.0, -0.01, float(-r[3]), float(-r[40]), float(-np.median(r))):
+        assert np.array_equal(cycle_reach.within_margin(X, margin), r <= -margin)
+    nan_row = X[:2].copy()
+    nan_row[0, genome.VAR_NAMES.index("psi_net_HL")] = np.nan  # the per-genome rule for non-finite rows
+    assert np.array_equal(cycle_reach.within_margin(nan_row, 0.02), _reference_reach(nan_row) <= -0.02)
