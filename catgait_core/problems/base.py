@@ -45,7 +45,17 @@ class Evaluation:
 
 
 def jsonable(value: Any) -> Any:
-    """Turn numpy scalars/arrays into plain Python; non-finite floats into None (JSON has no NaN)."""
+    """Turn numpy scalars/arrays into plain Python; non-finite floats into None (JSON has no NaN).
+
+    The coordinator converts every result's metrics (a cpg-gru result holds a speed trace of
+    hundreds of floats), so plain floats and lists of them take a short path to the same output."""
+    kind = type(value)
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if kind is list and all(type(v) is float for v in value):
+        return [v if math.isfinite(v) else None for v in value]
+    if kind is str or kind is bool or kind is int or value is None:
+        return value
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
