@@ -18,7 +18,6 @@ moderate number of samples go through the per-genome function itself.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import comb
 
 import numpy as np
 
@@ -75,17 +74,18 @@ def _cubic_ctrl(p0: np.ndarray, v0: np.ndarray | float, p1: np.ndarray, v1: np.n
     return [p0, p0 + v0 * duration / 3.0, p1 - v1 * duration / 3.0, p1]
 
 
-def _powers(s: np.ndarray, m: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """s**k and (1 - s)**k for k = 0..m, each the same numpy power `bezier_value` takes."""
+def _cubic_basis(s: np.ndarray) -> list[np.ndarray]:
+    """The Bernstein terms `comb(3, k) * s**k * (1 - s)**(3 - k)` exactly as `bezier_value` forms
+    them (left to right, the same numpy powers). Numpy takes `x**0` as ones and `x**1` as a copy, so
+    the factors `1 * s**0` and `(1 - s)**0` are exact ones and are left out."""
     one_s = 1.0 - s
-    return [s**k for k in range(m + 1)], [one_s**k for k in range(m + 1)]
+    return [one_s**3, 3 * s * one_s**2, 3 * s**2 * one_s, s**3]
 
 
-def _basis(pw: tuple[list[np.ndarray], list[np.ndarray]], m: int) -> list[np.ndarray]:
-    """The Bernstein terms `comb(m, k) * s**k * (1 - s)**(m - k)` exactly as `bezier_value` forms them
-    (left to right), computed once for every curve evaluated at the same `s`."""
-    s_k, one_s_k = pw
-    return [comb(m, k) * s_k[k] * one_s_k[m - k] for k in range(m + 1)]
+def _quartic_basis(s: np.ndarray) -> list[np.ndarray]:
+    """As `_cubic_basis`, for order 4."""
+    one_s = 1.0 - s
+    return [one_s**4, 4 * s * one_s**3, 6 * s**2 * one_s**2, 4 * s**3 * one_s, s**4]
 
 
 def _mod1(a: np.ndarray) -> np.ndarray:
@@ -97,11 +97,18 @@ def _mod1(a: np.ndarray) -> np.ndarray:
 
 
 def _curve(basis: list[np.ndarray], ctrl: list[np.ndarray]) -> np.ndarray:
-    """`bezier_value`'s sum: 0 + term_0 * ctrl_0 + term_1 * ctrl_1 + ..., in that order."""
-    value = np.zeros(basis[0].shape)
-    for term, point in zip(basis, ctrl, strict=True):
+    """`bezier_value`'s sum: 0 + term_0 * ctrl_0 + term_1 * ctrl_1 + ..., in that order (the first
+    addition written `term_0 * ctrl_0 + 0.0`: IEEE addition commutes, and it turns -0.0 into +0.0 as
+    the zeros did)."""
+    value: np.ndarray = basis[0] * ctrl[0] + 0.0
+    for term, point in zip(basis[1:], ctrl[1:], strict=True):
         value = value + term * point
     return value
+
+
+def _either(mask: np.ndarray, a: list[np.ndarray], b: list[np.ndarray]) -> list[np.ndarray]:
+    """Control points per sample: the stance curve's where `mask`, the swing curve's elsewhere."""
+    return [np.where(mask, p, q) for p, q in zip(a, b, strict=True)]
 
 
 def _col(a: np.ndarray) -> np.ndarray:
@@ -136,14 +143,15 @@ def _block(X: np.ndarray, P: Poses, n: np.ndarray, step: int, model: RoverModel)
         s_sw = np.clip((cyc - ts) / tw, 0.0, 1.0)
         zmid = 0.5 * (z_p + z_a) + 8.0 * _col(X[:, _I[f"clearance_{leg}"]]) / 3.0
         pd_a, pd_p = _col(X[:, _I[f"psidot_aep_{leg}"]]), _col(X[:, _I[f"psidot_pep_{leg}"]])
-        pw_sw = _powers(s_sw, 4)
-        b_st, b_sw, b_sw4 = _basis(_powers(s_st, 3), 3), _basis(pw_sw, 3), _basis(pw_sw, 4)
-        x = np.where(in_stance, _curve(b_st, _cubic_ctrl(x_a, -V, x_p, -V, ts)),
-                     _curve(b_sw, _cubic_ctrl(x_p, -V, x_a, -V, tw)))
-        z = np.where(in_stance, _curve(b_st, _cubic_ctrl(z_a, 0.0, z_p, 0.0, ts)),
-                     _curve(b_sw4, [z_p, z_p, zmid, z_a, z_a]))
-        psi = np.where(in_stance, _curve(b_st, _cubic_ctrl(psi_a, pd_a, psi_p, pd_p, ts)),
-                       _curve(b_sw, _cubic_ctrl(psi_p, pd_p, psi_a, pd_a, tw)))
+        # x and psi are cubic in stance and in swing: one cubic per sample, at that sample's own
+        # parameter and with its own phase's control points, is elementwise the very value
+        # `np.where(stance, curve_st, curve_sw)` picks, at half the cost
+        cubic = _cubic_basis(np.where(in_stance, s_st, s_sw))
+        x = _curve(cubic, _either(in_stance, _cubic_ctrl(x_a, -V, x_p, -V, ts), _cubic_ctrl(x_p, -V, x_a, -V, tw)))
+        psi = _curve(cubic, _either(in_stance, _cubic_ctrl(psi_a, pd_a, psi_p, pd_p, ts),
+                                    _cubic_ctrl(psi_p, pd_p, psi_a, pd_a, tw)))
+        z = np.where(in_stance, _curve(cubic, _cubic_ctrl(z_a, 0.0, z_p, 0.0, ts)),
+                     _curve(_quartic_basis(s_sw), [z_p, z_p, zmid, z_a, z_a]))
         # trajectory.reach_violation: level -> body frame, then the knee cosine
         xb, zb = c * x + s * z, -s * x + c * z
         viol = kinematics.reach_violation(k, xb, zb, psi - pitch, model=model)
