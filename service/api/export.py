@@ -5,7 +5,8 @@ generation order, with its position, the (generation, index) of its evaluation, 
 constraint violation, feasibility, objectives, constraints, and its genome where retention kept it.
 JSON and NPZ add the job (spec, problem description) and the Pareto archive (whose genomes are always
 kept). CSV and JSON are streamed generation by generation from their own session, so a 2000-generation
-job is never held in memory; NPZ (a zip) is written to a spooled temporary file first.
+job is never held in memory; NPZ (a zip) gathers each array in a temporary file, then writes the zip
+to a spooled temporary file, so it too holds one batch of generations at a time.
 
 - CSV: header `generation,position,origin_generation,origin_index,rank,crowding,cv,feasible`, then
   `f_<objective>`, `g_<constraint>`, `x_<variable>` (prefixed: fixed-speed has both an objective and a
@@ -26,6 +27,7 @@ import io
 import json
 import math
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from typing import Any, Literal
 
@@ -125,47 +127,90 @@ def iter_json(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
         yield ('], "archive": ' + dumps(archive) + "}").encode()
 
 
+_NPZ_COLUMNS = ("generation", "position", "origin", "rank", "crowding", "cv", "F", "G", "X", "X_row")
+
+
+class _Column:
+    """One NPZ array gathered generation by generation into a temporary file (raw C-order bytes), so
+    the export holds one batch of generations in memory, not the whole job."""
+
+    def __init__(self) -> None:
+        self.file = tempfile.TemporaryFile()  # noqa: SIM115 - closed by iter_npz when it ends
+        self.dtype: np.dtype | None = None
+        self.tail: tuple[int, ...] = ()
+        self.rows = 0
+
+    def append(self, part: np.ndarray) -> None:
+        if self.dtype is None:
+            self.dtype, self.tail = part.dtype, part.shape[1:]
+        elif part.dtype != self.dtype or part.shape[1:] != self.tail:
+            # what np.concatenate would do: the common type (never expected: every part is the same)
+            raise ValueError(f"export column changes from {self.dtype}{self.tail} to {part.dtype}{part.shape[1:]}")
+        self.file.write(np.ascontiguousarray(part).tobytes())
+        self.rows += len(part)
+
+    def write_npy(self, out: Any, empty: np.ndarray) -> None:
+        """The .npy member `np.save` would write for the concatenation (or `empty` when no part came)."""
+        if self.dtype is None:
+            np.lib.format.write_array(out, empty, allow_pickle=False)
+            return
+        header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False,
+                  "shape": (self.rows, *self.tail)}
+        np.lib.format.write_array_header_1_0(out, header)
+        self.file.seek(0)
+        while chunk := self.file.read(CHUNK * 16):
+            out.write(chunk)
+
+
 def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
-    with sessions() as s:
-        meta = _job_meta(s, job_id)
-        onames, cnames, vnames = _names(meta)
-        cols: dict[str, list[np.ndarray]] = {k: [] for k in ("generation", "position", "origin", "rank",
-                                                           "crowding", "cv", "F", "G", "X", "X_row")}
-        rows = 0
-        for pop in api_reads.iter_populations(s, job_id=job_id):
-            n = len(pop.F)
-            cols["generation"].append(np.full(n, pop.gen, dtype=np.int64))
-            cols["position"].append(np.arange(n, dtype=np.int64))
-            cols["origin"].append(pop.origin.astype(np.int64))
-            cols["rank"].append(pop.rank.astype(np.int64))
-            cols["crowding"].append(pop.crowding.astype(np.float64))
-            cols["cv"].append(pop.CV.astype(np.float64))
-            cols["F"].append(pop.F)
-            cols["G"].append(pop.G)
-            if pop.X is not None:
-                cols["X"].append(pop.X)
-                cols["X_row"].append(np.arange(rows, rows + n, dtype=np.int64))
-            rows += n
-        arch = queries.archive(s, job_id=job_id)
-    widths = {"origin": 2, "F": len(onames), "G": len(cnames), "X": len(vnames)}
-    arrays: dict[str, np.ndarray] = {}
-    for key, parts in cols.items():
-        if parts:
-            arrays[key] = np.concatenate(parts)
-        elif key in widths:
-            arrays[key] = np.empty((0, widths[key]))
-        else:
-            arrays[key] = np.empty(0, dtype=np.float64 if key in ("crowding", "cv") else np.int64)
-    arrays.update({f"archive_{k}": v for k, v in arch.items()})
-    arrays["objective_names"] = np.array(onames, dtype=str)
-    arrays["constraint_names"] = np.array(cnames, dtype=str)
-    arrays["var_names"] = np.array(vnames, dtype=str)
-    arrays["job_json"] = np.array(json.dumps(meta))
-    with tempfile.SpooledTemporaryFile(max_size=32 << 20) as f:
-        np.savez_compressed(f, **arrays)
-        f.seek(0)
-        while chunk := f.read(CHUNK):
-            yield chunk
+    """The NPZ of `numpy.savez_compressed` with the arrays below, written member by member from
+    per-column temporary files: memory stays at one batch of generations however long the job."""
+    cols = {key: _Column() for key in _NPZ_COLUMNS}
+    try:
+        with sessions() as s:
+            meta = _job_meta(s, job_id)
+            onames, cnames, vnames = _names(meta)
+            rows = 0
+            for pop in api_reads.iter_populations(s, job_id=job_id):
+                n = len(pop.F)
+                cols["generation"].append(np.full(n, pop.gen, dtype=np.int64))
+                cols["position"].append(np.arange(n, dtype=np.int64))
+                cols["origin"].append(pop.origin.astype(np.int64))
+                cols["rank"].append(pop.rank.astype(np.int64))
+                cols["crowding"].append(pop.crowding.astype(np.float64))
+                cols["cv"].append(pop.CV.astype(np.float64))
+                cols["F"].append(pop.F)
+                cols["G"].append(pop.G)
+                if pop.X is not None:
+                    cols["X"].append(pop.X)
+                    cols["X_row"].append(np.arange(rows, rows + n, dtype=np.int64))
+                rows += n
+            arch = queries.archive(s, job_id=job_id)
+        widths = {"origin": 2, "F": len(onames), "G": len(cnames), "X": len(vnames)}
+        small: dict[str, np.ndarray] = {f"archive_{k}": v for k, v in arch.items()}
+        small["objective_names"] = np.array(onames, dtype=str)
+        small["constraint_names"] = np.array(cnames, dtype=str)
+        small["var_names"] = np.array(vnames, dtype=str)
+        small["job_json"] = np.array(json.dumps(meta))
+        with tempfile.SpooledTemporaryFile(max_size=32 << 20) as f:
+            with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+                for key, col in cols.items():
+                    empty: np.ndarray
+                    if key in widths:
+                        empty = np.empty((0, widths[key]))
+                    else:
+                        empty = np.empty(0, dtype=np.float64 if key in ("crowding", "cv") else np.int64)
+                    with zf.open(f"{key}.npy", mode="w", force_zip64=True) as member:
+                        col.write_npy(member, empty)
+                for key, value in small.items():
+                    with zf.open(f"{key}.npy", mode="w", force_zip64=True) as member:
+                        np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+            f.seek(0)
+            while chunk := f.read(CHUNK):
+                yield chunk
+    finally:
+        for col in cols.values():
+            col.file.close()
 
 
 EXPORTERS = {"csv": iter_csv, "json": iter_json, "npz": iter_npz}

@@ -1,0 +1,64 @@
+"""The NPZ export written column by column equals the one built from whole concatenated arrays."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+
+from service.api.export import iter_npz
+from service.storage import api_reads, queries
+from service.storage import repository as repo
+from tests.service.job_states import _spec, completed_job
+
+
+def whole_arrays_npz(sessions, job_id: int) -> bytes:  # type: ignore[no-untyped-def]
+    """The export as it was built before: every array of the job concatenated in memory, then saved."""
+    with sessions() as s:
+        job = repo.get_job(s, job_id=job_id)
+        d = job.problem_description
+        meta = {"id": job.id, "name": job.name, "problem": job.problem, "status": job.status, "spec": job.spec,
+                "problem_description": d, "generations_done": job.generations_done,
+                "evaluations_done": job.evaluations_done}
+        cols: dict[str, list[np.ndarray]] = {k: [] for k in ("generation", "position", "origin", "rank",
+                                                           "crowding", "cv", "F", "G", "X", "X_row")}
+        rows = 0
+        for pop in api_reads.iter_populations(s, job_id=job_id):
+            n = len(pop.F)
+            cols["generation"].append(np.full(n, pop.gen, dtype=np.int64))
+            cols["position"].append(np.arange(n, dtype=np.int64))
+            cols["origin"].append(pop.origin.astype(np.int64))
+            cols["rank"].append(pop.rank.astype(np.int64))
+            cols["crowding"].append(pop.crowding.astype(np.float64))
+            cols["cv"].append(pop.CV.astype(np.float64))
+            cols["F"].append(pop.F)
+            cols["G"].append(pop.G)
+            if pop.X is not None:
+                cols["X"].append(pop.X)
+                cols["X_row"].append(np.arange(rows, rows + n, dtype=np.int64))
+            rows += n
+        arch = queries.archive(s, job_id=job_id)
+    arrays = {k: np.concatenate(v) for k, v in cols.items()}
+    arrays.update({f"archive_{k}": v for k, v in arch.items()})
+    arrays["objective_names"] = np.array(d["objective_names"], dtype=str)
+    arrays["constraint_names"] = np.array(d["constraint_names"], dtype=str)
+    arrays["var_names"] = np.array(d["var_names"], dtype=str)
+    arrays["job_json"] = np.array(json.dumps(meta))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def test_npz_export_equals_the_whole_array_export(sessions) -> None:  # type: ignore[no-untyped-def]
+    # 25 generations: more than one batch of the population reader; genomes kept every 4th
+    job_id = completed_job(sessions, _spec(seed=3, generations=25, keep_every_k=4), "npz", generations=25)
+    got = np.load(io.BytesIO(b"".join(iter_npz(sessions, job_id))), allow_pickle=False)
+    want = np.load(io.BytesIO(whole_arrays_npz(sessions, job_id)), allow_pickle=False)
+    assert sorted(got.files) == sorted(want.files)
+    for key in want.files:
+        a, b = got[key], want[key]
+        assert (a.dtype, a.shape) == (b.dtype, b.shape), key
+        assert a.tobytes() == b.tobytes(), key
+    assert got["X"].shape == (8 * 8, 43)  # generations 1, 4, 8, ..., 24 and the newest keep their genomes
+    assert got["F"].shape == (25 * 8, 2)
