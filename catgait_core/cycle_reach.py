@@ -116,10 +116,28 @@ def _col(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)[:, None]
 
 
-def _block(X: np.ndarray, P: Poses, n: np.ndarray, step: int, model: RoverModel) -> np.ndarray:
-    """Reach violation of rows X (all with at least one sample) over their samples 0, step, 2 step, ...
-    (step 1: all of them), padded to the longest row and masked."""
-    cols = np.arange(0, int(n.max()), step)
+def _columns(width: int, which: str) -> np.ndarray:
+    """Sample numbers below `width`: all, every COARSE-th (0, COARSE, ...) or the rest."""
+    cols = np.arange(width)
+    if which == "coarse":
+        return cols[::COARSE]
+    if which == "rest":
+        return cols[cols % COARSE != 0]
+    return cols
+
+
+def _count(n: np.ndarray, which: str) -> np.ndarray:
+    """How many of a row's n samples `_columns` picks."""
+    coarse = -(-n // COARSE)
+    return coarse if which == "coarse" else n - coarse if which == "rest" else n
+
+
+def _block(X: np.ndarray, P: Poses, n: np.ndarray, which: str, model: RoverModel) -> np.ndarray:
+    """Reach violation of rows X (all with at least one sample) over their samples `which`, padded to
+    the longest row and masked (-inf for a row with none of them)."""
+    cols = _columns(int(n.max()), which)
+    if len(cols) == 0:
+        return np.full(len(X), -np.inf)
     t = (cols * DT)[None, :]  # the same values as np.arange(n) * dt
     valid = cols[None, :] < n[:, None]
     stride, pitch, V = _col(X[:, _I["stride_length"]]), _col(X[:, _I["body_pitch"]]), _col(X[:, _I["speed"]])
@@ -175,10 +193,10 @@ def _per_genome(x: np.ndarray, model: RoverModel) -> float:
     return reach_violation(p, p.cycle_period + CYCLE_EXTRA_S, DT, model)
 
 
-def _blocks(rows: np.ndarray, n: np.ndarray, step: int) -> list[np.ndarray]:
+def _blocks(rows: np.ndarray, n: np.ndarray, which: str) -> list[np.ndarray]:
     """`rows` sorted by length (little padding), cut into blocks of about BLOCK_SAMPLES samples."""
     rows = rows[np.argsort(n[rows], kind="stable")]
-    width = -(-n[rows] // step)
+    width = np.maximum(_count(n[rows], which), 1)
     out, start = [], 0
     while start < len(rows):
         stop = start + 1
@@ -189,12 +207,12 @@ def _blocks(rows: np.ndarray, n: np.ndarray, step: int) -> list[np.ndarray]:
     return out
 
 
-def _run(X: np.ndarray, P: Poses, n: np.ndarray, rows: np.ndarray, step: int, model: RoverModel) -> np.ndarray:
+def _run(X: np.ndarray, P: Poses, n: np.ndarray, rows: np.ndarray, which: str, model: RoverModel) -> np.ndarray:
     """`_block` over `rows` in blocks; the values in the order of `rows`."""
     out = np.empty(len(X))
     with np.errstate(all="ignore"):
-        for idx in _blocks(rows, n, step):
-            out[idx] = _block(X[idx], P.take(idx), n[idx], step, model)
+        for idx in _blocks(rows, n, which):
+            out[idx] = _block(X[idx], P.take(idx), n[idx], which, model)
     picked: np.ndarray = out[rows]
     return picked
 
@@ -214,14 +232,15 @@ def cycle_reach(X: np.ndarray, P: Poses | None = None, model: RoverModel = ROVER
         out[i] = _per_genome(X[i], model)
     out[sane & (n == 0)] = -1.0  # as reach_violation says of an empty trial
     rows = np.flatnonzero(sane & (n > 0))
-    out[rows] = _run(X, P, n, rows, 1, model)
+    out[rows] = _run(X, P, n, rows, "all", model)
     return out
 
 
 def within_margin(X: np.ndarray, margin: float, P: Poses | None = None, model: RoverModel = ROVER) -> np.ndarray:
     """`cycle_reach(X, P) <= -margin` per row, with less work: a row one of whose samples already
     exceeds -margin is out, whatever its other samples, so every COARSE-th sample is looked at first
-    and only the rows that pass it are checked at every sample.
+    and only the rows that pass it are checked at the other samples (the maximum of all is at most
+    -margin exactly when the maxima of both parts are).
 
     Exact where every sample is finite (a leg with a NaN sample would be skipped by the maximum, so one
     sample could not decide): rows with finite genes of moderate size, duty factors strictly inside
@@ -241,6 +260,6 @@ def within_margin(X: np.ndarray, margin: float, P: Poses | None = None, model: R
     if len(slow):
         out[slow] = cycle_reach(X[slow], P.take(slow), model) <= -margin
     rows = np.flatnonzero(fast)
-    passed = rows[_run(X, P, n, rows, COARSE, model) <= -margin]
-    out[passed] = _run(X, P, n, passed, 1, model) <= -margin
+    passed = rows[_run(X, P, n, rows, "coarse", model) <= -margin]
+    out[passed] = _run(X, P, n, passed, "rest", model) <= -margin  # the coarse samples are already in
     return out

@@ -61,6 +61,10 @@ def _genomes(seed: int) -> np.ndarray:
     outside = xl - 0.25 * (xu - xl) + rng.random((10, genome.N_VAR)) * 1.5 * (xu - xl)
     outside[:, [i_stride, i_speed]] = np.abs(outside[:, [i_stride, i_speed]]) + 0.05  # a cycle forward in time
     parts.append(outside)
+    short = np.repeat(reference_genome()[None, :], 4, axis=0)  # cycles of 2 to 11 samples: fewer than COARSE
+    short[:, i_speed] = xu[i_speed]
+    short[:, i_stride] = [1e-4, 0.005, 0.02, 0.03]
+    parts.append(short)
     return np.vstack(parts)
 
 
