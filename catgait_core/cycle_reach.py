@@ -118,11 +118,11 @@ def _col(a: np.ndarray) -> np.ndarray:
 
 def _columns(width: int, which: str) -> np.ndarray:
     """Sample numbers below `width`: all, every COARSE-th (0, COARSE, ...) or the rest."""
-    cols = np.arange(width)
+    cols: np.ndarray = np.arange(width)
     if which == "coarse":
-        return cols[::COARSE]
-    if which == "rest":
-        return cols[cols % COARSE != 0]
+        cols = cols[::COARSE]
+    elif which == "rest":
+        cols = cols[cols % COARSE != 0]
     return cols
 
 
