@@ -243,8 +243,8 @@ def within_margin(X: np.ndarray, margin: float, P: Poses | None = None, model: R
     -margin exactly when the maxima of both parts are).
 
     Exact where every sample is finite (a leg with a NaN sample would be skipped by the maximum, so one
-    sample could not decide): rows with finite genes of moderate size, duty factors strictly inside
-    (0, 1) and a sane cycle; every other row goes through `cycle_reach` itself.
+    sample could not decide): rows with finite genes of moderate size, positive stride and speed, duty
+    factors strictly inside (0, 1) and a sane cycle; every other row goes through `cycle_reach` itself.
     """
     X = np.asarray(X, dtype=np.float64).reshape(-1, genome.N_VAR)
     if len(X) == 0:
@@ -254,7 +254,8 @@ def within_margin(X: np.ndarray, margin: float, P: Poses | None = None, model: R
     duty = X[:, [_I[f"duty_{leg}"] for leg in LEG_NAMES]]
     finite = np.isfinite(X).all(axis=1) & (np.abs(X) < 1e3).all(axis=1)
     ok_duty = ((duty > 0.0) & (duty < 1.0)).all(axis=1)
-    fast = sane & (n > 0) & finite & ok_duty
+    forward = (X[:, _I["stride_length"]] > 0.0) & (X[:, _I["speed"]] > 0.0)  # a positive, finite cycle
+    fast = sane & (n > 0) & finite & ok_duty & forward
     out = np.zeros(len(X), dtype=bool)
     slow = np.flatnonzero(~fast)
     if len(slow):

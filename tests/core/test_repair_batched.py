@@ -132,6 +132,10 @@ def test_within_margin_is_the_exact_comparison_also_on_the_boundary() -> None:
     r = _reference_reach(X)
     for margin in (0.02, 0.0, -0.01, float(-r[3]), float(-r[40]), float(-np.median(r))):
         assert np.array_equal(cycle_reach.within_margin(X, margin), r <= -margin)
-    nan_row = X[:2].copy()
-    nan_row[0, genome.VAR_NAMES.index("psi_net_HL")] = np.nan  # the per-genome rule for non-finite rows
-    assert np.array_equal(cycle_reach.within_margin(nan_row, 0.02), _reference_reach(nan_row) <= -0.02)
+    odd = np.repeat(X[:1], 4, axis=0)
+    odd[0, genome.VAR_NAMES.index("psi_net_HL")] = np.nan  # the per-genome rule for non-finite rows
+    odd[1, genome.VAR_NAMES.index("stride_length")] = 0.0  # a cycle of no time: every sample NaN
+    odd[2, [genome.VAR_NAMES.index("stride_length"), genome.VAR_NAMES.index("speed")]] = -0.3, -0.8  # backwards
+    odd[3, genome.VAR_NAMES.index("duty_FR")] = 1.0  # no swing
+    with np.errstate(all="ignore"):  # a cycle of no time divides by zero, in either path
+        assert np.array_equal(cycle_reach.within_margin(odd, 0.02), _reference_reach(odd) <= -0.02)
