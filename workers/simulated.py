@@ -30,7 +30,7 @@ import numpy as np
 import ray
 
 from workers.base import TaskResult
-from workers.ray_evaluator import RayEvaluator, _Worker
+from workers.ray_evaluator import RayEvaluator, _Worker, unpack_genome
 
 
 def load_records(path: str | Path, kinds: tuple[str, ...] = ("late",)) -> list[dict[str, Any]]:
@@ -62,21 +62,23 @@ class SlotHost:
     async def info(self, slot: int) -> dict[str, Any]:
         return {"pid": os.getpid(), "host": socket.gethostname(), "slot": slot, "sim_host": self.host_index}
 
-    async def evaluate(self, slot: int, spec: Any, index: int, x: np.ndarray) -> TaskResult:
+    async def evaluate(self, slot: int, spec: Any, index: int, x: np.ndarray | bytes) -> TaskResult:
         lock = self.locks.setdefault(slot, asyncio.Lock())
         async with lock:  # one evaluation at a time per simulated worker, like a real actor
-            rec = pick(self.records, x)
+            rec = pick(self.records, unpack_genome(x))
             dt = float(rec["duration_s"]) * self.time_scale
             await asyncio.sleep(dt)
             ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
             return TaskResult(index, ev, None, dt, f"{self.name}/{slot}")
 
-    async def evaluate_many(self, slot: int, spec: Any, items: list[tuple[int, np.ndarray]]) -> list[TaskResult]:
+    async def evaluate_many(
+        self, slot: int, spec: Any, items: list[tuple[int, np.ndarray | bytes]]
+    ) -> list[TaskResult]:
         lock = self.locks.setdefault(slot, asyncio.Lock())
         out = []
         async with lock:  # the chunk's evaluations one after another, as `EvaluationActor.evaluate_many`
             for index, x in items:
-                rec = pick(self.records, x)
+                rec = pick(self.records, unpack_genome(x))
                 dt = float(rec["duration_s"]) * self.time_scale
                 await asyncio.sleep(dt)
                 ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
