@@ -30,7 +30,8 @@ import numpy as np
 import ray
 
 from workers.base import TaskResult
-from workers.ray_evaluator import RayEvaluator, _Worker, unpack_genome
+from workers.ray_actor import unpack_genome
+from workers.ray_evaluator import RayEvaluator, _Worker
 
 
 def load_records(path: str | Path, kinds: tuple[str, ...] = ("late",)) -> list[dict[str, Any]]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workers.ray_evaluator import pack_genome, unpack_genome
+from workers.ray_actor import pack_genome, unpack_genome
 
 
 def test_genome_bytes_round_trip_bit_for_bit() -> None:

@@ -7,24 +7,20 @@ import json
 
 import numpy as np
 
-from service.api.export import iter_npz
-from service.storage import api_reads, queries
-from service.storage import repository as repo
+from service.api.export import _job_meta, _names, iter_npz
+from service.storage import reads
 from tests.service.job_states import _spec, completed_job
 
 
 def whole_arrays_npz(sessions, job_id: int) -> bytes:  # type: ignore[no-untyped-def]
     """The export as it was built before: every array of the job concatenated in memory, then saved."""
     with sessions() as s:
-        job = repo.get_job(s, job_id=job_id)
-        d = job.problem_description
-        meta = {"id": job.id, "name": job.name, "problem": job.problem, "status": job.status, "spec": job.spec,
-                "problem_description": d, "generations_done": job.generations_done,
-                "evaluations_done": job.evaluations_done}
+        meta = _job_meta(s, job_id)
+        onames, cnames, vnames = _names(meta)
         cols: dict[str, list[np.ndarray]] = {k: [] for k in ("generation", "position", "origin", "rank",
                                                            "crowding", "cv", "F", "G", "X", "X_row")}
         rows = 0
-        for pop in api_reads.iter_populations(s, job_id=job_id):
+        for pop in reads.iter_populations(s, job_id=job_id):
             n = len(pop.F)
             cols["generation"].append(np.full(n, pop.gen, dtype=np.int64))
             cols["position"].append(np.arange(n, dtype=np.int64))
@@ -38,12 +34,12 @@ def whole_arrays_npz(sessions, job_id: int) -> bytes:  # type: ignore[no-untyped
                 cols["X"].append(pop.X)
                 cols["X_row"].append(np.arange(rows, rows + n, dtype=np.int64))
             rows += n
-        arch = queries.archive(s, job_id=job_id)
+        arch = reads.archive(s, job_id=job_id)
     arrays = {k: np.concatenate(v) for k, v in cols.items()}
-    arrays.update({f"archive_{k}": v for k, v in arch.items()})
-    arrays["objective_names"] = np.array(d["objective_names"], dtype=str)
-    arrays["constraint_names"] = np.array(d["constraint_names"], dtype=str)
-    arrays["var_names"] = np.array(d["var_names"], dtype=str)
+    arrays.update({f"archive_{k}": v for k, v in arch.arrays().items()})
+    arrays["objective_names"] = np.array(onames, dtype=str)
+    arrays["constraint_names"] = np.array(cnames, dtype=str)
+    arrays["var_names"] = np.array(vnames, dtype=str)
     arrays["job_json"] = np.array(json.dumps(meta))
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
