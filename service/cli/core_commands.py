@@ -15,12 +15,8 @@ from service.cli import CLIError
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="evaluate one gait genome in PyBullet and print its results")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--reference", action="store_true", help="the built-in reference walk")
-    src.add_argument("--genome", metavar="FILE.json", help='{"variables": {...}} or {"x": [...]}')
-    p.add_argument("--seconds", type=float, default=None, help="trial length (default 5 s)")
-    p.add_argument("--profile", default=None, metavar="V0:V1:SECONDS",
-                   help="speed profile for a 2407-parameter CPG+GRU genome (default 1:2:8)")
+    add_genome_options(p, genome='{"variables": {...}} or {"x": [...]}', seconds="trial length (default 5 s)",
+                       profile="speed profile for a 2407-parameter CPG+GRU genome (default 1:2:8)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_evaluate)
 
@@ -112,6 +108,16 @@ def _print_human(result: dict[str, Any]) -> None:
     print("metrics")
     for k, v in result["metrics"].items():
         print(f"  {k:<20} {v:.6g}" if isinstance(v, float) else f"  {k:<20} {v}")
+
+
+def add_genome_options(p: argparse.ArgumentParser, *, genome: str, seconds: str, profile: str) -> None:
+    """The options `problem_and_genome` reads (--reference/--genome, --seconds, --profile), declared
+    once for every command that takes a genome; each command words its own help."""
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--reference", action="store_true", help="the built-in reference walk")
+    src.add_argument("--genome", metavar="FILE.json", help=genome)
+    p.add_argument("--seconds", type=float, default=None, help=seconds)
+    p.add_argument("--profile", default=None, metavar="V0:V1:SECONDS", help=profile)
 
 
 def problem_and_genome(args: argparse.Namespace) -> tuple[Any, np.ndarray]:

@@ -17,16 +17,14 @@ import numpy as np
 
 from catgait_core.problems.base import jsonable
 from service.cli import CLIError
-from service.cli.core_commands import problem_and_genome
+from service.cli.core_commands import add_genome_options, problem_and_genome
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="render a genome's rollout to a GIF and plots (PNG) in a directory")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--reference", action="store_true", help="the built-in reference walk")
-    src.add_argument("--genome", metavar="FILE.json", help="a genome file as `catgait evaluate` takes it")
-    p.add_argument("--seconds", type=float, default=None, help="trial length of a fixed-speed genome (default 5)")
-    p.add_argument("--profile", default=None, metavar="V0:V1:SECONDS", help="speed profile of a CPG+GRU genome")
+    add_genome_options(p, genome="a genome file as `catgait evaluate` takes it",
+                       seconds="trial length of a fixed-speed genome (default 5)",
+                       profile="speed profile of a CPG+GRU genome")
     p.add_argument("--out", required=True, metavar="DIR", help="directory for replay.gif, *.png, report.json")
     p.add_argument("--no-gif", action="store_true", help="plots only (rendering is the slow part)")
     p.set_defaults(func=cmd_replay)
