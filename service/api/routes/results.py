@@ -48,6 +48,15 @@ Genes = Annotated[
     Query(pattern=r"^\d{1,9}(-\d{1,9})?(,\d{1,9}(-\d{1,9})?)*$", max_length=20_000,
           description="only these genome columns, in this order: indices from 0 and inclusive ranges, e.g. 0-59,100"),
 ]
+# The query parameters, named once like the path ones: the route signatures then read as what each
+# route takes, not as repeated bounds.
+Offset = Annotated[int, Query(ge=0, le=INT32_MAX, description="first population position returned")]
+Limit = Annotated[int | None, Query(ge=1, le=INT32_MAX, description="at most this many rows (default: all)")]
+LatestGen = Annotated[int | None, Query(ge=1, le=INT32_MAX, description="default: the latest")]
+Since = Annotated[int, Query(ge=1, le=INT32_MAX, description="only generations >= since")]
+MaxPoints = Annotated[
+    int | None, Query(ge=2, le=100_000, description="downsample: at most this many generations, evenly spread")
+]
 
 
 def _genes(job: reads.JobView, genes: str | None) -> np.ndarray | None:
@@ -82,12 +91,7 @@ def get_generation(
 
 @router.get("/generations/{generation}/genomes", response_model=GenomesOut, responses=READ)
 def get_generation_genomes(
-    job_id: JobId,
-    generation: Gen,
-    session: SessionDep,
-    offset: Annotated[int, Query(ge=0, le=INT32_MAX, description="first population position returned")] = 0,
-    limit: Annotated[int | None, Query(ge=1, le=INT32_MAX, description="at most this many rows (default: all)")] = None,
-    genes: Genes = None,
+    job_id: JobId, generation: Gen, session: SessionDep, offset: Offset = 0, limit: Limit = None, genes: Genes = None
 ) -> GenomesOut:
     """Just the genomes of a committed generation, optionally a page of rows (`offset`, `limit`:
     only those rows are read) and some columns (`genes`); 404 naming the retention policy if pruned."""
@@ -109,11 +113,7 @@ def get_generation_genomes(
 
 @router.get("/pareto", response_model=PopulationOut, responses=READ)
 def get_pareto(
-    job_id: JobId,
-    session: SessionDep,
-    ns: CacheNs,
-    generation: Annotated[int | None, Query(ge=1, le=INT32_MAX, description="default: the latest")] = None,
-    genomes: WithGenomes = True,
+    job_id: JobId, session: SessionDep, ns: CacheNs, generation: LatestGen = None, genomes: WithGenomes = True,
     genes: Genes = None,
 ) -> PopulationOut:
     """The first front (rank 0, as NSGA-II ranked the population) of a committed generation;
@@ -123,13 +123,7 @@ def get_pareto(
 
 @router.get("/history", response_model=HistoryOut, responses=READ)
 def get_history(
-    job_id: JobId,
-    session: SessionDep,
-    ns: CacheNs,
-    since: Annotated[int, Query(ge=1, le=INT32_MAX, description="only generations >= since")] = 1,
-    max_points: Annotated[
-        int | None, Query(ge=2, le=100_000, description="downsample: at most this many generations, evenly spread")
-    ] = None,
+    job_id: JobId, session: SessionDep, ns: CacheNs, since: Since = 1, max_points: MaxPoints = None
 ) -> HistoryOut:
     """Per committed generation: hypervolume, best and top 10/20/50 % of each objective (see
     `statistic`), evaluations and wall time; poll with `since` to fetch only new generations, and
