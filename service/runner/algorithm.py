@@ -111,11 +111,16 @@ class Nsga2Driver:
         off = self._off
         if off is None:
             raise RuntimeError("tell() without ask()")
-        values: dict[str, Any] = {"F": np.asarray(F, dtype=np.float64).reshape(len(off), -1)}
+        self._tell_evaluated(off, F, G)
+
+    def _tell_evaluated(self, infills: Population, F: np.ndarray, G: np.ndarray) -> None:
+        """Set the values computed outside pymoo on `infills` and run survival: how both the
+        generational and the steady-state driver hand results back."""
+        values: dict[str, Any] = {"F": np.asarray(F, dtype=np.float64).reshape(len(infills), -1)}
         if self.problem.n_constr:
-            values["G"] = np.asarray(G, dtype=np.float64).reshape(len(off), -1)
-        self.algorithm.evaluator.eval(StaticProblem(self._shape, **values), off)
-        self.algorithm.tell(infills=off)
+            values["G"] = np.asarray(G, dtype=np.float64).reshape(len(infills), -1)
+        self.algorithm.evaluator.eval(StaticProblem(self._shape, **values), infills)
+        self.algorithm.tell(infills=infills)
         self._off = None
 
     def capture(self) -> AlgorithmState:

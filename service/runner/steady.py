@@ -30,11 +30,9 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 from pymoo.core.population import Population
-from pymoo.problems.static import StaticProblem
 
 from catgait_core.problems.base import Problem
 from service import telemetry
@@ -89,12 +87,7 @@ class SteadyDriver(Nsga2Driver):
         """Survival over the survivors and this batch (keys: where each was created)."""
         batch = Population.new("X", np.asarray(X, dtype=np.float64).reshape(len(keys), -1))
         batch.set("origin", np.asarray(keys, dtype=np.int64).reshape(len(keys), 2))
-        values: dict[str, Any] = {"F": np.asarray(F, dtype=np.float64).reshape(len(keys), -1)}
-        if self.problem.n_constr:
-            values["G"] = np.asarray(G, dtype=np.float64).reshape(len(keys), -1)
-        self.algorithm.evaluator.eval(StaticProblem(self._shape, **values), batch)
-        self.algorithm.tell(infills=batch)
-        self._off = None
+        self._tell_evaluated(batch, F, G)
 
     def capture_step(self, applied: list[Key], inflight: list[Key]) -> AlgorithmState:
         """`capture()` plus the step's bookkeeping, stored with the RNG state (`steady` key)."""
