@@ -10,11 +10,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sqlalchemy.orm import Session, sessionmaker
 
 from catgait_core.problems.registry import make_problem
 from service.jobs.spec import validate_job
 from service.jobs.state import AlgorithmState
 from service.runner.algorithm import Nsga2Driver
+from service.storage import repository as repo
+from service.storage.engine import get_engine, session_factory
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -63,6 +66,22 @@ def sigkill(proc: subprocess.Popen) -> None:
     except ProcessLookupError:
         pass
     proc.wait(timeout=10)
+
+
+def logged_zdt1(log: Path, *, n_var: int, eval_delay: float, **spec: Any) -> dict[str, Any]:
+    """A zdt1 job whose evaluations are slowed by `eval_delay` and appended to `log` (see
+    `read_eval_log`): what the kill and takeover tests need to stop runners mid-generation and tell
+    which process ran which evaluation."""
+    return {"problem": "zdt1", **spec,
+            "problem_config": {"n_var": n_var, "eval_delay": eval_delay, "eval_log": str(log)}}
+
+
+def create_job_at(db_url: str, spec_data: dict[str, Any]) -> tuple[sessionmaker[Session], int]:
+    """Sessions on `db_url` and the id of a new job with this spec, for tests whose runners are
+    separate processes."""
+    sessions = session_factory(get_engine(db_url))
+    with sessions() as s:
+        return sessions, repo.create_job(s, job=validate_job(spec_data)).id
 
 
 def read_eval_log(path: Path) -> list[tuple[int, float, str]]:

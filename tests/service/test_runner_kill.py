@@ -14,13 +14,10 @@ import numpy as np
 import pytest
 from sqlalchemy import func, select
 
-from service.jobs.spec import validate_job
 from service.storage import reads
-from service.storage import repository as repo
 from service.storage.arrays import unpack
-from service.storage.engine import get_engine, session_factory
 from service.storage.models import EvaluationRow, GenerationRow
-from tests.service.helpers import read_eval_log, reference_run, sigkill, start_runner
+from tests.service.helpers import create_job_at, logged_zdt1, read_eval_log, reference_run, sigkill, start_runner
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
 
@@ -77,17 +74,9 @@ def _wait(sessions, job_id: int, proc, cond, timeout: float = 30.0) -> dict:  # 
 
 def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
     log = tmp_path / "evals.log"
-    spec = {
-        "problem": "zdt1",
-        "pop_size": 12,
-        "generations": 7,
-        "seed": 20240601,
-        "keep_every_k": 1,  # keep every genome so the test can map stored results to log lines
-        "problem_config": {"n_var": 6, "eval_delay": 0.025, "eval_log": str(log)},
-    }
-    sessions = session_factory(get_engine(db_url))
-    with sessions() as s:
-        job_id = repo.create_job(s, job=validate_job(spec)).id
+    # keep every genome so the test can map stored results to log lines
+    spec = logged_zdt1(log, n_var=6, eval_delay=0.025, pop_size=12, generations=7, seed=20240601, keep_every_k=1)
+    sessions, job_id = create_job_at(db_url, spec)
     rnd = random.Random(7)
     kills: list[tuple[str, dict]] = []
     stored_at_kill: list[tuple[float, set[tuple[int, int]]]] = []

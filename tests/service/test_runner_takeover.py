@@ -8,11 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from service.jobs.spec import validate_job
 from service.storage import reads
 from service.storage import repository as repo
-from service.storage.engine import get_engine, session_factory
-from tests.service.helpers import read_eval_log, reference_run, sigkill, start_runner
+from tests.service.helpers import create_job_at, logged_zdt1, read_eval_log, reference_run, sigkill, start_runner
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgres, pytest.mark.timeout(180)]
 
@@ -21,17 +19,9 @@ LEASE_S = 2.0
 
 def test_two_runners_takeover_after_lease_expiry(pg_db_url: str, tmp_path: Path) -> None:
     log = tmp_path / "evals.log"
-    spec = {
-        "problem": "zdt1",
-        "pop_size": 10,
-        "generations": 6,
-        "seed": 99,
-        "problem_config": {"n_var": 5, "eval_delay": 0.03, "eval_log": str(log)},
-    }
+    spec = logged_zdt1(log, n_var=5, eval_delay=0.03, pop_size=10, generations=6, seed=99)
     pg_url = pg_db_url
-    sessions = session_factory(get_engine(pg_url))
-    with sessions() as s:
-        job_id = repo.create_job(s, job=validate_job(spec)).id
+    sessions, job_id = create_job_at(pg_url, spec)
     args = ["--lease-seconds", str(LEASE_S), "--heartbeat-seconds", "0.3", "--poll-seconds", "0.05"]
     procs = {
         name: start_runner(pg_url, job_id, *args, "--owner", name, log_path=tmp_path / f"{name}.out")
