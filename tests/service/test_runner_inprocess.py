@@ -63,16 +63,25 @@ def _wait_for(pred, timeout: float = 30.0) -> None:  # type: ignore[no-untyped-d
         time.sleep(0.005)
 
 
-def test_pause_mid_generation_and_resume_exactly(sessions) -> None:  # type: ignore[no-untyped-def]
-    spec = _spec(problem_config={"n_var": 5, "eval_delay": 0.02})
+def _interrupt(  # type: ignore[no-untyped-def]
+    sessions, spec: dict, action: str, *, gen: int, stored: int, outcome: str
+) -> int:
+    """Create the job, run it in a thread until `stored` results of generation `gen` are in, then
+    `action` it: the runner must return with `outcome`. The job's id."""
     with sessions() as s:
         job_id = repo.create_job(s, job=validate_job(spec)).id
     t, out = _in_thread(_runner(sessions), job_id)
-    _wait_for(lambda: _stored(sessions, job_id, 3) >= 3)
+    _wait_for(lambda: _stored(sessions, job_id, gen) >= stored)
     with sessions() as s:
-        repo.set_status(s, job_id=job_id, action="pause")
+        repo.set_status(s, job_id=job_id, action=action)
     t.join(10)
-    assert out[0][0].outcome == "paused"
+    assert out[0][0].outcome == outcome
+    return job_id
+
+
+def test_pause_mid_generation_and_resume_exactly(sessions) -> None:  # type: ignore[no-untyped-def]
+    spec = _spec(problem_config={"n_var": 5, "eval_delay": 0.02})
+    job_id = _interrupt(sessions, spec, "pause", gen=3, stored=3, outcome="paused")
     with sessions() as s:
         job = reads.get_job(s, job_id=job_id)
         assert job.status == "paused" and job.lease_owner is None and job.generations_done == 2
@@ -88,14 +97,8 @@ def test_pause_mid_generation_and_resume_exactly(sessions) -> None:  # type: ign
 
 
 def test_cancel_stops_between_evaluations(sessions) -> None:  # type: ignore[no-untyped-def]
-    with sessions() as s:
-        job_id = repo.create_job(s, job=validate_job(_spec(problem_config={"n_var": 5, "eval_delay": 0.02}))).id
-    t, out = _in_thread(_runner(sessions), job_id)
-    _wait_for(lambda: _stored(sessions, job_id, 1) >= 2)
-    with sessions() as s:
-        repo.set_status(s, job_id=job_id, action="cancel")
-    t.join(10)
-    assert out[0][0].outcome == "cancelled"
+    spec = _spec(problem_config={"n_var": 5, "eval_delay": 0.02})
+    job_id = _interrupt(sessions, spec, "cancel", gen=1, stored=2, outcome="cancelled")
     assert _stored(sessions, job_id, 1) < 10
     with sessions() as s:
         job = reads.get_job(s, job_id=job_id)
