@@ -26,28 +26,16 @@ LEASE = ["--lease-seconds", "1.2", "--heartbeat-seconds", "0.2", "--poll-seconds
 
 def _snapshot(sessions, job_id: int) -> dict:  # type: ignore[no-untyped-def]
     with sessions() as s:
-        job = reads.get_job(s, job_id=job_id)
-        pending = s.execute(
-            select(GenerationRow.gen, GenerationRow.n_offspring).where(
-                GenerationRow.job_id == job_id, GenerationRow.state == "pending"
-            )
-        ).one_or_none()
-        stored = 0
-        if pending is not None:
-            stored = s.execute(
-                select(func.count()).where(
-                    EvaluationRow.job_id == job_id, EvaluationRow.gen == pending.gen, EvaluationRow.status != "pending"
-                )
-            ).scalar_one()
+        p = reads.job_progress(s, job_id=job_id)
         total = s.execute(
             select(func.count()).where(EvaluationRow.job_id == job_id, EvaluationRow.status != "pending")
         ).scalar_one()
         return {
-            "status": job.status,
-            "gens": job.generations_done,
-            "pending": pending.gen if pending else None,
-            "n_off": pending.n_offspring if pending else 0,
-            "stored_pending": stored,
+            "status": p.job.status,
+            "gens": p.generations_done,
+            "pending": p.pending_generation,
+            "n_off": p.pending_total,
+            "stored_pending": p.pending_done,
             "stored_total": total,
         }
 
