@@ -25,6 +25,8 @@ from pathlib import Path
 
 import httpx
 
+from service.cli.demo import stop_server
+
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]
@@ -213,11 +215,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"(runs: {', '.join(f'{t:.2f}' for t in fronts)}); until history and parallel coordinates too: "
                   f"median {statistics.median(alls):.2f} s (runs: {', '.join(f'{t:.2f}' for t in alls)})")
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_server(proc, timeout=20)
     return 0
 
 

@@ -101,17 +101,19 @@ def _start_server(args: argparse.Namespace, url: str) -> subprocess.Popen[bytes]
         if proc.poll() is not None:
             raise CLIError(_server_exit(proc))
         if time.monotonic() > deadline:
-            _stop(proc)
+            stop_server(proc)
             raise CLIError(f"`catgait serve` did not answer on {url} within {args.startup_timeout:.0f} s")
         time.sleep(0.3)
     return proc
 
 
-def _stop(proc: subprocess.Popen[bytes]) -> None:
+def stop_server(proc: subprocess.Popen[bytes], *, timeout: float = 30.0) -> None:
+    """SIGTERM a `catgait serve` (uvicorn shuts down gracefully, the runner requeues its job); SIGKILL
+    it if it has not exited after `timeout` s. Also what the API latency benchmark stops its server with."""
     if proc.poll() is None:
-        proc.terminate()  # SIGTERM: uvicorn shuts down gracefully, the runner requeues its job
+        proc.terminate()
         try:
-            proc.wait(timeout=30)
+            proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
@@ -199,7 +201,7 @@ def _run(args: argparse.Namespace) -> int:
         raise CLIError(_server_exit(proc))  # it died under us: not a clean end of the demo
     finally:
         if proc is not None:
-            _stop(proc)
+            stop_server(proc)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
