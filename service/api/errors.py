@@ -10,6 +10,7 @@ from fastapi import FastAPI, Request, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
+from service.api.fig16 import Fig16Unavailable
 from service.api.schemas import ErrorOut, ValidationErrorOut
 from service.api.views import GenomesPruned
 from service.jobs.spec import SpecError
@@ -62,6 +63,10 @@ async def _pruned(_request: Request, exc: GenomesPruned) -> JSONResponse:
     return _error(status.HTTP_404_NOT_FOUND, str(exc).strip("'\""))
 
 
+async def _no_fig16(_request: Request, exc: Fig16Unavailable) -> JSONResponse:
+    return _error(status.HTTP_409_CONFLICT, str(exc))
+
+
 async def _illegal(_request: Request, exc: IllegalTransition) -> JSONResponse:
     return _error(status.HTTP_409_CONFLICT, str(exc))
 
@@ -72,6 +77,7 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(JobNotFound, _not_found)  # type: ignore[arg-type]
     app.add_exception_handler(GenomesPruned, _pruned)  # type: ignore[arg-type]
     app.add_exception_handler(IllegalTransition, _illegal)  # type: ignore[arg-type]
+    app.add_exception_handler(Fig16Unavailable, _no_fig16)  # type: ignore[arg-type]
 
 
 # OpenAPI `responses=` fragments shared by the routes
@@ -79,6 +85,7 @@ R404 = {404: {"model": ErrorOut, "description": "unknown job, generation or indi
 R422 = {422: {"model": ValidationErrorOut, "description": "invalid input; `detail` names the field"}}
 R401 = {401: {"model": ErrorOut, "description": "bearer token missing or wrong (only when a token is set)"}}
 R409 = {409: {"model": ErrorOut, "description": "the job's status does not allow this transition"}}
+R409_FIG16 = {409: {"model": ErrorOut, "description": "not a cpg-gru job seeded with an initialised genome"}}
 R400 = {400: {"model": ErrorOut, "description": "request body could not be decoded"}}
 R413 = {413: {"model": ErrorOut, "description": "request body larger than the configured limit"}}
 READ = {**R404, **R422}

@@ -320,3 +320,37 @@ class EvaluationsOut(_Out):
     counts: dict[str, int] = Field(description="evaluation rows by status")
     problems: list[FailedEvaluationOut] = Field(description="failed or dispatched more than once, newest first")
     workers: list[WorkerOut]
+
+
+class Fig16Gait(_Out):
+    """The realised gait of one rollout after its 1 s warm-up (from its debounced toe contacts)."""
+
+    legs: list[str]
+    duty: dict[str, float | None] = Field(description="stance fraction of whole strides, per leg")
+    phase: dict[str, float | None] = Field(description="touchdown phase after FL's, in cycles (FL = 0)")
+    stride_frequency: float | None = Field(description="Hz; null where the trial was too short to tell")
+
+
+class Fig16Run(_Out):
+    """One panel of Fig. 16: a member's stored speed trace and realised gait."""
+
+    label: str = Field(description="initialised | best optimised | best optimised (infeasible)")
+    generation: int
+    index: int
+    torque: float = Field(description="Γ_T, the torque objective (N² m²)")
+    speed_error: float = Field(description="RMS of achieved minus commanded speed over the trial (m/s)")
+    feasible: bool
+    fall_time: float | None = Field(description="s; null if it walked the whole trial")
+    fall_speed: float | None = Field(description="commanded speed at the fall (m/s)")
+    dt: float = Field(description="sample spacing of target and achieved (s)")
+    target: list[float] = Field(description="commanded speed v(t) (m/s)")
+    achieved: list[float] = Field(description="body x-speed, 0.25 s moving average; 0 after a fall (m/s)")
+    gait: Fig16Gait
+
+
+class Fig16Out(_Out):
+    """The thesis's Fig. 16 of a cpg-gru job: [initialised, best optimised], from stored rollouts."""
+
+    job_id: int
+    generation: int = Field(description="the latest committed generation, where the best member was chosen")
+    runs: list[Fig16Run]

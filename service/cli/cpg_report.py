@@ -10,82 +10,34 @@ rollouts stored (`speed_trace`, target and achieved every 0.1 s), so nothing is 
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
 from typing import Any
 
 from service.cli import CLIError
 
-SEED = (1, 0)  # (generation, index) of the seeded initialised genome
-
-
-def _run(
-    label: str, gen: int, index: int, objectives: list[float], cv: float, metrics: dict[str, Any]
-) -> dict[str, Any]:
-    trace = metrics.get("speed_trace")
-    if not isinstance(trace, dict) or "achieved" not in trace:
-        raise CLIError(f"{label} (generation {gen}, member {index}) has no stored speed trace")
-    return {"label": label, "generation": gen, "index": index, "torque": float(objectives[0]),
-            "speed_error": float(objectives[1]), "feasible": bool(cv <= 0), "fall_time": metrics.get("fall_time"),
-            "fall_speed": metrics.get("fall_speed"), "dt": float(trace["dt"]),
-            "target": list(trace["target"]), "achieved": list(trace["achieved"])}
-
-
-def _best(members: list[tuple[int, int, list[float], float, dict[str, Any]]]) -> dict[str, Any]:
-    """Lowest speed error among the feasible members, else among all (then marked infeasible)."""
-    feasible = [m for m in members if m[3] <= 0]
-    gen, index, f, cv, metrics = min(feasible or members, key=lambda m: (m[2][1], m[0], m[1]))
-    return _run("best optimised" if cv <= 0 else "best optimised (infeasible)", gen, index, f, cv, metrics)
-
-
-def _check_seeded(job_id: int, spec: dict[str, Any]) -> None:
-    config = spec.get("problem_config") or spec.get("config") or {}
-    if not spec.get("seed_with_reference") or config.get("init_genome") is None:
-        raise CLIError(f"job {job_id}: Fig. 16 needs a cpg-gru job seeded with an initialised genome "
-                       "(seed_with_reference and problem_config.init_genome, from `catgait init-cpg`)")
-
 
 def runs_from_db(db_url: str, job_id: int) -> list[dict[str, Any]]:
-    """[initialised, best optimised] from a database."""
+    """[initialised, best optimised] from a database (`service.api.fig16`, what the dashboard draws)."""
+    from service.api.fig16 import Fig16Unavailable, fig16_runs
     from service.cli.report_commands import _existing_db
-    from service.storage import queries
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
 
     try:
         with session_factory(get_engine(_existing_db(db_url)))() as s:
-            spec = repo.job_spec(repo.get_job(s, job_id=job_id))
-            _check_seeded(job_id, spec.model_dump())
-            seed = queries.get_individual(s, job_id=job_id, gen=SEED[0], index=SEED[1])
-            pop = queries.get_population(s, job_id=job_id)
-            cvs = pop.CV.reshape(-1)
-            members = []
-            for (g, i), cv in zip(pop.origin, cvs, strict=True):
-                ind = queries.get_individual(s, job_id=job_id, gen=int(g), index=int(i))
-                members.append((ind.gen, ind.index, [float(v) for v in ind.f], float(cv), ind.metrics or {}))
-    except repo.JobNotFound as exc:
+            return fig16_runs(s, job_id=job_id)[1]
+    except (repo.JobNotFound, Fig16Unavailable) as exc:
         raise CLIError(str(exc).strip("'\"")) from None
-    except LookupError as exc:
-        raise CLIError(f"job {job_id} has no committed generation yet ({exc})") from None
-    seed_cv = max([0.0, *(float(v) for v in seed.g)]) if seed.g is not None else math.inf
-    return [_run("initialised", seed.gen, seed.index, [float(v) for v in seed.f], seed_cv, seed.metrics or {}),
-            _best(members)]
 
 
 def runs_from_server(server: str, job_id: int, job: dict[str, Any]) -> list[dict[str, Any]]:
-    """[initialised, best optimised] through the REST API."""
+    """[initialised, best optimised] through the REST API (GET /api/jobs/{id}/fig16)."""
     from service.cli.client_commands import ApiClient
 
-    _check_seeded(job_id, job.get("spec") or job)
     with ApiClient(server, os.environ.get("CATGAIT_API_TOKEN") or None) as client:
-        seed = client.get(f"/api/jobs/{job_id}/individuals/{SEED[0]}/{SEED[1]}")
-        members = client.get(f"/api/jobs/{job_id}/generations/{job['generation']}/members")["members"]
-    f = list((seed["objectives"] or {}).values())
-    initial = _run("initialised", SEED[0], SEED[1], f, 0.0 if seed["feasible"] else 1.0, seed["metrics"] or {})
-    rows = [(m["generation"], m["index"], [float(v) for v in m["objectives"]], float(m["cv"]), m["metrics"] or {})
-            for m in members]
-    return [initial, _best(rows)]
+        runs: list[dict[str, Any]] = client.get(f"/api/jobs/{job_id}/fig16")["runs"]
+    return runs
 
 
 def speed_panel(ax: Any, r: dict[str, Any], label: str) -> None:
@@ -103,17 +55,53 @@ def speed_panel(ax: Any, r: dict[str, Any], label: str) -> None:
     ax.legend(fontsize=8)
 
 
+def stance_bars(gait: dict[str, Any]) -> dict[str, list[tuple[float, float]]]:
+    """Per leg, its stance over one stride as [start, end) intervals in cycles (FL touches down at 0),
+    split where it wraps past the stride's end; empty for a leg whose duty or phase is unknown."""
+    bars: dict[str, list[tuple[float, float]]] = {}
+    for leg in gait["legs"]:
+        duty, phase = gait["duty"].get(leg), gait["phase"].get(leg)
+        if duty is None or phase is None:
+            bars[leg] = []
+            continue
+        start, end = phase % 1.0, phase % 1.0 + min(max(duty, 0.0), 1.0)
+        bars[leg] = [(start, min(end, 1.0))] + ([(0.0, end - 1.0)] if end > 1.0 else [])
+    return bars
+
+
+def gait_panel(ax: Any, r: dict[str, Any]) -> None:
+    """The realised gait of one run: each leg's stance over one stride (thesis Fig. 3 style)."""
+    gait = r["gait"]
+    legs = gait["legs"]
+    for row, leg in enumerate(legs):
+        for a, b in stance_bars(gait)[leg]:
+            ax.barh(len(legs) - 1 - row, b - a, left=a, height=0.6, color="0.35")
+    f = gait["stride_frequency"]
+    ax.set(xlim=(0, 1), ylim=(-0.5, len(legs) - 0.5), yticks=range(len(legs)), yticklabels=legs[::-1],
+           xlabel="stride (cycles after FL touchdown)",
+           title="realised gait after the 1 s warm-up: stance per leg"
+                 + (f", stride {1 / f:.2f} s" if f else ", no stride detected"))
+    ax.title.set_fontsize(9)
+    ax.grid(axis="x", alpha=0.4)
+
+
 def plot_fig16(runs: list[dict[str, Any]], out: Path, title: str) -> Path:
-    """Write fig16.png (one panel per run, side by side) and fig16.json (the traces)."""
+    """Write fig16.png (per run, side by side: the speed panel over the gait panel) and fig16.json."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(runs), figsize=(6.5 * len(runs), 4.2), squeeze=False, sharey=True)
-    for ax, r in zip(axes[0], runs, strict=True):
-        speed_panel(ax, r, f"{r['label']} (gen {r['generation']} #{r['index']})")
-        ax.title.set_fontsize(9)
+    fig, axes = plt.subplots(2, len(runs), figsize=(6.5 * len(runs), 6.4), squeeze=False,
+                             gridspec_kw={"height_ratios": [2.4, 1]})
+    for col, r in enumerate(runs):
+        speed_panel(axes[0, col], r, f"{r['label']} (gen {r['generation']} #{r['index']})")
+        axes[0, col].title.set_fontsize(9)
+        gait_panel(axes[1, col], r)
+    top = max(max(r["target"] + r["achieved"]) for r in runs)
+    bottom = min(min(r["target"] + r["achieved"]) for r in runs)
+    for ax in axes[0]:  # one speed scale for both, as sharey did, without sharing the gait rows
+        ax.set_ylim(min(0.0, bottom) - 0.05, top + 0.05)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path = Path(out) / "fig16.png"

@@ -5,6 +5,7 @@ import {
   COLORS, PLOT_CONFIG, allowedActions, api, axis, badge, el, fmt, fmtDuration, isTerminal, layout, loadCatalogue,
   objectiveAxis, objectiveTitle, pathParts, poll, progressBar, setupHeader, showMessage,
 } from "./common.js";
+import { showFig16 } from "./fig16.js";
 import { setupTables, showEvaluations, showMembers, showParcoords } from "./job_tables.js";
 
 const jobId = Number(pathParts()[1]);
@@ -270,6 +271,7 @@ async function refresh() {
   }
   const lastSummary = state.history.length ? state.history[state.history.length - 1].generation : 0;
   if (lastSummary < job.generation) await loadHistory(); // also retries after a failed poll
+  if (grew) await showFig16(job);
   if (grew || !isTerminal(job.status) || !state.evaluationsShown) {
     state.evaluationsShown = true;
     await showEvaluations(job);

@@ -10,11 +10,14 @@ from fastapi import APIRouter, Path, Query
 from fastapi.exceptions import RequestValidationError
 
 from service.api.deps import CacheNs, SessionDep
-from service.api.errors import READ
+from service.api.errors import R409_FIG16, READ
+from service.api.fig16 import fig16_runs
 from service.api.routes.jobs import JobId
 from service.api.schemas import (
     INT32_MAX,
     EvaluationsOut,
+    Fig16Out,
+    Fig16Run,
     GenomesOut,
     HistoryOut,
     IndividualOut,
@@ -171,3 +174,13 @@ def get_evaluations(job_id: JobId, session: SessionDep, ns: CacheNs) -> Evaluati
     """Failed evaluations and those dispatched more than once (lost worker, quarantine), and per-worker
     throughput over the whole job."""
     return evaluations_out(session, job_id, ns)
+
+
+@router.get("/fig16", response_model=Fig16Out, responses={**READ, **R409_FIG16})
+def get_fig16(job_id: JobId, session: SessionDep) -> Fig16Out:
+    """Thesis Fig. 16 of a cpg-gru job: commanded and achieved speed over the trial and the realised
+    gait, for the seeded initialised genome (generation 1, member 0) and the feasible member of the
+    latest generation with the lowest speed error, as their rollouts stored them (nothing re-run).
+    409 for a job that is not a cpg-gru job seeded with an initialised genome."""
+    gen, runs = fig16_runs(session, job_id=job_id)
+    return Fig16Out(job_id=job_id, generation=gen, runs=[Fig16Run(**r) for r in runs])

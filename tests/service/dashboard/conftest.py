@@ -1,7 +1,7 @@
 """Fixtures of the dashboard tests: a real database with finished jobs (run by the real runner in
 subprocesses), a real server process (uvicorn on a free port) and headless Debian Chromium.
 
-Built once per session: the jobs take ~20 s of rollouts on 2 cores, the browser ~1 s.
+Built once per session: the jobs take ~30 s of rollouts on 2 cores, the browser ~1 s.
 """
 
 from __future__ import annotations
@@ -45,6 +45,19 @@ FIXED_SPEC = {
 }
 
 
+
+def cpg_spec() -> dict:
+    """A cpg-gru job seeded with the shipped initialised genome (its Fig. 16 card): 4 x 2, 3.5 s at
+    0.3 m/s, long enough past the 1 s warm-up of the gait readout for the seed's stride to be seen."""
+    from catgait_core.cpg import anchors
+
+    x, pm = anchors.initialised()
+    return {"problem": "cpg-gru", "pop_size": 4, "generations": 2, "seed": 1, "seed_with_reference": True,
+            "seed_spread": 0.0003, "trial_seconds": 3.5, "keep_every_k": 1,
+            "problem_config": {"speed_start": 0.3, "speed_end": 0.3, "period_model": pm,
+                               "init_genome": [float(v) for v in x]}}
+
+
 @dataclass(frozen=True)
 class Server:
     url: str
@@ -52,6 +65,7 @@ class Server:
     token: str
     zdt_job: int
     fixed_job: int
+    cpg_job: int
     log: Path
 
     def client(self, auth: bool = False) -> httpx.Client:
@@ -109,8 +123,9 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     with sessions() as s:
         zdt = repo.create_job(s, job=validate_job(ZDT_SPEC), name="zdt demo").id
         fixed = repo.create_job(s, job=validate_job(FIXED_SPEC), name="short walk").id
+        cpg = repo.create_job(s, job=validate_job(cpg_spec()), name="cpg-gru from the shipped genome").id
     dispose_engines()
-    _run_jobs(db_url, [zdt, fixed], log)
+    _run_jobs(db_url, [zdt, fixed, cpg], log)
 
     port = _free_port()
     env = {**os.environ, "CATGAIT_DB_URL": db_url, "CATGAIT_API_TOKEN": TOKEN, "PYTHONUNBUFFERED": "1"}
@@ -136,7 +151,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     url = f"http://127.0.0.1:{port}"
     wait_healthy(url, proc, log)
     try:
-        yield Server(url, db_url, TOKEN, zdt, fixed, log)
+        yield Server(url, db_url, TOKEN, zdt, fixed, cpg, log)
     finally:
         proc.terminate()
         try:
