@@ -24,6 +24,7 @@ from catgait_core import genome as fixed_genome
 from catgait_core import make_problem
 from catgait_core.cpg import genome as cg
 from catgait_core.cpg.init import InitConfig, initialise
+from catgait_core.cpg.refine import RefineConfig, refine_offsets
 
 SECONDS = 8.0
 
@@ -70,6 +71,11 @@ def main() -> None:
     ap.add_argument("--learning-rate", type=float, default=3e-2)
     ap.add_argument("--between", type=float, nargs="*", default=[])
     ap.add_argument("--out", help="write the fitted genome here")
+    ap.add_argument("--refine", type=int, default=0,
+                    help="then refine the 12 output offsets with this many ES generations (catgait_core.cpg.refine)")
+    ap.add_argument("--refine-candidates", type=int, default=4)
+    ap.add_argument("--refine-sigma", type=float, default=1.0, help="initial ES step, degrees")
+    ap.add_argument("--refine-out", help="write the refined genome here")
     args = ap.parse_args()
     slow43, fast43 = load43(args.slow), load43(args.fast)
     if args.genome:
@@ -95,6 +101,21 @@ def main() -> None:
                                 "anchors": [Path(args.slow).name, Path(args.fast).name]},
                 "loss": result.loss}) + "\n")
     check(x, pm, slow43, fast43)
+    if args.refine:
+        speeds = [float(fixed_genome.decode(g).speed) for g in (slow43, 0.5 * (slow43 + fast43), fast43)]
+        t0 = time.process_time()
+        refine = RefineConfig(iterations=args.refine, candidates=args.refine_candidates, sigma_deg=args.refine_sigma)
+        result = refine_offsets(x, pm, speeds, refine)
+        print(f"refine: {args.refine} x {args.refine_candidates} candidates, {result.rollouts} rollouts, "
+              f"score {result.start_score:.3f} -> {result.score:.3f}, offsets (deg) "
+              f"{np.round(np.degrees(result.offsets), 2).tolist()}, {time.process_time() - t0:.0f} CPU-s", flush=True)
+        for h in result.history:
+            print(f"  generation {h['generation']}: score {h['score']:.3f} sigma {np.degrees(h['sigma']):.3f} deg")
+        if args.refine_out:
+            Path(args.refine_out).write_text(json.dumps({**cg.to_dict(result.genome), "period_model": pm,
+                                                         "refine": {"iterations": args.refine,
+                                                                    "candidates": args.refine_candidates}}) + "\n")
+        check(result.genome, pm, slow43, fast43)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from catgait_core.cpg.calibration import GaitCalibration, calibrate_gait
 from catgait_core.cpg.matsuoka import DT
 from catgait_core.cpg.pgcpg import CPGParams, PeriodModel, generate_pattern
 from catgait_core.cpg.ptrnn import PTRNN, batched_forward, torch_threads
+from catgait_core.cpg.refine import RefineConfig, RefineResult, refine_offsets
 from catgait_core.trajectory import joint_trajectory
 
 
@@ -50,6 +51,11 @@ class InitConfig:
     # fitted gaits between the anchors: the two 43-vectors interpolated at these fractions, each at its
     # own constant speed, so the PT-RNN also sees the blended patterns it meets between the anchors
     between: tuple[float, ...] = ()
+    # after the fit: generations of the rollout-in-the-loop search of the 12 output offsets
+    # (`refine.refine_offsets`) at the two anchors' speeds and midway; 0 = none. Costs
+    # refine_candidates x 3 rollouts per generation, which `time_budget` does not cap.
+    refine_generations: int = 0
+    refine_candidates: int = 4
 
 
 @dataclass(frozen=True)
@@ -122,6 +128,7 @@ class InitResult:
     reproduced: np.ndarray | None = None  # (2, n, 12)
     fit_seconds: float = 0.0  # CPU seconds
     warmup_steps: int = 0  # patterns, targets and reproduced start this many steps before the trial
+    refinement: RefineResult | None = None  # the rollout search after the fit, if configured
 
 
 def cpg_genes(
@@ -276,6 +283,17 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
         net, history, seconds = fit_ptrnn(patterns, targets, replace(config, time_budget=remaining), weight)
     weights = np.clip(net.double().get_flat(), -cg.GRU_BOUND, cg.GRU_BOUND)
     genome = np.concatenate([genes, weights])
+    refinement = None
+    if config.refine_generations > 0:
+        mid = float(fixed_genome.decode(0.5 * (slow43 + fast43)).speed)
+        pm = {"speeds": list(model.speeds), "periods": list(model.periods)}
+        refinement = refine_offsets(
+            genome, pm, [slow.speed, mid, fast.speed],
+            RefineConfig(iterations=config.refine_generations, candidates=config.refine_candidates,
+                         seconds=config.seconds, seed=config.seed),
+        )
+        genome = refinement.genome
+        weights = genome[cg.N_CPG:]
     patterns, targets = patterns[:2], targets[:2]  # what is reported: the two anchors
     reproduced = batched_forward(np.repeat(weights[None], 2, axis=0), patterns).double().numpy()
     trial = int(round(config.warmup / DT))
@@ -290,6 +308,7 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
         reproduced=reproduced,
         fit_seconds=seconds,
         warmup_steps=trial,
+        refinement=refinement,
     )
 
 

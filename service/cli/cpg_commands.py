@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="weight of a leg's joint errors while it is in stance (default 1; docs/cpg.md §7)")
     p.add_argument("--between", type=float, nargs="*", default=[], metavar="F",
                    help="also fit the two gaits interpolated at these fractions (0 < F < 1), each at its speed")
+    p.add_argument("--refine", type=int, default=0, metavar="N",
+                   help="then search the 12 output offsets for N generations of 4 candidates, each scored by real "
+                        "8 s rollouts at the two speeds and midway (12 rollouts a generation; default 0: none)")
     p.add_argument("--out", required=True, metavar="FILE", help="where to write the cpg-gru genome (JSON)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.set_defaults(func=cmd_init_cpg)
@@ -111,6 +114,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         raise CLIError(f"--stance-weight must be a positive number, got {args.stance_weight}")
     if not all(math.isfinite(f) and 0 < f < 1 for f in args.between):
         raise CLIError(f"--between takes fractions strictly between 0 and 1, got {args.between}")
+    if args.refine < 0:
+        raise CLIError(f"--refine must be 0 or more generations, got {args.refine}")
     if not all(math.isfinite(v) and v > 0 for v in args.speeds):
         raise CLIError(f"--speeds must be two positive numbers, got {args.speeds}")
     out = Path(args.out)
@@ -121,7 +126,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
     else:
         a, b = pick_from_job(args.db, args.from_job, (args.speeds[0], args.speeds[1]))
     config = InitConfig(seconds=args.trial_seconds, time_budget=args.seconds_budget, max_epochs=args.epochs,
-                        stance_weight=args.stance_weight, between=tuple(args.between))
+                        stance_weight=args.stance_weight, between=tuple(args.between),
+                        refine_generations=args.refine)
     started_wall, started_cpu = time.monotonic(), time.process_time()
     try:
         result = initialise(a, b, config)
@@ -142,6 +148,10 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         "speeds": list(result.period_model.speeds),
         "periods": list(result.period_model.periods),
     }
+    ref = result.refinement
+    if ref is not None:
+        summary["refine"] = {"rollouts": ref.rollouts, "score_start": ref.start_score, "score": ref.score,
+                             "offsets_deg": [math.degrees(v) for v in ref.offsets]}
     if args.json:
         print(json.dumps(summary))
     else:
@@ -150,4 +160,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         print(f"  time           {cpu:.1f} CPU-s ({result.fit_seconds:.1f} fitting), {wall:.1f} s wall")
         print(f"  anchor speeds  {summary['speeds'][0]:.4g}, {summary['speeds'][1]:.4g} m/s; "
               f"periods {summary['periods'][0]:.4g}, {summary['periods'][1]:.4g} s")
+        if ref is not None:
+            print(f"  refined        12 output offsets over {ref.rollouts} rollouts: walk score "
+                  f"{ref.start_score:.3f} -> {ref.score:.3f} (largest offset "
+                  f"{max(abs(math.degrees(v)) for v in ref.offsets):.2f} deg)")
     return 0

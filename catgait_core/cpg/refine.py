@@ -1,0 +1,104 @@
+"""Rollout-in-the-loop refinement of an initialised genome's joint offsets (docs/cpg.md §7.4).
+
+The eq. 17 fit scores joint angles, but whether the rover walks is decided in the simulator, and an
+open-loop gait is on a knife edge: a constant offset of half a degree per joint doubles Γ_T and tips
+some walks over (`scripts/cpg_robustness.py`). So after the fit, the PT-RNN's 12 output biases (one
+constant offset per joint target, the last 12 genes) are searched with a seeded (1 + λ) evolution
+strategy whose fitness is the real cpg-gru rollout at each check speed. Everything else stays as
+fitted. Deterministic: the candidates come from a generator seeded by `RefineConfig.seed`, the
+rollouts are bit-reproducible, and the number of rollouts is fixed by the configuration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from catgait_core.cpg import genome as cg
+
+N_OFFSETS = 12  # Linear(25 -> 12).bias: the last 12 genes of the genome
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    iterations: int = 6  # ES generations; each costs `candidates` x len(speeds) rollouts
+    candidates: int = 4  # λ
+    sigma_deg: float = 1.0  # initial step per offset, degrees
+    grow: float = 1.5  # step factor after a generation that improved (1/5-rule flavour: keep moving)
+    shrink: float = 0.7  # step factor after one that did not
+    seconds: float = 8.0  # trial length at each check speed
+    seed: int = 0
+
+
+@dataclass
+class RefineResult:
+    genome: np.ndarray
+    score: float
+    start_score: float
+    offsets: np.ndarray  # (12,) rad added to the fitted output biases
+    rollouts: int
+    # per generation: the parent's score and per-speed rows after it, and the step for the next one
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def walk_score(rows: list[dict[str, Any]]) -> float:
+    """Lower is better: 10 per fraction of a trial not walked, plus the relative mean-speed error, plus
+    0.1 ln Γ_T (scale-free across speeds), summed over the check speeds."""
+    total = 0.0
+    for r in rows:
+        walked = (r["fall_time"] if r["fall_time"] is not None else r["seconds"]) / r["seconds"]
+        speed_error = abs(r["mean_speed"] / r["speed"] - 1.0)
+        total += 10.0 * (1.0 - walked) + speed_error + 0.1 * math.log(max(r["torque"], 1e-9))
+    return total
+
+
+def _rows(X: np.ndarray, problems: list[tuple[float, Any]], seconds: float) -> list[list[dict[str, Any]]]:
+    """Per genome of X, one row per check speed (one batched controller call per speed)."""
+    out: list[list[dict[str, Any]]] = [[] for _ in range(X.shape[0])]
+    for v, problem in problems:
+        for k, ev in enumerate(problem.evaluate_batch(X)):
+            out[k].append({"speed": v, "seconds": seconds, "fall_time": ev.metrics["fall_time"],
+                           "mean_speed": float(ev.metrics["mean_speed"]), "torque": float(ev.objectives[0])})
+    return out
+
+
+def refine_offsets(
+    genome: np.ndarray, period_model: dict[str, Any], speeds: list[float], config: RefineConfig = RefineConfig(),
+    sim: dict[str, Any] | None = None,
+) -> RefineResult:
+    """The genome with its 12 output offsets moved to where its constant-speed walks at `speeds` score
+    best (`walk_score`); the fitted genome itself is the starting parent and is kept if nothing beats it."""
+    from catgait_core import make_problem
+
+    problems = [(v, make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=config.seconds,
+                                 period_model=period_model, **({"sim": sim} if sim else {}))) for v in speeds]
+    rng = np.random.default_rng(config.seed)
+    parent = np.asarray(genome, dtype=np.float64).copy()
+    (rows,) = _rows(parent[None], problems, config.seconds)
+    best = walk_score(rows)
+    start = best
+    sigma = math.radians(config.sigma_deg)
+    history: list[dict[str, Any]] = [{"generation": 0, "score": best, "sigma": sigma, "rows": rows}]
+    rollouts = len(speeds)
+    lo, hi = cg.bounds()
+    for generation in range(1, config.iterations + 1):
+        X = np.repeat(parent[None], config.candidates, axis=0)
+        X[:, -N_OFFSETS:] += sigma * rng.standard_normal((config.candidates, N_OFFSETS))
+        X = np.clip(X, lo, hi)
+        scored = [(walk_score(r), k, r) for k, r in enumerate(_rows(X, problems, config.seconds))]
+        rollouts += config.candidates * len(speeds)
+        score, k, candidate_rows = min(scored, key=lambda s: (s[0], s[1]))
+        if score < best:
+            best, parent, rows = score, X[k].copy(), candidate_rows
+            sigma *= config.grow
+        else:
+            sigma *= config.shrink
+        history.append({"generation": generation, "score": best, "sigma": sigma, "rows": rows})
+    offsets = parent[-N_OFFSETS:] - np.asarray(genome, dtype=np.float64)[-N_OFFSETS:]
+    return RefineResult(parent, best, start, offsets, rollouts, history)
+
+
+__all__ = ["N_OFFSETS", "RefineConfig", "RefineResult", "refine_offsets", "walk_score"]
