@@ -127,3 +127,21 @@ def test_between_and_stance_weight_change_the_fit_and_stay_deterministic() -> No
         np.testing.assert_array_equal(first.genome, again.genome)
         assert not np.array_equal(first.genome, plain)
         assert first.patterns is not None and first.patterns.shape[0] == 2  # reported: the two anchors
+
+
+def test_refinement_runs_after_the_fit_and_only_moves_the_output_offsets() -> None:
+    slow = replace(reference_params(), speed=0.3)
+    fast = replace(slow, speed=0.5, stride_length=0.4, duty=np.full(4, 0.7))
+    a, b = fixed_genome.encode(slow), fixed_genome.encode(fast)
+    base = init.InitConfig(seconds=1.0, max_epochs=3, time_budget=60.0)
+    fitted = init.initialise(a, b, base)
+    refined = init.initialise(a, b, replace(base, refine_generations=1, refine_candidates=2))
+    assert fitted.refinement is None and refined.refinement is not None
+    ref = refined.refinement
+    assert ref.rollouts == 3 + 2 * 3  # the fitted genome, then 2 candidates, at both anchors and midway
+    np.testing.assert_array_equal(refined.genome[:-12], fitted.genome[:-12])
+    np.testing.assert_array_equal(refined.genome, ref.genome)
+    assert ref.score <= ref.start_score
+    # the reported reproduction and loss are the refined genome's own
+    again = batched_forward(np.repeat(refined.genome[None, cg.N_CPG:], 2, axis=0), refined.patterns).double().numpy()
+    np.testing.assert_array_equal(again, refined.reproduced)
