@@ -75,6 +75,8 @@ def main() -> None:
                     help="then refine the 12 output offsets with this many ES generations (catgait_core.cpg.refine)")
     ap.add_argument("--refine-candidates", type=int, default=4)
     ap.add_argument("--refine-sigma", type=float, default=1.0, help="initial ES step, degrees")
+    ap.add_argument("--refine-seed", type=int, default=0)
+    ap.add_argument("--refine-gain", type=float, default=0.0, help="relative step of the per-joint output gains")
     ap.add_argument("--refine-out", help="write the refined genome here")
     args = ap.parse_args()
     slow43, fast43 = load43(args.slow), load43(args.fast)
@@ -104,7 +106,8 @@ def main() -> None:
     if args.refine:
         speeds = [float(fixed_genome.decode(g).speed) for g in (slow43, 0.5 * (slow43 + fast43), fast43)]
         t0 = time.process_time()
-        refine = RefineConfig(iterations=args.refine, candidates=args.refine_candidates, sigma_deg=args.refine_sigma)
+        refine = RefineConfig(iterations=args.refine, candidates=args.refine_candidates, sigma_deg=args.refine_sigma,
+                              seed=args.refine_seed, gain_sigma=args.refine_gain)
         result = refine_offsets(x, pm, speeds, refine)
         print(f"refine: {args.refine} x {args.refine_candidates} candidates, {result.rollouts} rollouts, "
               f"score {result.start_score:.3f} -> {result.score:.3f}, offsets (deg) "

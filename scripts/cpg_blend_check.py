@@ -1,6 +1,7 @@
 """How well a CPG+GRU genome reproduces the gaits at and between its anchors, without physics.
 
     .venv/bin/python scripts/cpg_blend_check.py [GENOME.json] [--fractions 0 0.25 0.5 0.75 1]
+        [--anchors SLOW.json FAST.json]
 
 For each fraction f the target is the fixed-speed gait whose 43-vector is (1 − f) slow + f fast (the
 shipped anchors, `catgait_core.cpg.anchors`), at its own constant speed; the genome's PG-CPG runs at
@@ -33,6 +34,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("genome", nargs="?")
     ap.add_argument("--fractions", type=float, nargs="*", default=[0.0, 0.25, 0.5, 0.75, 1.0])
+    ap.add_argument("--anchors", nargs=2, metavar=("SLOW.json", "FAST.json"),
+                    help="the genome's two fixed-speed source files (default: the shipped anchors)")
     args = ap.parse_args()
     if args.genome:
         data = json.loads(Path(args.genome).read_text())
@@ -40,6 +43,8 @@ def main() -> None:
     else:
         x, pm = anchors.initialised()
     slow43, fast43 = anchors.anchor_gaits()
+    if args.anchors:
+        slow43, fast43 = (np.asarray(json.loads(Path(p).read_text())["x"], dtype=np.float64) for p in args.anchors)
     model = PeriodModel(speeds=tuple(pm["speeds"]), periods=tuple(pm["periods"]))
     params, weights = cg.decode_batch(x[None])
     n = int(round((WARMUP + SECONDS) / DT))

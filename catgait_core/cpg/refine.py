@@ -4,9 +4,10 @@ The eq. 17 fit scores joint angles, but whether the rover walks is decided in th
 open-loop gait is on a knife edge: a constant offset of half a degree per joint doubles Γ_T and tips
 some walks over (`scripts/cpg_robustness.py`). So after the fit, the PT-RNN's 12 output biases (one
 constant offset per joint target, the last 12 genes) are searched with a seeded (1 + λ) evolution
-strategy whose fitness is the real cpg-gru rollout at each check speed. Everything else stays as
-fitted. Deterministic: the candidates come from a generator seeded by `RefineConfig.seed`, the
-rollouts are bit-reproducible, and the number of rollouts is fixed by the configuration.
+strategy whose fitness is the real cpg-gru rollout at each check speed; optionally (`gain_sigma`) each
+joint's output row is scaled too (its amplitude about the offset). Everything else stays as fitted.
+Deterministic: the candidates come from a generator seeded by `RefineConfig.seed`, the rollouts are
+bit-reproducible, and the number of rollouts is fixed by the configuration.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 from catgait_core.cpg import genome as cg
 
 N_OFFSETS = 12  # Linear(25 -> 12).bias: the last 12 genes of the genome
+N_DENSE = 25  # Linear(25 -> 12).weight: the 300 genes before them, one row of 25 per joint
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,9 @@ class RefineConfig:
     shrink: float = 0.7  # step factor after one that did not
     seconds: float = 8.0  # trial length at each check speed
     seed: int = 0
+    # also scale each joint's output row (its amplitude about the offset) by 1 + gain_sigma x N(0, 1)
+    # per candidate (0: offsets only)
+    gain_sigma: float = 0.0
 
 
 @dataclass
@@ -87,6 +92,13 @@ def refine_offsets(
     for generation in range(1, config.iterations + 1):
         X = np.repeat(parent[None], config.candidates, axis=0)
         X[:, -N_OFFSETS:] += sigma * rng.standard_normal((config.candidates, N_OFFSETS))
+        if config.gain_sigma > 0:
+            out_rows = slice(X.shape[1] - N_OFFSETS * (N_DENSE + 1), X.shape[1] - N_OFFSETS)
+            # the gain step follows the offset step's adaptation
+            step = (sigma / math.radians(config.sigma_deg)) * config.gain_sigma
+            scale = 1.0 + step * rng.standard_normal((config.candidates, N_OFFSETS))
+            w = X[:, out_rows].reshape(-1, N_OFFSETS, N_DENSE) * scale[:, :, None]
+            X[:, out_rows] = w.reshape(config.candidates, -1)
         X = np.clip(X, lo, hi)
         scored = [(walk_score(r), k, r) for k, r in enumerate(_rows(X, problems, config.seconds))]
         rollouts += config.candidates * len(speeds)
