@@ -2,8 +2,9 @@
 
 Two fixed-speed gaits (the reference walk at 0.3 m/s and a 0.5 m/s variant, λ 0.4 m, β 0.7; both
 feasible 8 s walks under the default simulation settings) and the 2407-gene genome initialised from
-them (`init_0.30_0.50.json`, its `init_config` says how), and the best feasible member NSGA-II found
-from it on the 0.3 -> 0.5 m/s ramp (`optimised_ramp_0.30_0.50.json`, docs/cpg.md §5.1). They let
+them (`init_0.30_0.50.json`, its `init_config` says how), the best feasible member NSGA-II found
+from it on the 0.3 -> 0.5 m/s ramp (`optimised_ramp_0.30_0.50.json`, docs/cpg.md §5.1), and a genome
+initialised and refined from the library gaits v0.25 / v0.50 (`init_refined_v0.25_v0.50.json`, §7.4). They let
 tests and users check the initialised controller without the minutes-long fit; docs/cpg.md §7 has
 what it does and does not do.
 """
@@ -20,6 +21,10 @@ PACKAGE = "catgait_core.data.cpg_anchors"
 SLOW, FAST, INITIALISED = "walk_0.30.json", "walk_0.50.json", "init_0.30_0.50.json"
 # the first feasible member of a 24 × 12 cpg-gru job seeded with INITIALISED on the 0.3 -> 0.5 m/s ramp
 OPTIMISED_RAMP = "optimised_ramp_0.30_0.50.json"
+# initialised from the gait library's two most error-tolerant gaits, with the rollout refinement of its
+# output offsets (`catgait init-cpg --genomes v0.25 v0.50 --epochs 2000 --between 0.5 --refine 10`)
+LIBRARY_PAIR = ("v0.25", "v0.50")
+REFINED = "init_refined_v0.25_v0.50.json"
 
 
 def load(name: str) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from catgait_core import make_problem
 from catgait_core.cpg import anchors
 from catgait_core.cpg import genome as cg
 from catgait_core.cpg.init import InitConfig, cpg_genes, fixed_speed_gait
+from catgait_core.gaits import library_gait
 
 pytestmark = pytest.mark.timeout(300)
 SECONDS = 8.0
@@ -70,3 +71,37 @@ def test_optimised_genome_walks_the_ramp_the_initialised_one_falls_on() -> None:
     ev = problem.evaluate(x)
     assert ev.feasible and not ev.metrics["fell"]
     assert ev.objectives[1] < 0.17  # RMS speed error, measured 0.161 m/s (the initialised genome: 0.329, falls)
+
+
+@pytest.fixture(scope="module")
+def library_pair() -> list[dict]:
+    """The refined genome's two library gaits and the 43-vector midway, as fixed-speed walks over 8 s."""
+    problem = make_problem("fixed-speed", seconds=SECONDS)
+    slow, fast = (library_gait(name).x for name in anchors.LIBRARY_PAIR)
+    out = []
+    for x in (slow, 0.5 * (slow + fast), fast):
+        ev = problem.evaluate(x)
+        out.append({"x": x, "v": fixed_genome.decode(x).speed, "speed": -ev.objectives[1], "torque": ev.objectives[0]})
+    return out
+
+
+def test_refined_genome_is_the_library_pairs_calibration(library_pair) -> None:
+    x, period_model = anchors.initialised(anchors.REFINED)
+    slow, fast = (fixed_speed_gait(library_pair[k]["x"], 1.0) for k in (0, 2))
+    genes, _ = cpg_genes(slow, fast, InitConfig())
+    np.testing.assert_array_equal(x[: cg.N_CPG], genes)
+    assert period_model == {"speeds": [slow.speed, fast.speed], "periods": [slow.period, fast.period]}
+
+
+@pytest.mark.parametrize("at", [0, 1], ids=["slow anchor", "midway"])
+def test_refined_genome_walks_the_slow_anchor_and_midway(library_pair, at: int) -> None:
+    """8 s without a fall at the constant speed, mean speed within 10 % of the source's (measured −3 % and
+    −6 %). Not asserted because not true yet (docs/cpg.md §7.4): the fast anchor (falls at 5.1 s) and
+    Γ_T within 25 % (≈ 6 times the source's)."""
+    x, period_model = anchors.initialised(anchors.REFINED)
+    src = library_pair[at]
+    problem = make_problem("cpg-gru", speed_start=src["v"], speed_end=src["v"], seconds=SECONDS,
+                           period_model=period_model)
+    ev = problem.evaluate(x)
+    assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
+    assert ev.metrics["mean_speed"] == pytest.approx(src["speed"], rel=0.10)

@@ -52,6 +52,7 @@ def test_report_draws_fig16_for_the_initialised_and_the_best_member(tmp_path: Pa
     np.testing.assert_array_equal(seed.x, x)
     assert initial["achieved"] == seed.metrics["speed_trace"]["achieved"]
     assert initial["speed_error"] == seed.f[1]
+    assert initial["gait"]["duty"]["FL"] == seed.metrics["duty_FL"]  # the gait panel's data, as stored
     # the best panel is the lowest speed error among the latest feasible members, and NSGA-II's elitism
     # never loses the lowest feasible error of the first generation
     feasible = last.CV.reshape(-1) <= 0
