@@ -70,6 +70,7 @@ def main() -> None:
     ap.add_argument("--velocity-weight", type=float, default=1e-3)
     ap.add_argument("--learning-rate", type=float, default=3e-2)
     ap.add_argument("--between", type=float, nargs="*", default=[])
+    ap.add_argument("--seed", type=int, default=0, help="the fit's seed (the PT-RNN's starting weights)")
     ap.add_argument("--out", help="write the fitted genome here")
     ap.add_argument("--refine", type=int, default=0,
                     help="then refine the 12 output offsets with this many ES generations (catgait_core.cpg.refine)")
@@ -86,7 +87,7 @@ def main() -> None:
     else:
         config = InitConfig(max_epochs=args.epochs, time_budget=1e9, stance_weight=args.stance_weight,
                             velocity_weight=args.velocity_weight, learning_rate=args.learning_rate,
-                            between=tuple(args.between))
+                            between=tuple(args.between), seed=args.seed)
         t0 = time.process_time()
         result = initialise(slow43, fast43, config)
         x = result.genome

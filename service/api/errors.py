@@ -10,9 +10,9 @@ from fastapi import FastAPI, Request, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from service.api.fig16 import Fig16Unavailable
 from service.api.schemas import ErrorOut, ValidationErrorOut
 from service.api.views import GenomesPruned
+from service.api.views.fig16 import Fig16Unavailable
 from service.jobs.spec import SpecError
 from service.storage.repository import IllegalTransition, JobNotFound
 

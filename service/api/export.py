@@ -24,7 +24,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import tempfile
 from collections.abc import Iterator
 from typing import Any, Literal
@@ -32,8 +31,9 @@ from typing import Any, Literal
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.storage import api_reads, queries
-from service.storage import repository as repo
+from service.api.views.common import finite_or_none
+from service.jobs.description import ProblemDescription
+from service.storage import reads
 
 ExportFormat = Literal["csv", "json", "npz"]
 MEDIA_TYPES: dict[str, str] = {"csv": "text/csv", "json": "application/json", "npz": "application/octet-stream"}
@@ -41,7 +41,7 @@ CHUNK = 1 << 16
 
 
 def _job_meta(session: Session, job_id: int) -> dict[str, Any]:
-    job = repo.get_job(session, job_id=job_id)
+    job = reads.get_job(session, job_id=job_id)
     return {
         "id": job.id,
         "name": job.name,
@@ -55,12 +55,8 @@ def _job_meta(session: Session, job_id: int) -> dict[str, Any]:
 
 
 def _names(meta: dict[str, Any]) -> tuple[list[str], list[str], list[str]]:
-    d = meta["problem_description"] or {}
-    return list(d.get("objective_names", [])), list(d.get("constraint_names", [])), list(d.get("var_names", []))
-
-
-def _finite_or_none(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
+    d = ProblemDescription.from_stored(meta["problem_description"])
+    return list(d.objective_names), list(d.constraint_names), list(d.var_names)
 
 
 def iter_csv(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
@@ -73,7 +69,7 @@ def iter_csv(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
             ["generation", "position", "origin_generation", "origin_index", "rank", "crowding", "cv", "feasible"]
             + [f"f_{n}" for n in onames] + [f"g_{n}" for n in cnames] + [f"x_{n}" for n in vnames]
         )
-        for pop in api_reads.iter_populations(s, job_id=job_id):
+        for pop in reads.iter_populations(s, job_id=job_id):
             blank = [""] * len(vnames)
             for i in range(len(pop.F)):
                 genome = blank if pop.X is None else [repr(float(v)) for v in pop.X[i]]
@@ -89,7 +85,7 @@ def iter_csv(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
         yield buf.getvalue().encode()
 
 
-def _generation_json(pop: queries.Population) -> dict[str, Any]:
+def _generation_json(pop: reads.Population) -> dict[str, Any]:
     return {
         "generation": pop.gen,
         "evaluations": pop.n_eval,
@@ -98,7 +94,7 @@ def _generation_json(pop: queries.Population) -> dict[str, Any]:
         "genomes_retained": pop.X is not None,
         "origin": pop.origin.astype(int).tolist(),
         "rank": pop.rank.astype(int).tolist(),
-        "crowding": [_finite_or_none(float(v)) for v in pop.crowding],
+        "crowding": finite_or_none(pop.crowding),
         "cv": pop.CV.astype(float).tolist(),
         "objectives": pop.F.tolist(),
         "constraints": pop.G.tolist(),
@@ -112,15 +108,15 @@ def iter_json(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
         meta = _job_meta(s, job_id)
         yield ('{"job": ' + dumps(meta) + ', "generations": [').encode()
         first = True
-        for pop in api_reads.iter_populations(s, job_id=job_id):
+        for pop in reads.iter_populations(s, job_id=job_id):
             yield (("" if first else ", ") + dumps(_generation_json(pop))).encode()
             first = False
-        arch = queries.archive(s, job_id=job_id)
+        arch = reads.archive(s, job_id=job_id)
         archive = {
-            "keys": arch["keys"].tolist(),
-            "genomes": arch["X"].tolist(),
-            "objectives": arch["F"].tolist(),
-            "constraints": arch["G"].tolist(),
+            "keys": arch.keys.tolist(),
+            "genomes": arch.X.tolist(),
+            "objectives": arch.F.tolist(),
+            "constraints": arch.G.tolist(),
         }
         yield ('], "archive": ' + dumps(archive) + "}").encode()
 
@@ -132,7 +128,7 @@ def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
         cols: dict[str, list[np.ndarray]] = {k: [] for k in ("generation", "position", "origin", "rank",
                                                            "crowding", "cv", "F", "G", "X", "X_row")}
         rows = 0
-        for pop in api_reads.iter_populations(s, job_id=job_id):
+        for pop in reads.iter_populations(s, job_id=job_id):
             n = len(pop.F)
             cols["generation"].append(np.full(n, pop.gen, dtype=np.int64))
             cols["position"].append(np.arange(n, dtype=np.int64))
@@ -146,7 +142,7 @@ def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
                 cols["X"].append(pop.X)
                 cols["X_row"].append(np.arange(rows, rows + n, dtype=np.int64))
             rows += n
-        arch = queries.archive(s, job_id=job_id)
+        arch = reads.archive(s, job_id=job_id)
     widths = {"origin": 2, "F": len(onames), "G": len(cnames), "X": len(vnames)}
     arrays: dict[str, np.ndarray] = {}
     for key, parts in cols.items():
@@ -156,7 +152,7 @@ def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
             arrays[key] = np.empty((0, widths[key]))
         else:
             arrays[key] = np.empty(0, dtype=np.float64 if key in ("crowding", "cv") else np.int64)
-    arrays.update({f"archive_{k}": v for k, v in arch.items()})
+    arrays.update({f"archive_{k}": v for k, v in arch.arrays().items()})
     arrays["objective_names"] = np.array(onames, dtype=str)
     arrays["constraint_names"] = np.array(cnames, dtype=str)
     arrays["var_names"] = np.array(vnames, dtype=str)

@@ -18,14 +18,14 @@ from service.cli import CLIError
 
 
 def runs_from_db(db_url: str, job_id: int) -> list[dict[str, Any]]:
-    """[initialised, best optimised] from a database (`service.api.fig16`, what the dashboard draws)."""
-    from service.api.fig16 import Fig16Unavailable, fig16_runs
-    from service.cli.report_commands import _existing_db
+    """[initialised, best optimised] from a database (`service.api.views.fig16`, what the dashboard draws)."""
+    from service.api.views.fig16 import Fig16Unavailable, fig16_runs
+    from service.cli.job_db import existing_db
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
 
     try:
-        with session_factory(get_engine(_existing_db(db_url)))() as s:
+        with session_factory(get_engine(existing_db(db_url)))() as s:
             return fig16_runs(s, job_id=job_id)[1]
     except (repo.JobNotFound, Fig16Unavailable) as exc:
         raise CLIError(str(exc).strip("'\"")) from None

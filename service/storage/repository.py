@@ -1,4 +1,5 @@
-"""Repository functions: every read and write of jobs, generations and evaluations goes through here.
+"""Repository functions: the writes of jobs and leases, and the one transaction helper. Reads are in
+`storage.reads`, the writes of generations and results in `storage.generations`.
 
 Write functions commit their own transaction before returning (a returned write is durable), take
 keyword-only arguments, and follow the storage contract in docs/storage.md:
@@ -18,8 +19,14 @@ from typing import Any
 from sqlalchemy import case, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
-from service.jobs.spec import JobSpec, ValidJob
+from service.jobs.spec import ValidJob
+from service.storage.errors import IllegalTransition as IllegalTransition
+from service.storage.errors import JobNotFound as JobNotFound
+from service.storage.errors import LeaseLost as LeaseLost
+from service.storage.errors import StorageError as StorageError
 from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow, JobRow, db_epoch
+from service.storage.models import db_now as db_now
+from service.storage.reads.jobs import JobView, get_job
 
 JOB_STATUSES = ("queued", "running", "paused", "cancelled", "completed", "failed")
 TERMINAL_STATUSES = ("cancelled", "completed", "failed")
@@ -33,32 +40,15 @@ TRANSITIONS: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
 }
 
 
-class StorageError(Exception):
-    """Base class of the storage layer's errors."""
-
-
-class JobNotFound(StorageError, LookupError):
-    pass
-
-
-class IllegalTransition(StorageError):
-    """A pause/resume/cancel that the job's current status does not allow."""
-
-
-class LeaseLost(StorageError):
-    """The caller no longer owns the job's lease (expired and taken over, or released)."""
-
-
 class Undo(Exception):
     """Raised inside `transaction` to roll it back without an error (e.g. a batch that must be
     redone one by one)."""
 
 
 @contextmanager
-def transaction(session: Session, *, read_only: bool = False) -> Iterator[Session]:
-    """The one place a transaction ends: commit when the block finishes (also by `return`), roll back
-    when it raises, so no write is ever left half done in the session; `read_only` ends it with a
-    rollback (a read that must not hold a snapshot or locks). Modelled on Optuna's
+def transaction(session: Session) -> Iterator[Session]:
+    """The one place a write ends: commit when the block finishes (also by `return`), roll back when
+    it raises, so no write is ever left half done in the session. Modelled on Optuna's
     `_create_scoped_session`, for a session the caller owns."""
     try:
         yield session
@@ -68,9 +58,6 @@ def transaction(session: Session, *, read_only: bool = False) -> Iterator[Sessio
     except BaseException:
         session.rollback()
         raise
-    if read_only:
-        session.rollback()
-        return
     try:
         session.commit()
     except BaseException:  # e.g. a unique key taken at flush: the caller sees the error, the session is clean
@@ -78,9 +65,14 @@ def transaction(session: Session, *, read_only: bool = False) -> Iterator[Sessio
         raise
 
 
-def db_now(session: Session) -> float:
-    """The database server's clock in epoch seconds."""
-    return float(session.execute(select(db_epoch())).scalar_one())
+@contextmanager
+def reading(session: Session) -> Iterator[Session]:
+    """The one place a block that only reads ends: with a rollback, however it ends, so the session
+    holds no snapshot or lock while its owner goes on (evaluating for minutes, streaming an export)."""
+    try:
+        yield session
+    finally:
+        session.rollback()
 
 
 def dialect(session: Session) -> str:
@@ -90,7 +82,7 @@ def dialect(session: Session) -> str:
 # --------------------------------------------------------------------------------------------- jobs
 
 
-def create_job(session: Session, *, job: ValidJob, name: str | None = None) -> JobRow:
+def create_job(session: Session, *, job: ValidJob, name: str | None = None) -> JobView:
     """Queue a new job for a validated spec (`validate_job`), recording the problem as it was built."""
     spec = job.spec
     now = db_now(session)
@@ -108,31 +100,10 @@ def create_job(session: Session, *, job: ValidJob, name: str | None = None) -> J
     )
     with transaction(session):
         session.add(row)
-    return row
+    return JobView.from_row(row)
 
 
-def get_job(session: Session, *, job_id: int) -> JobRow:
-    row = session.get(JobRow, job_id, populate_existing=True)
-    if row is None:
-        raise JobNotFound(f"job {job_id} not found")
-    return row
-
-
-def list_jobs(session: Session, *, status: str | None = None, limit: int = 100, offset: int = 0) -> list[JobRow]:
-    """Newest first."""
-    q = select(JobRow).order_by(JobRow.id.desc()).limit(limit).offset(offset)
-    if status is not None:
-        q = q.where(JobRow.status == status)
-    return list(session.scalars(q.execution_options(populate_existing=True)))
-
-
-def job_spec(job: JobRow) -> JobSpec:
-    return JobSpec.model_validate(job.spec)
-
-
-
-
-def set_status(session: Session, *, job_id: int, action: str) -> JobRow:
+def set_status(session: Session, *, job_id: int, action: str) -> JobView:
     """pause | resume | cancel, atomically; IllegalTransition says why not (e.g. job completed)."""
     if action not in TRANSITIONS:
         raise ValueError(f"unknown action {action!r}; expected pause, resume or cancel")
@@ -169,7 +140,7 @@ def _lease_free(now: Any) -> Any:
     return or_(JobRow.lease_owner.is_(None), JobRow.lease_expires_at.is_(None), JobRow.lease_expires_at < now)
 
 
-def claim_job(session: Session, *, owner: str, lease_seconds: float, job_id: int | None = None) -> JobRow | None:
+def claim_job(session: Session, *, owner: str, lease_seconds: float, job_id: int | None = None) -> JobView | None:
     """Take the lease of one claimable job (queued, or running with an expired lease), oldest first.
 
     The claim is one conditional UPDATE: of two runners racing for a job exactly one sees rowcount 1.

@@ -7,10 +7,10 @@ page that says what was not found, not a JSON error or a blank page.
 
 from __future__ import annotations
 
+import functools
 import gzip
 import hashlib
 import html
-import threading
 from importlib import resources
 from pathlib import Path as FsPath
 
@@ -18,8 +18,8 @@ from fastapi import APIRouter, Request, Response
 from fastapi.responses import HTMLResponse
 
 from service.api.deps import SessionDep
-from service.storage import repository as repo
-from service.storage.models import EvaluationRow
+from service.storage import reads
+from service.storage.errors import JobNotFound
 
 STATIC_DIR = FsPath(__file__).resolve().parents[2] / "static"
 CONTENT_TYPES = {
@@ -35,26 +35,11 @@ INT32_MAX = 2**31 - 1
 router = APIRouter(include_in_schema=False)
 
 
-class _Vendor:
-    """plotly.min.js read once from the plotly package, with a gzip copy (4.8 MB -> ~1.4 MB)."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._raw: bytes | None = None
-        self._gz: bytes | None = None
-        self.etag = ""
-
-    def load(self) -> tuple[bytes, bytes]:
-        with self._lock:
-            if self._raw is None:
-                self._raw = (resources.files("plotly") / "package_data" / "plotly.min.js").read_bytes()
-                self._gz = gzip.compress(self._raw, compresslevel=6, mtime=0)
-                self.etag = '"plotly-' + hashlib.sha256(self._raw).hexdigest()[:16] + '"'
-            assert self._gz is not None
-            return self._raw, self._gz
-
-
-_VENDOR = _Vendor()
+@functools.cache
+def _plotly() -> tuple[bytes, bytes, str]:
+    """plotly.min.js read once from the plotly package, its gzip copy (4.8 MB -> ~1.4 MB) and ETag."""
+    raw = (resources.files("plotly") / "package_data" / "plotly.min.js").read_bytes()
+    return raw, gzip.compress(raw, compresslevel=6, mtime=0), '"plotly-' + hashlib.sha256(raw).hexdigest()[:16] + '"'
 
 
 def not_found_page(title: str, detail: str, back: tuple[str, str] = ("/", "all jobs")) -> HTMLResponse:
@@ -95,20 +80,22 @@ def _missing_job(job_id: str, jid: int | None, session: SessionDep) -> Response 
     if jid is None:
         return not_found_page("No such job", f"“{job_id}” is not a job id (job ids are positive integers).")
     try:
-        repo.get_job(session, job_id=jid)
-    except repo.JobNotFound:
+        reads.get_job(session, job_id=jid)
+    except JobNotFound:
         return not_found_page("No such job", f"There is no job {jid} in this database.")
     return None
+
+
+def _job_page(job_id: str, session: SessionDep, page: str) -> Response:
+    """`page`, or the "no such job" page."""
+    missing = _missing_job(job_id, _int(job_id, 1), session)
+    return missing if missing is not None else _page(page)
 
 
 @router.get("/jobs/{job_id}")
 def job_page(job_id: str, session: SessionDep) -> Response:
     """One job: Pareto front per generation, convergence, hypervolume, controls."""
-    jid = _int(job_id, 1)
-    missing = _missing_job(job_id, jid, session)
-    if missing is not None:
-        return missing
-    return _page("job.html")
+    return _job_page(job_id, session, "job.html")
 
 
 @router.get("/jobs/{job_id}/individuals/{generation}/{index}")
@@ -122,7 +109,7 @@ def individual_page(job_id: str, generation: str, index: str, session: SessionDe
     if gen is None or idx is None:
         detail = f"“{generation}/{index}” is not a generation (≥ 1) and an index (≥ 0)."
         return not_found_page("No such individual", detail, back)
-    if session.get(EvaluationRow, (jid, gen, idx)) is None:
+    if not reads.has_evaluation(session, job_id=jid, gen=gen, index=idx):
         return not_found_page("No such individual", f"Job {jid} has no evaluated individual {idx} in generation {gen}.",
                               back)
     return _page("individual.html")
@@ -132,19 +119,15 @@ def individual_page(job_id: str, generation: str, index: str, session: SessionDe
 def compare_page(job_id: str, session: SessionDep) -> Response:
     """Two or more individuals of a job side by side (`?ind=g/i,g/i,...`): objectives, constraints,
     metrics, gait diagrams, and torque and speed traces overlaid."""
-    jid = _int(job_id, 1)
-    missing = _missing_job(job_id, jid, session)
-    if missing is not None:
-        return missing
-    return _page("compare.html")
+    return _job_page(job_id, session, "compare.html")
 
 
 @router.get("/static/vendor/plotly.min.js")
 def plotly_js(request: Request) -> Response:
     """Plotly from the installed Python package; gzip when the browser accepts it; cached a day."""
-    raw, gz = _VENDOR.load()
-    headers = {"ETag": _VENDOR.etag, "Cache-Control": "public, max-age=86400", "Vary": "Accept-Encoding"}
-    if request.headers.get("if-none-match") == _VENDOR.etag:
+    raw, gz, etag = _plotly()
+    headers = {"ETag": etag, "Cache-Control": "public, max-age=86400", "Vary": "Accept-Encoding"}
+    if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
     if "gzip" in request.headers.get("accept-encoding", ""):
         return Response(gz, media_type=CONTENT_TYPES[".js"], headers={**headers, "Content-Encoding": "gzip"})

@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy.orm import Session
 
-from service.storage import api_reads, queries
-from service.storage import repository as repo
+from service.storage import reads
 
 SEED = (1, 0)  # (generation, index) of the seeded initialised genome
 LEGS = ("FL", "FR", "HL", "HR")
@@ -78,17 +77,17 @@ def best_position(F: np.ndarray, CV: np.ndarray, origin: np.ndarray) -> int:
 def fig16_runs(session: Session, *, job_id: int) -> tuple[int, list[dict[str, Any]]]:
     """(latest committed generation, [initialised, best optimised]). JobNotFound for an unknown job
     or one without a committed generation; Fig16Unavailable for one that is not a seeded cpg-gru job."""
-    job = repo.get_job(session, job_id=job_id)
+    job = reads.get_job(session, job_id=job_id)
     if job.problem != "cpg-gru":
         raise Fig16Unavailable(f"job {job_id}: Fig. 16 is drawn for cpg-gru jobs, this one is {job.problem}")
-    check_seeded(job_id, repo.job_spec(job).model_dump())
-    pop = queries.get_population(session, job_id=job_id)
-    seed = queries.get_individual(session, job_id=job_id, gen=SEED[0], index=SEED[1])
+    check_seeded(job_id, job.job_spec.model_dump())
+    pop = reads.get_population(session, job_id=job_id, with_x=False)
+    seed = reads.get_individual(session, job_id=job_id, gen=SEED[0], index=SEED[1])
     n = len(pop.F)
     F, CV, origin = pop.F.reshape(n, -1), pop.CV.reshape(-1), pop.origin.reshape(n, 2)
     k = best_position(F, CV, origin)
     key = (int(origin[k, 0]), int(origin[k, 1]))
-    ev = api_reads.evaluations_by_key(session, job_id=job_id, keys=np.array([key])).get(key)
+    ev = reads.evaluations_by_key(session, job_id=job_id, keys=np.array([key])).get(key)
     if seed.f is None:
         raise Fig16Unavailable(f"job {job_id}: the initialised genome (generation 1, member 0) has no result")
     seed_cv = max([0.0, *(float(v) for v in np.asarray(seed.g).reshape(-1))]) if seed.g is not None else math.inf
