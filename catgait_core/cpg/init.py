@@ -56,6 +56,7 @@ class InitConfig:
     # refine_candidates x 3 rollouts per generation, which `time_budget` does not cap.
     refine_generations: int = 0
     refine_candidates: int = 4
+    refine_seed: int = 0  # the search's own seed (`seed` is the fit's)
 
 
 @dataclass(frozen=True)
@@ -290,7 +291,7 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
         refinement = refine_offsets(
             genome, pm, [slow.speed, mid, fast.speed],
             RefineConfig(iterations=config.refine_generations, candidates=config.refine_candidates,
-                         seconds=config.seconds, seed=config.seed),
+                         seconds=config.seconds, seed=config.refine_seed),
         )
         genome = refinement.genome
         weights = genome[cg.N_CPG:]

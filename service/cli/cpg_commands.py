@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="weight of a leg's joint errors while it is in stance (default 1; docs/cpg.md §7)")
     p.add_argument("--between", type=float, nargs="*", default=[], metavar="F",
                    help="also fit the two gaits interpolated at these fractions (0 < F < 1), each at its speed")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the fit (the PT-RNN's starting weights; default 0); the outcome of a walk "
+                        "depends on which error the fit leaves, so a few seeds are worth trying")
     p.add_argument("--refine", type=int, default=0, metavar="N",
                    help="then search the 12 output offsets for N generations of 4 candidates, each scored by real "
                         "8 s rollouts at the two speeds and midway (12 rollouts a generation; default 0: none)")
@@ -127,7 +130,7 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         a, b = pick_from_job(args.db, args.from_job, (args.speeds[0], args.speeds[1]))
     config = InitConfig(seconds=args.trial_seconds, time_budget=args.seconds_budget, max_epochs=args.epochs,
                         stance_weight=args.stance_weight, between=tuple(args.between),
-                        refine_generations=args.refine)
+                        refine_generations=args.refine, seed=args.seed)
     started_wall, started_cpu = time.monotonic(), time.process_time()
     try:
         result = initialise(a, b, config)

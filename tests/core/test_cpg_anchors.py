@@ -93,11 +93,11 @@ def test_refined_genome_is_the_library_pairs_calibration(library_pair) -> None:
     assert period_model == {"speeds": [slow.speed, fast.speed], "periods": [slow.period, fast.period]}
 
 
-@pytest.mark.parametrize("at", [0, 1], ids=["slow anchor", "midway"])
-def test_refined_genome_walks_the_slow_anchor_and_midway(library_pair, at: int) -> None:
-    """8 s without a fall at the constant speed, mean speed within 10 % of the source's (measured −3 % and
-    −6 %). Not asserted because not true yet (docs/cpg.md §7.4): the fast anchor (falls at 5.1 s) and
-    Γ_T within 25 % (≈ 6 times the source's)."""
+@pytest.mark.parametrize("at", [0, 1, 2], ids=["slow anchor", "midway", "fast anchor"])
+def test_refined_genome_walks_both_anchors_and_midway(library_pair, at: int) -> None:
+    """8 s without a fall at the constant speed, mean speed within 10 % of the source's (measured −9.7 %,
+    −7 %, −2 %). Not asserted because not true yet (docs/cpg.md §7.4): Γ_T within 25 % of the
+    source's (it is ≈ 6 times the source's)."""
     x, period_model = anchors.initialised(anchors.REFINED)
     src = library_pair[at]
     problem = make_problem("cpg-gru", speed_start=src["v"], speed_end=src["v"], seconds=SECONDS,
