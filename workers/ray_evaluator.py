@@ -32,7 +32,7 @@ from ray.exceptions import RayError, RayTaskError
 
 from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec, TaskResult
 from workers.cluster import RayConnection, connect_ray
-from workers.ray_actor import EvaluationActor, pack_spec
+from workers.ray_actor import EvaluationActor, pack_genome, pack_spec
 
 log = logging.getLogger(__name__)
 
@@ -257,9 +257,11 @@ class RayEvaluator:
                     items.append(queue.popleft())
                 call = _Call(items)
                 if len(items) == 1:
-                    call.ref = worker.actor.evaluate.remote(problem, items[0].task.index, items[0].task.x)
+                    call.ref = worker.actor.evaluate.remote(problem, items[0].task.index, pack_genome(items[0].task.x))
                 else:
-                    call.ref = worker.actor.evaluate_many.remote(problem, [(a.task.index, a.task.x) for a in items])
+                    call.ref = worker.actor.evaluate_many.remote(
+                        problem, [(a.task.index, pack_genome(a.task.x)) for a in items]
+                    )
                 if not worker.inflight:
                     worker.head_started = time.monotonic()
                 worker.inflight.append(call)
