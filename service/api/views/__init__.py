@@ -8,6 +8,7 @@ writes, and no ORM row reaches a view. One module per concept:
     populations   population_out, members_out, parse_genes, first_front_positions
     history       history_out, objective_stats, downsample
     evaluations   individual_out, evaluations_out
+    fig16         fig16_runs (thesis Fig. 16 of a seeded cpg-gru job), Fig16Unavailable
 """
 
 from service.api.views.common import GenomesPruned, retention_note
