@@ -149,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--export-formats", default="csv,json,npz", help="comma-separated subset of csv,json,npz")
     ap.add_argument("--no-browser", action="store_true")
     ap.add_argument("--no-endpoints", action="store_true")
+    ap.add_argument("--only", default=None, metavar="TEXT",
+                    help="only the endpoints whose path contains TEXT (e.g. /members), to re-measure one")
     args = ap.parse_args(argv)
     port = free_port()
     base = f"http://127.0.0.1:{port}"
@@ -199,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
              "  a keyframe's genomes"),
         ]
         print(f"{'endpoint':<58} {'first ms':>9} {'median ms':>10} {'p95 ms':>9} {'bytes':>11}")
+        if args.only is not None:
+            endpoints = [e for e in endpoints if args.only in e[0]]
         for path, n, what in [] if args.no_endpoints else endpoints:
             cold, med, p95, size = timed(client, path, n)
             print(f"{path:<58} {1000 * cold:>9.1f} {1000 * med:>10.1f} {1000 * p95:>9.1f} {size:>11}{what}", flush=True)
