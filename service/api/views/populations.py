@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from sqlalchemy.orm import Session
 
@@ -117,7 +115,7 @@ def members_out(
     d = job.description
     n = len(pop.F)
     origin = pop.origin.reshape(n, 2)
-    evals = reads.evaluations_by_key(session, job_id=job.id, keys=origin)
+    evals = reads.evaluations_by_key(session, job_id=job.id, keys=origin, metric_keys=metric_keys)
     F, G, CV = pop.F.reshape(n, -1), pop.G.reshape(n, -1), pop.CV.reshape(-1)
     crowd = finite_or_none(pop.crowding.reshape(-1))
     members = []
@@ -128,14 +126,9 @@ def members_out(
             position=k, generation=g, index=i, objectives=[float(v) for v in F[k]],
             constraints=[float(v) for v in G[k]], cv=float(CV[k]), rank=int(pop.rank.reshape(-1)[k]),
             crowding=crowd[k], status=ev.status if ev is not None else "done",
-            metrics=_pick_metrics(ev.metrics, metric_keys) if ev is not None else {},
+            metrics=reads.pick_metrics(ev.metrics, None) if ev is not None else {},
             duration_s=ev.duration_s if ev is not None else None, worker=ev.worker if ev is not None else None,
             attempts=ev.attempts if ev is not None else 0,
         ))
     return MembersOut(job_id=job.id, generation=pop.gen, objective_names=list(d.objective_names),
                       constraint_names=list(d.constraint_names), members=members)
-
-
-def _pick_metrics(metrics: dict[str, Any] | None, keys: list[str] | None) -> dict[str, Any]:
-    m = dict(metrics or {})
-    return m if keys is None else {k: m[k] for k in keys if k in m}

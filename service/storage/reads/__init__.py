@@ -17,6 +17,7 @@ progress of the pending generation (`job_progress`).
                   load_offspring_genomes (what the lease holder reads to go on)
     evaluations   Individual, get_individual, has_evaluation, evaluations_by_key, failed_evaluations,
                   evaluation_counts, oldest_pending_gen, worker_throughput, storage_stats
+    metrics       pick_metrics (the definition), picked_metrics (the same, extracted by the database)
 """
 
 from service.storage.reads.evaluations import (
@@ -44,6 +45,7 @@ from service.storage.reads.jobs import (
     jobs_by_status,
     list_jobs,
 )
+from service.storage.reads.metrics import pick_metrics, picked_metrics
 from service.storage.reads.populations import (
     ArchiveMembers,
     GenerationSummary,
@@ -73,6 +75,7 @@ __all__ = [
     "evaluations_by_key", "export_arrays", "failed_evaluations", "find_genome", "first_feasible_objectives",
     "front_genomes", "front_genomes_stored", "generation_counters", "generation_objectives", "genome_rows",
     "get_individual", "get_job", "get_population", "has_evaluation", "history", "iter_populations", "job_progress",
-    "job_totals", "jobs_by_status", "list_jobs", "oldest_pending_gen", "pareto_front", "storage_stats",
+    "job_totals", "jobs_by_status", "list_jobs", "oldest_pending_gen", "pareto_front", "pick_metrics", "picked_metrics",
+    "storage_stats",
     "worker_throughput",
 ]

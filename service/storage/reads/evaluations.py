@@ -6,6 +6,7 @@ the evaluations table's primary key, so a slice of a 2-million-row job costs onl
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,6 +19,7 @@ from service.storage.errors import JobNotFound
 from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow
 from service.storage.reads.genomes import find_genome
 from service.storage.reads.jobs import get_job
+from service.storage.reads.metrics import idx_in, picked_metrics
 
 
 @dataclass(frozen=True)
@@ -41,7 +43,7 @@ class MemberEvaluation:
     """What a population's members table shows of each member's evaluation."""
 
     status: str
-    metrics: dict[str, Any] | None
+    metrics: dict[str, Any] | None  # only the asked ones (already picked) if `metric_keys` was given
     duration_s: float | None
     worker: str | None
     attempts: int
@@ -101,21 +103,30 @@ def has_evaluation(session: Session, *, job_id: int, gen: int, index: int) -> bo
         EvaluationRow.job_id == job_id, EvaluationRow.gen == gen, EvaluationRow.idx == index)).first() is not None
 
 
-def evaluations_by_key(session: Session, *, job_id: int, keys: np.ndarray) -> dict[tuple[int, int], MemberEvaluation]:
+def evaluations_by_key(
+    session: Session, *, job_id: int, keys: np.ndarray, metric_keys: Sequence[str] | None = None
+) -> dict[tuple[int, int], MemberEvaluation]:
     """The evaluations of the (generation, index) pairs in `keys` (a population's origin), one query
     per origin generation (a population holds members from a handful of generations). Only the
     columns the members table shows are read: whole ORM rows took twice as long for a population of
-    1000 (211 vs 98 ms on a 2000-generation SQLite job)."""
+    1000 (211 vs 98 ms on a 2000-generation SQLite job). With `metric_keys` each member's metrics are
+    only those (`pick_metrics`), extracted by the database (`reads.metrics`): decoding every whole
+    metrics document was most of what remained."""
     keys = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
     out: dict[tuple[int, int], MemberEvaluation] = {}
     e = EvaluationRow
+    cols = (e.gen, e.idx, e.status, e.duration_s, e.worker, e.attempts)
     for gen in np.unique(keys[:, 0]):
         idx = [int(i) for i in keys[keys[:, 0] == gen, 1]]
-        rows = session.execute(
-            select(e.gen, e.idx, e.status, e.metrics, e.duration_s, e.worker, e.attempts)
-            .where(e.job_id == job_id, e.gen == int(gen), e.idx.in_(idx))
-        )
-        out.update({(int(r.gen), int(r.idx)): MemberEvaluation(r.status, r.metrics, r.duration_s, r.worker,
+        where = (e.job_id == job_id, e.gen == int(gen), idx_in(session, e.idx, idx))
+        if metric_keys is None:
+            rows = session.execute(select(*cols, e.metrics).where(*where))
+            out.update({(int(r.gen), int(r.idx)): MemberEvaluation(r.status, r.metrics, r.duration_s, r.worker,
+                                                                  int(r.attempts or 0)) for r in rows})
+            continue
+        picked = picked_metrics(session, job_id=job_id, gen=int(gen), indices=idx, keys=metric_keys)
+        rows = session.execute(select(*cols).where(*where))
+        out.update({(int(r.gen), int(r.idx)): MemberEvaluation(r.status, picked[int(r.idx)], r.duration_s, r.worker,
                                                               int(r.attempts or 0)) for r in rows})
     return out
 
