@@ -4,7 +4,9 @@ Two fixed-speed gaits (the reference walk at 0.3 m/s and a 0.5 m/s variant, λ 0
 feasible 8 s walks under the default simulation settings) and the 2407-gene genome initialised from
 them (`init_0.30_0.50.json`, its `init_config` says how), the best feasible member NSGA-II found
 from it on the 0.3 -> 0.5 m/s ramp (`optimised_ramp_0.30_0.50.json`, docs/cpg.md §5.1), and a genome
-initialised and refined from the library gaits v0.25 / v0.50 (`init_refined_v0.25_v0.50.json`, §7.4). They let
+initialised and refined from the library gaits v0.25 / v0.50 (`init_refined_v0.25_v0.50.json`, §7.4)
+with the best member NSGA-II found from it on the 0.2 -> 0.45 m/s ramp (`optimised_ramp_0.20_0.45.json`,
+§5.1). They let
 tests and users check the initialised controller without the minutes-long fit; docs/cpg.md §7 has
 what it does and does not do.
 """
@@ -25,6 +27,8 @@ OPTIMISED_RAMP = "optimised_ramp_0.30_0.50.json"
 # output offsets (`catgait init-cpg --genomes v0.25 v0.50 --epochs 2000 --between 0.5 --seed 2 --refine 10`)
 LIBRARY_PAIR = ("v0.25", "v0.50")
 REFINED = "init_refined_v0.25_v0.50.json"
+# the best feasible member of a 24 × 12 cpg-gru job seeded with REFINED on the 0.2 -> 0.45 m/s ramp
+OPTIMISED_REFINED_RAMP = "optimised_ramp_0.20_0.45.json"
 
 
 def load(name: str) -> dict[str, Any]:

@@ -73,6 +73,17 @@ def test_optimised_genome_walks_the_ramp_the_initialised_one_falls_on() -> None:
     assert ev.objectives[1] < 0.17  # RMS speed error, measured 0.161 m/s (the initialised genome: 0.329, falls)
 
 
+def test_optimised_refined_genome_tracks_the_ramp_its_seed_falls_on() -> None:
+    """The shipped best member of a cpg-gru job seeded with the refined genome on the 0.2 -> 0.45 m/s
+    ramp (docs/cpg.md §5.1) walks the whole ramp, feasibly, inside the 0.15 m/s RMS goal."""
+    x, period_model = anchors.initialised(anchors.OPTIMISED_REFINED_RAMP)
+    assert period_model == anchors.initialised(anchors.REFINED)[1]
+    problem = make_problem("cpg-gru", speed_start=0.2, speed_end=0.45, seconds=SECONDS, period_model=period_model)
+    ev = problem.evaluate(x)
+    assert ev.feasible and not ev.metrics["fell"]
+    assert ev.objectives[1] < 0.15  # RMS speed error, measured 0.090 m/s (the refined seed: 0.297, falls at 4.79 s)
+
+
 @pytest.fixture(scope="module")
 def library_pair() -> list[dict]:
     """The refined genome's two library gaits and the 43-vector midway, as fixed-speed walks over 8 s."""
