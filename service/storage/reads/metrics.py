@@ -40,7 +40,8 @@ def pick_metrics(metrics: dict[str, Any] | None, keys: Sequence[str] | None) -> 
 def picked_metrics(
     session: Session, *, job_id: int, gen: int, indices: Sequence[int], keys: Sequence[str]
 ) -> dict[int, dict[str, Any]]:
-    """`pick_metrics` of the metrics of evaluations (job, gen, i) for i in `indices` (those that exist)."""
+    """`pick_metrics` of the metrics of evaluations (job, gen, i) for i in `indices`, by i (an index with
+    no evaluation is absent, or on PostgreSQL maps to {}: callers look up the rows they read)."""
     keys = list(dict.fromkeys(keys))  # a key asked twice is answered once, where first asked
     for k in keys:
         if not KEY.fullmatch(k):
