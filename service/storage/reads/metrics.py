@@ -4,8 +4,8 @@ metrics document in Python.
 A cpg-gru rollout's metrics hold a 2 kB speed trace: decoding 1000 of them took ≈ 100 ms per
 members-table request, for the four numbers the table shows. Here the database hands back only
 the JSON text of each asked value (SQLite: `metrics -> '$."key"'`; PostgreSQL: `json_each` of the
-`json` column, which parses each document once and returns every value's original text), and
-Python decodes all of those small texts with one `json.loads`.
+`json` column, which parses each document once and returns every value's original text, gathered
+by `json_agg` into one text), and Python decodes all of those small texts with one `json.loads`.
 
 What comes out is exactly `pick_metrics(decoded metrics, keys)`, the Python definition: a missing
 key is left out, a JSON null is None, nested values and numbers are decoded from the stored text
@@ -47,14 +47,11 @@ def picked_metrics(
         if not KEY.fullmatch(k):
             raise ValueError(f"metric name {k!r} is not [A-Za-z0-9_.]{{1,100}}")
     if session.get_bind().dialect.name == "postgresql":
-        texts, whole = _postgresql(session, job_id, gen, indices, keys)
+        found, whole = _postgresql(session, job_id, gen, indices, keys)
     else:
-        texts, whole = _sqlite(session, job_id, gen, indices, keys)
-    flat = [t for found in texts.values() for t in found.values()]
-    values = iter(json.loads("[" + ",".join(flat) + "]"))  # one decode for all small texts
-    out = {i: {k: next(values) for k in found} for i, found in texts.items()}
+        found, whole = _sqlite(session, job_id, gen, indices, keys)
     # found holds the stored keys in document order; answer in the order asked
-    out = {i: {k: got[k] for k in keys if k in got} for i, got in out.items()}
+    out = {i: {k: got[k] for k in keys if k in got} for i, got in found.items()}
     out.update({i: pick_metrics(m, keys) for i, m in whole.items()})
     return out
 
@@ -63,7 +60,7 @@ _WHOLE: Any = bindparam("idx", expanding=True)
 
 
 def _sqlite(session: Session, job_id: int, gen: int, indices: Sequence[int], keys: list[str]
-            ) -> tuple[dict[int, dict[str, str]], dict[int, Any]]:
+            ) -> tuple[dict[int, dict[str, Any]], dict[int, Any]]:
     # CASE, not AND: SQLite evaluates both sides of an AND, and json_type raises on text json_valid rejects
     ok = "CASE WHEN json_valid(metrics) THEN json_type(metrics) = 'object' END"
     cols = ", ".join(f"CASE WHEN ({ok}) THEN metrics -> :p{j} END" for j in range(len(keys)))
@@ -80,7 +77,9 @@ def _sqlite(session: Session, job_id: int, gen: int, indices: Sequence[int], key
             texts[int(row[0])] = {k: v for k, v in zip(keys, row[3:], strict=True) if v is not None}
         else:
             whole[int(row[0])] = row[1]
-    return texts, whole
+    flat = [t for found in texts.values() for t in found.values()]
+    values = iter(json.loads("[" + ",".join(flat) + "]"))  # one decode for all the small texts
+    return {i: {k: next(values) for k in found} for i, found in texts.items()}, whole
 
 
 # Arrays, not IN lists: psycopg's handling of a query with 1000 parameters cost ≈ 15 ms per request.
@@ -92,22 +91,25 @@ _PG_WHOLE = text(
     " AND json_typeof(metrics) IS DISTINCT FROM 'object'"
 ).bindparams(_PG_IDX).columns(metrics=JSON)
 _PG_VALUES = text(
-    "SELECT e.idx, j.key, j.value::text FROM evaluations e CROSS JOIN LATERAL"
-    " json_each(CASE WHEN json_typeof(e.metrics) = 'object' THEN e.metrics ELSE '{}' END)"
+    "SELECT json_agg(json_build_array(e.idx, j.key, j.value) ORDER BY e.idx, j.n)::text FROM evaluations e"
+    " CROSS JOIN LATERAL json_each(CASE WHEN json_typeof(e.metrics) = 'object' THEN e.metrics ELSE '{}' END)"
     " WITH ORDINALITY AS j(key, value, n)"
-    " WHERE e.job_id = :job AND e.gen = :gen AND e.idx = ANY(:idx) AND j.key = ANY(:keys) ORDER BY e.idx, j.n"
+    " WHERE e.job_id = :job AND e.gen = :gen AND e.idx = ANY(:idx) AND j.key = ANY(:keys)"
 ).bindparams(_PG_IDX, bindparam("keys", type_=ARRAY(Text)))
 
 
 def _postgresql(session: Session, job_id: int, gen: int, indices: Sequence[int], keys: list[str]
-                ) -> tuple[dict[int, dict[str, str]], dict[int, Any]]:
+                ) -> tuple[dict[int, dict[str, Any]], dict[int, Any]]:
+    # json_each parses each document once (n `->` would parse it n times); json_agg of
+    # [idx, key, value] embeds each json value's text as stored, so one json.loads of one row decodes
+    # them all (4000 rows of text cost ≈ 8 ms more to fetch)
     params: dict[str, Any] = {"job": job_id, "gen": gen, "idx": [int(i) for i in indices], "keys": keys}
     whole = {int(idx): doc for idx, doc in session.execute(_PG_WHOLE, params).all()}
-    texts: dict[int, dict[str, str]] = {int(i): {} for i in indices if int(i) not in whole}
-    if keys:  # json_each parses each document once; n `->` would parse it n times
-        for idx, key, value in session.execute(_PG_VALUES, params).all():
-            texts[int(idx)][key] = value  # in document order: a duplicated key's last value wins, as in json.loads
-    return texts, whole
+    found: dict[int, dict[str, Any]] = {int(i): {} for i in indices if int(i) not in whole}
+    if keys:
+        for idx, key, value in json.loads(session.execute(_PG_VALUES, params).scalar_one() or "[]"):
+            found[int(idx)][key] = value  # in document order: a duplicated key's last value wins, as in json.loads
+    return found, whole
 
 
 def idx_in(session: Session, col: Any, indices: Sequence[int]) -> Any:
