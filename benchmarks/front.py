@@ -82,8 +82,8 @@ class InProcessStages:
         upgrade(url)
         self.sessions = session_factory(get_engine(url))
         self.workers = workers
-        self.archive_F: list[np.ndarray] = []
-        self.archive_G: list[np.ndarray] = []
+        self.kept_F: list[np.ndarray] = []  # final population and archive of every job run
+        self.kept_G: list[np.ndarray] = []
         self.n_feasible = 0
 
     def run_job(self, *, name: str, spec: dict[str, Any]) -> Any:
@@ -104,8 +104,8 @@ class InProcessStages:
             final = reads.load_latest_generation(s, job_id=job_id)
             _, aF, aG = reads.load_archive_objectives(s, job_id=job_id)
         assert final is not None
-        self.archive_F.append(aF.reshape(-1, final.F.shape[1]))
-        self.archive_G.append(aG.reshape(len(aF), final.G.shape[1]))
+        self.kept_F += [final.F, aF.reshape(-1, final.F.shape[1])]
+        self.kept_G += [final.G, aG.reshape(len(aF), final.G.shape[1])]
         self.n_feasible = int((final.CV.ravel() <= 0).sum())
         return final
 
@@ -113,9 +113,9 @@ class InProcessStages:
         final = self.run_job(name=name, spec=spec)
         return StageOutcome.from_population(final.X, final.F, final.G, CONSTRAINTS)
 
-    def feasible_F(self, finals: list[np.ndarray], final_G: list[np.ndarray]) -> np.ndarray:
-        F = np.vstack([*finals, *self.archive_F])
-        G = np.vstack([*final_G, *self.archive_G])
+    def feasible_F(self) -> np.ndarray:
+        """The feasible (F) of every final population and archive kept so far."""
+        F, G = np.vstack(self.kept_F), np.vstack(self.kept_G)
         return F[(G <= 0).all(axis=1)]
 
 
@@ -125,9 +125,9 @@ def run_catgait(name: str, pop: int, generations: int, seconds: float, workers: 
     with tempfile.TemporaryDirectory() as tmp:
         jobs = InProcessStages(f"sqlite:///{Path(tmp) / 'front.sqlite'}", workers)
         t0 = time.perf_counter()
-        final = jobs.run_job(name=name, spec=spec)
+        jobs.run_job(name=name, spec=spec)
         wall = time.perf_counter() - t0
-        F = jobs.feasible_F([final.F], [final.G])
+        F = jobs.feasible_F()
     return {"F": F, "n_feasible": jobs.n_feasible, "wall": wall, "spec": spec, "rollouts": pop * generations}
 
 
@@ -137,7 +137,7 @@ def run_climb(stages_text: str, seconds: float, workers: int, seed: int) -> dict
     from service.jobs.climb import run_climb as climb
 
     stages = parse_stages(stages_text)
-    base = {**_spec("catgait", 4, 1, seconds, seed), "seed_spread": 0.02}
+    base = _spec("catgait", 4, 1, seconds, seed)
     with tempfile.TemporaryDirectory() as tmp:
         jobs = InProcessStages(f"sqlite:///{Path(tmp) / 'climb.sqlite'}", workers)
         t0 = time.perf_counter()
@@ -148,11 +148,7 @@ def run_climb(stages_text: str, seconds: float, workers: int, seed: int) -> dict
 
         records = climb(stages=stages, runner=jobs, base=base, name="climb", progress=report)
         wall = time.perf_counter() - t0
-        finals = [np.column_stack([r.outcome.torque, -r.outcome.speed]) for r in records]
-        F = np.vstack(finals + jobs.archive_F)
-        feasible = np.concatenate([r.outcome.feasible for r in records]
-                                  + [(G <= 0).all(axis=1) for G in jobs.archive_G])
-        F = F[feasible]
+        F = jobs.feasible_F()
     n_feasible = len(union_front([r.outcome for r in records])[1])
     return {"F": F, "n_feasible": n_feasible, "wall": wall, "rollouts": sum(s.rollouts for s in stages),
             "stages": [{"name": r.name, "window": r.window, "fastest_feasible": r.fastest_feasible}

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from catgait_core.climb import Stage, StageOutcome, stage_seeds, window_after
+from catgait_core.climb import Stage, StageOutcome, fastest_feasible, stage_seeds, window_after
 from service.jobs.spec import validate_job
 
 #: Speed push of the pinned stages (a fifth of the offspring try a target speed up to 10 % higher).
@@ -36,8 +36,7 @@ class StageRecord:
 
     @property
     def fastest_feasible(self) -> float:
-        o = self.outcome
-        return float(o.speed[o.feasible].max()) if o.feasible.any() else 0.0
+        return fastest_feasible([self.outcome])
 
 
 def stage_spec(*, base: dict[str, Any], stage: Stage, index: int, window: tuple[float | None, float | None],
