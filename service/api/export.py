@@ -158,6 +158,19 @@ class _Column:
             out.write(chunk)
 
 
+def population_columns(pop: reads.Population, first_row: int) -> dict[str, np.ndarray]:
+    """One committed generation as its rows of the NPZ columns (`X`/`X_row` only when its genomes
+    were kept); `first_row` is the number of rows of the generations before it."""
+    n = len(pop.F)
+    cols = {"generation": np.full(n, pop.gen, dtype=np.int64), "position": np.arange(n, dtype=np.int64),
+            "origin": pop.origin.astype(np.int64), "rank": pop.rank.astype(np.int64),
+            "crowding": pop.crowding.astype(np.float64), "cv": pop.CV.astype(np.float64), "F": pop.F, "G": pop.G}
+    if pop.X is not None:
+        cols["X"] = pop.X
+        cols["X_row"] = np.arange(first_row, first_row + n, dtype=np.int64)
+    return cols
+
+
 def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
     """The NPZ of `numpy.savez_compressed` with the arrays below, written member by member from
     per-column temporary files: memory stays at one batch of generations however long the job."""
@@ -168,19 +181,9 @@ def iter_npz(sessions: sessionmaker[Session], job_id: int) -> Iterator[bytes]:
             onames, cnames, vnames = _names(meta)
             rows = 0
             for pop in reads.iter_populations(s, job_id=job_id):
-                n = len(pop.F)
-                cols["generation"].append(np.full(n, pop.gen, dtype=np.int64))
-                cols["position"].append(np.arange(n, dtype=np.int64))
-                cols["origin"].append(pop.origin.astype(np.int64))
-                cols["rank"].append(pop.rank.astype(np.int64))
-                cols["crowding"].append(pop.crowding.astype(np.float64))
-                cols["cv"].append(pop.CV.astype(np.float64))
-                cols["F"].append(pop.F)
-                cols["G"].append(pop.G)
-                if pop.X is not None:
-                    cols["X"].append(pop.X)
-                    cols["X_row"].append(np.arange(rows, rows + n, dtype=np.int64))
-                rows += n
+                for key, part in population_columns(pop, rows).items():
+                    cols[key].append(part)
+                rows += len(pop.F)
             arch = reads.archive(s, job_id=job_id)
         widths = {"origin": 2, "F": len(onames), "G": len(cnames), "X": len(vnames)}
         small: dict[str, np.ndarray] = {f"archive_{k}": v for k, v in arch.arrays().items()}

@@ -1,4 +1,5 @@
-"""The NPZ export written column by column equals the one built from whole concatenated arrays."""
+"""The NPZ export written column by column equals numpy's own `savez_compressed` of the same columns
+concatenated in memory (the export as it was first built)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import json
 
 import numpy as np
 
-from service.api.export import _job_meta, _names, iter_npz
+from service.api.export import _job_meta, _names, iter_npz, population_columns
 from service.storage import reads
 from tests.service.job_states import _spec, completed_job
 
@@ -21,19 +22,9 @@ def whole_arrays_npz(sessions, job_id: int) -> bytes:  # type: ignore[no-untyped
                                                            "crowding", "cv", "F", "G", "X", "X_row")}
         rows = 0
         for pop in reads.iter_populations(s, job_id=job_id):
-            n = len(pop.F)
-            cols["generation"].append(np.full(n, pop.gen, dtype=np.int64))
-            cols["position"].append(np.arange(n, dtype=np.int64))
-            cols["origin"].append(pop.origin.astype(np.int64))
-            cols["rank"].append(pop.rank.astype(np.int64))
-            cols["crowding"].append(pop.crowding.astype(np.float64))
-            cols["cv"].append(pop.CV.astype(np.float64))
-            cols["F"].append(pop.F)
-            cols["G"].append(pop.G)
-            if pop.X is not None:
-                cols["X"].append(pop.X)
-                cols["X_row"].append(np.arange(rows, rows + n, dtype=np.int64))
-            rows += n
+            for key, part in population_columns(pop, rows).items():
+                cols[key].append(part)
+            rows += len(pop.F)
         arch = reads.archive(s, job_id=job_id)
     arrays = {k: np.concatenate(v) for k, v in cols.items()}
     arrays.update({f"archive_{k}": v for k, v in arch.arrays().items()})
