@@ -25,6 +25,7 @@ import numpy as np
 
 from catgait_core import genome, kinematics
 from catgait_core.reference import FOOT_ANGLE, TOE_DEPTH, reference_params
+from catgait_core.trajectory import aep_level_pose
 
 LADDER_SPEEDS: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0)
 
@@ -116,3 +117,27 @@ def library_gait(name: str) -> LibraryGait:
         if g.name == name:
             return g
     raise KeyError(f"no gait {name!r} in the library; there are: {', '.join(g.name for g in gait_library())}")
+
+
+def restride(x: np.ndarray, stride: float, speed: float | None = None) -> np.ndarray:
+    """`x` with stride `stride` (and target speed `speed`, default its own), each leg's stance kept
+    centred where it was: the touchdown toe moves forward by half the added stance sweep (duty x added
+    stride), at the same height and foot angle, its touchdown joint angles re-solved by inverse kinematics.
+
+    Changing the stride alone keeps the touchdown pose, so the whole added sweep lands behind the hip
+    and tips the body; and at a given speed the swing's peak acceleration scales as 1/stride
+    (docs/science.md), so a search that can only lengthen the stride that way stays at short strides.
+    A touchdown pose that leaves the workspace gets the nearest reachable angles (kinematics.inverse);
+    the problem's repair then shrinks the stride back as far as needed.
+    """
+    p = genome.decode(x)
+    c, s = np.cos(p.body_pitch), np.sin(p.body_pitch)
+    theta = p.theta_aep.copy()
+    for k in range(4):
+        xa, za, psia = aep_level_pose(k, p.theta_aep[k], p.body_pitch, c, s)
+        xa += 0.5 * p.duty[k] * (stride - p.stride_length)
+        xb, zb = c * xa + s * za, -s * xa + c * za  # level -> body frame
+        th1, th2, th3, _ = kinematics.inverse(k, np.array(xb), np.array(zb), np.array(psia - p.body_pitch))
+        theta[k] = (float(th1), float(th2), float(th3))
+    return genome.encode(replace(p, theta_aep=theta, stride_length=float(stride),
+                                 speed=p.speed if speed is None else float(speed)))

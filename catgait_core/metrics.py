@@ -44,7 +44,7 @@ def _xcorr(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def gait_metrics(trace: RolloutTrace, *, warmup_s: float = 1.0, debounce_s: float = 0.03,
-                 min_period_s: float = 0.15, max_period_s: float = 4.0) -> dict[str, Any]:
+                 min_period_s: float = 0.06, max_period_s: float = 4.0) -> dict[str, Any]:
     """Realised duty factors, phase offsets and stride frequency, from the toe contacts.
 
     The first `warmup_s` seconds are skipped so the start-up transient does not bias the figures;
@@ -52,6 +52,10 @@ def gait_metrics(trace: RolloutTrace, *, warmup_s: float = 1.0, debounce_s: floa
     first strong peak of the FL contact signal's autocorrelation (robust to a toe that briefly loses
     contact mid-stance, which would fool edge counting); the phase offset of leg k is the circular mean,
     in cycles, of its touchdowns (ends of swing gaps) after FL's. NaN where the trial is too short.
+    The shortest period looked for, `min_period_s`, is 0.06 s: the fastest gaits cycle in 0.12-0.13 s
+    (8 Hz), and with a 0.15 s floor their autocorrelation's first peak was the second one (half the
+    real frequency, twice the real stride). A period must hold a stance and a swing of at least
+    `debounce_s` each, so 0.06 s is still above anything chatter can fake.
     """
     dt_s = trace.dt * trace.sample_every
     start = int(round(warmup_s / dt_s))

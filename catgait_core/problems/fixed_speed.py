@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from catgait_core import cycle_reach, genome
-from catgait_core.gaits import gait_library, speed_ladder
+from catgait_core.gaits import gait_library, restride, speed_ladder
 from catgait_core.metrics import rollout_metrics
 from catgait_core.problems.base import Evaluation
 from catgait_core.problems.simulated import RolloutProblem, fall_constraint, limit_constraints, sim_settings
@@ -29,6 +29,7 @@ from catgait_core.rover import ROVER
 from catgait_core.trajectory import JointTrajectory, joint_trajectory, reach_violation
 
 SEED_SOURCES = ("reference", "ladder", "library")
+PUSH_KEEPS = ("stride", "cadence")  # what a speed push keeps: the stride (the cycle quickens) or the cadence
 UNREACHABLE_TORQUE = 1e6  # objective value for a genome whose trajectory is not simulated
 REPAIR_BISECTIONS = 10  # resolution of the repair's motion factor: 2**-10
 # the repair aims this far inside the workspace (in |cos(knee)|): one cycle sampled at 1 ms decides, and
@@ -144,6 +145,7 @@ class FixedSpeedProblem(RolloutProblem):
         seeds: str | list[list[float]] = "reference",
         speed_push: float = 0.0,
         speed_push_step: float = 0.10,
+        speed_push_keep: str = "stride",
         sim: dict[str, Any] | None = None,
         **extra: Any,
     ) -> None:
@@ -159,6 +161,8 @@ class FixedSpeedProblem(RolloutProblem):
         for key, fraction in (("speed_push", speed_push), ("speed_push_step", speed_push_step)):
             if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
                 raise ValueError(f"{key} must be a number in [0, 1], got {fraction!r}")
+        if speed_push_keep not in PUSH_KEEPS:
+            raise ValueError(f"speed_push_keep must be one of {', '.join(PUSH_KEEPS)}, got {speed_push_keep!r}")
         self.settings = sim_settings(sim)
         xl, xu = genome.bounds(lateral_sequence)
         i_speed = genome.VAR_NAMES.index("speed")
@@ -184,6 +188,7 @@ class FixedSpeedProblem(RolloutProblem):
             seeds=seeds, sim=self.settings.to_dict(),
             # recorded only when used, so the description of every job stored before it existed is unchanged
             **({"speed_push": float(speed_push), "speed_push_step": float(speed_push_step)} if speed_push else {}),
+            **({"speed_push_keep": speed_push_keep} if speed_push and speed_push_keep != "stride" else {}),
         )
         self.seconds = float(seconds)
         self.xl, self.xu = xl, xu
@@ -224,6 +229,11 @@ class FixedSpeedProblem(RolloutProblem):
         so the fast end of a front grows slowly; pinned searches one speed window above the last one
         grew it (docs/science.md). The push does the same inside one job: the front's fastest members
         win most tournaments (rank 0, infinite crowding), and some of their children try a little faster.
+
+        With `speed_push_keep` "cadence" the stride grows with the speed instead (each stance re-centred
+        under its hip, `gaits.restride`): quickening the cycle raises the swing's peak acceleration, which
+        is what saturates the hips above 2.2 m/s, as speed squared; a longer stride at the same cadence
+        raises it only in proportion to speed (docs/science.md).
         """
         X = np.array(X, dtype=np.float64, copy=True).reshape(-1, self.n_var)
         push = float(self.config.get("speed_push", 0.0))
@@ -233,7 +243,14 @@ class FixedSpeedProblem(RolloutProblem):
         chosen = rng.random(len(X)) < push
         factor = 1.0 + step * rng.random(len(X))
         i_speed = self.var_names.index("speed")
-        X[chosen, i_speed] = np.minimum(X[chosen, i_speed] * factor[chosen], self.xu[i_speed])
+        new_speed = np.minimum(X[chosen, i_speed] * factor[chosen], self.xu[i_speed])
+        if self.config.get("speed_push_keep", "stride") == "cadence":
+            i_stride = self.var_names.index("stride_length")
+            for row, v in zip(np.flatnonzero(chosen), new_speed, strict=True):
+                stride = min(X[row, i_stride] * v / X[row, i_speed], self.xu[i_stride])
+                X[row] = restride(X[row], stride, v)
+        else:
+            X[chosen, i_speed] = new_speed
         return X
 
     def _evaluate(self, x: np.ndarray) -> Evaluation:

@@ -42,6 +42,8 @@ _OPTIONS: dict[str, tuple[str, str | None, float | None, float | None]] = {
     "speed_push": ("fraction of offspring whose target speed is raised by up to speed_push_step (grows the "
                    "fast end of a front inside one job; 0: off)", "-", 0.0, 1.0),
     "speed_push_step": ("largest relative raise of a pushed offspring's target speed", "-", 0.0, 1.0),
+    "speed_push_keep": ("what a pushed offspring keeps: stride (its cycle quickens) | cadence (its stride grows "
+                        "with its speed, each stance re-centred under its hip)", None, None, None),
     "warmup": ("seconds the controller runs at the start speed before the trial (its hidden state settles)", "s",
                0.0, None),
     "max_saturated_fraction": ("largest fraction of the trial a joint may spend at the motor force limit", "-",

@@ -79,11 +79,33 @@ def test_speed_push_raises_some_target_speeds_within_the_window_and_draws_nothin
     assert "speed_push" not in off.describe()["config"] and pushed.describe()["config"]["speed_push"] == 0.5
 
 
+def test_cadence_keeping_push_lengthens_the_stride_with_the_speed_and_keeps_each_stance_centred() -> None:
+    i, j = genome.VAR_NAMES.index("speed"), genome.VAR_NAMES.index("stride_length")
+    X = np.vstack([speed_ladder()[4:8]] * 4)
+    pushed = FixedSpeedProblem(speed_max=2.5, speed_push=0.5, speed_push_step=0.2, speed_push_keep="cadence")
+    Y = pushed.vary(X, np.random.default_rng(3))
+    assert Y.tobytes() == pushed.vary(X, np.random.default_rng(3)).tobytes()
+    raised = Y[:, i] > X[:, i]
+    assert 0 < raised.sum() < len(X) and Y[~raised].tobytes() == X[~raised].tobytes()
+    # the cadence is kept, the stride grows in proportion
+    np.testing.assert_allclose(Y[raised, j] / Y[raised, i], X[raised, j] / X[raised, i], rtol=1e-12)
+    for x, y in zip(X[raised], Y[raised], strict=True):
+        px, py = genome.decode(x), genome.decode(y)
+        for k in range(4):  # stance centre (touchdown x minus half the sweep) stays where it was
+            cx = joint_trajectory(px, px.cycle_period).toe_level[:, k, 0]
+            cy = joint_trajectory(py, py.cycle_period).toe_level[:, k, 0]
+            sx, sy = joint_trajectory(px, px.cycle_period).stance[:, k], joint_trajectory(py, py.cycle_period).stance[:, k]
+            assert abs(0.5 * (cx[sx].max() + cx[sx].min()) - 0.5 * (cy[sy].max() + cy[sy].min())) < 2e-3
+    assert pushed.describe()["config"]["speed_push_keep"] == "cadence"
+    assert "speed_push_keep" not in FixedSpeedProblem(speed_push=0.5).describe()["config"]  # old jobs unchanged
+
+
 @pytest.mark.parametrize(
     "config, message",
     [({"speed_min": 9.0}, "speed_min"), ({"speed_push": 1.5}, "speed_push"),
      ({"speed_push_step": -1}, "speed_push_step"), ({"speed_min": 1.5, "speed_max": 1.0}, "must not exceed"),
-     ({"seeds": "best"}, "seeds must be one of"), ({"speed_max": True}, "speed_max")],
+     ({"seeds": "best"}, "seeds must be one of"), ({"speed_max": True}, "speed_max"),
+     ({"speed_push_keep": "phase"}, "speed_push_keep")],
 )
 def test_bad_search_options_are_rejected_with_their_name(config: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):

@@ -52,6 +52,13 @@ def test_phase_offsets_and_stride_frequency_are_recovered(relift, chatter):
             assert m[f"duty_{leg}"] == pytest.approx(expected, abs=0.01)
 
 
+def test_an_8_hz_gait_is_seen_at_8_hz_not_half_of_it():
+    # the fastest library gaits cycle in 0.12-0.13 s with duty 0.42-0.46
+    m = gait_metrics(synthetic_trace((0.45, 0.43, 0.42, 0.42), (0.0, 0.5, 0.75, 0.25), period=0.124))
+    assert m["stride_frequency"] == pytest.approx(1 / 0.124, rel=0.02)
+    assert m["phase_HL"] == pytest.approx(0.75, abs=0.02)
+
+
 def test_too_short_a_trial_gives_nan_not_an_error():
     m = gait_metrics(synthetic_trace((0.8,) * 4, (0, 0.5, 0.75, 0.25), seconds=1.2))
     assert np.isnan(m["phase_FR"]) and np.isnan(m["stride_frequency"])
