@@ -146,6 +146,8 @@ class FixedSpeedProblem(RolloutProblem):
         speed_push: float = 0.0,
         speed_push_step: float = 0.10,
         speed_push_keep: str = "stride",
+        stride_push: float = 0.0,
+        stride_push_step: float = 0.05,
         sim: dict[str, Any] | None = None,
         **extra: Any,
     ) -> None:
@@ -158,7 +160,8 @@ class FixedSpeedProblem(RolloutProblem):
                 raise ValueError(f"seeds must be one of {', '.join(SEED_SOURCES)} or a list of genomes, got {seeds!r}")
         else:
             seeds = _explicit_seeds(seeds)
-        for key, fraction in (("speed_push", speed_push), ("speed_push_step", speed_push_step)):
+        for key, fraction in (("speed_push", speed_push), ("speed_push_step", speed_push_step),
+                              ("stride_push", stride_push), ("stride_push_step", stride_push_step)):
             if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
                 raise ValueError(f"{key} must be a number in [0, 1], got {fraction!r}")
         if speed_push_keep not in PUSH_KEEPS:
@@ -189,6 +192,7 @@ class FixedSpeedProblem(RolloutProblem):
             # recorded only when used, so the description of every job stored before it existed is unchanged
             **({"speed_push": float(speed_push), "speed_push_step": float(speed_push_step)} if speed_push else {}),
             **({"speed_push_keep": speed_push_keep} if speed_push and speed_push_keep != "stride" else {}),
+            **({"stride_push": float(stride_push), "stride_push_step": float(stride_push_step)} if stride_push else {}),
         )
         self.seconds = float(seconds)
         self.xl, self.xu = xl, xu
@@ -222,6 +226,28 @@ class FixedSpeedProblem(RolloutProblem):
         return X
 
     def vary(self, X: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The speed push, then the stride push, of the offspring (each off by default; off, it draws
+        nothing from the generator, so jobs without it are as before)."""
+        X = np.array(X, dtype=np.float64, copy=True).reshape(-1, self.n_var)
+        X = self._speed_push(X, rng)
+        return self._stride_push(X, rng)
+
+    def _stride_push(self, X: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Stride push: lengthen the stride of a `stride_push` fraction of the offspring by up to
+        `stride_push_step` (relative) at the same target speed, each stance re-centred (`gaits.restride`).
+        At a given speed the swing's peak acceleration, which saturates the hips of the fast gaits,
+        falls as 1/stride (docs/science.md)."""
+        push = float(self.config.get("stride_push", 0.0))
+        if push <= 0.0 or len(X) == 0:
+            return X
+        chosen = rng.random(len(X)) < push
+        factor = 1.0 + float(self.config["stride_push_step"]) * rng.random(len(X))
+        i_stride = self.var_names.index("stride_length")
+        for row in np.flatnonzero(chosen):
+            X[row] = restride(X[row], min(X[row, i_stride] * factor[row], self.xu[i_stride]))
+        return X
+
+    def _speed_push(self, X: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Speed push: raise the target speed of a `speed_push` fraction of the offspring by up to
         `speed_push_step` (relative), stride kept, so the cycle quickens.
 
@@ -235,7 +261,6 @@ class FixedSpeedProblem(RolloutProblem):
         is what saturates the hips above 2.2 m/s, as speed squared; a longer stride at the same cadence
         raises it only in proportion to speed (docs/science.md).
         """
-        X = np.array(X, dtype=np.float64, copy=True).reshape(-1, self.n_var)
         push = float(self.config.get("speed_push", 0.0))
         if push <= 0.0 or len(X) == 0:
             return X

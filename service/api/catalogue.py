@@ -44,6 +44,9 @@ _OPTIONS: dict[str, tuple[str, str | None, float | None, float | None]] = {
     "speed_push_step": ("largest relative raise of a pushed offspring's target speed", "-", 0.0, 1.0),
     "speed_push_keep": ("what a pushed offspring keeps: stride (its cycle quickens) | cadence (its stride grows "
                         "with its speed, each stance re-centred under its hip)", None, None, None),
+    "stride_push": ("fraction of offspring whose stride is lengthened by up to stride_push_step at the same speed, "
+                    "each stance re-centred (lowers the swing's peak acceleration; 0: off)", "-", 0.0, 1.0),
+    "stride_push_step": ("largest relative lengthening of a pushed offspring's stride", "-", 0.0, 1.0),
     "warmup": ("seconds the controller runs at the start speed before the trial (its hidden state settles)", "s",
                0.0, None),
     "max_saturated_fraction": ("largest fraction of the trial a joint may spend at the motor force limit", "-",

@@ -90,14 +90,26 @@ def test_cadence_keeping_push_lengthens_the_stride_with_the_speed_and_keeps_each
     # the cadence is kept, the stride grows in proportion
     np.testing.assert_allclose(Y[raised, j] / Y[raised, i], X[raised, j] / X[raised, i], rtol=1e-12)
     for x, y in zip(X[raised], Y[raised], strict=True):
-        px, py = genome.decode(x), genome.decode(y)
+        tx, ty = (joint_trajectory(p, p.cycle_period) for p in (genome.decode(x), genome.decode(y)))
         for k in range(4):  # stance centre (touchdown x minus half the sweep) stays where it was
-            cx = joint_trajectory(px, px.cycle_period).toe_level[:, k, 0]
-            cy = joint_trajectory(py, py.cycle_period).toe_level[:, k, 0]
-            sx, sy = joint_trajectory(px, px.cycle_period).stance[:, k], joint_trajectory(py, py.cycle_period).stance[:, k]
-            assert abs(0.5 * (cx[sx].max() + cx[sx].min()) - 0.5 * (cy[sy].max() + cy[sy].min())) < 2e-3
+            cx, cy = tx.toe_level[tx.stance[:, k], k, 0], ty.toe_level[ty.stance[:, k], k, 0]
+            assert abs(0.5 * (cx.max() + cx.min()) - 0.5 * (cy.max() + cy.min())) < 2e-3
     assert pushed.describe()["config"]["speed_push_keep"] == "cadence"
     assert "speed_push_keep" not in FixedSpeedProblem(speed_push=0.5).describe()["config"]  # old jobs unchanged
+
+
+def test_stride_push_lengthens_some_strides_at_the_same_speed_and_is_off_by_default() -> None:
+    i, j = genome.VAR_NAMES.index("speed"), genome.VAR_NAMES.index("stride_length")
+    X = np.vstack([speed_ladder()[4:8]] * 4)
+    rng = np.random.default_rng(5)
+    state = rng.bit_generator.state
+    assert FixedSpeedProblem(speed_push=0.0).vary(X, rng).tobytes() == X.tobytes() and rng.bit_generator.state == state
+    pushed = FixedSpeedProblem(stride_push=0.5, stride_push_step=0.1)
+    Y = pushed.vary(X, np.random.default_rng(5))
+    longer = Y[:, j] > X[:, j]
+    assert 0 < longer.sum() < len(X) and Y[~longer].tobytes() == X[~longer].tobytes()
+    assert np.all(Y[:, j] <= X[:, j] * 1.1) and Y[:, i].tobytes() == X[:, i].tobytes()
+    assert pushed.describe()["config"]["stride_push"] == 0.5 and "stride_push" not in FixedSpeedProblem().config
 
 
 @pytest.mark.parametrize(
