@@ -2,6 +2,7 @@
 
     python benchmarks/fast_gaits.py gaits fastest v2.25 [--file docs/data/saturated_fast_gaits.json]
     python benchmarks/fast_gaits.py saturation job1.npz job2.npz ...
+    python benchmarks/fast_gaits.py vary fastest --strides 0.30,0.33,0.36 --clearances 0.5,0.8,1.2
 
 `gaits` re-runs library gaits (or the gaits of `--file`) under their stored settings and prints, per leg,
 what the toe does in its planned swing (the highest point of each swing above the ground, the share of
@@ -17,6 +18,11 @@ samples at the force limit to the swing's peak toe acceleration. The swing's hor
 cubic from lift-off to touchdown with the ground speed matched at both ends, so in the frame of the
 ground it covers one stride in T_sw = (1 - duty) stride / V and its acceleration peaks at both ends at
 6 stride / T_sw^2 = 6 V^2 / ((1 - duty)^2 stride): quadratic in speed, inverse in stride.
+
+`vary` evaluates copies of one gait (under the default rule but with saturation not counted against it,
+so its share is printed for every copy): its stride changed alone (touchdown pose kept) and changed
+with each stance re-centred (`gaits.restride`), at the same target speed; and its four swing
+clearances scaled. A copy "walks" when it neither falls nor drifts.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from catgait_core import genome
-from catgait_core.gaits import gait_library
+from catgait_core.gaits import gait_library, restride
 from catgait_core.problems.fixed_speed import FixedSpeedProblem, plan_from_trajectory
 from catgait_core.quiet import pybullet as pb
 from catgait_core.rover import LEG_NAMES, ROVER, TOE_LINKS
@@ -134,6 +140,37 @@ def saturation(paths: list[Path]) -> None:
           f"{(0.05 - icept) / slope:.0f} m/s^2 (range here {a.min():.0f}-{a.max():.0f})")
 
 
+def vary(x: np.ndarray, strides: list[float], clearances: list[float]) -> None:
+    problem = FixedSpeedProblem(max_saturated_fraction=1.0)
+    i_stride = genome.VAR_NAMES.index("stride_length")
+    i_clear = [genome.VAR_NAMES.index(f"clearance_{leg}") for leg in LEG_NAMES]
+    copies: list[tuple[str, np.ndarray]] = [("unchanged", x)]
+    for lam in strides:
+        alone = x.copy()
+        alone[i_stride] = lam
+        copies += [(f"stride {lam:.3f} alone", alone), (f"stride {lam:.3f} re-centred", restride(x, lam))]
+    for c in clearances:
+        y = x.copy()
+        y[i_clear] = x[i_clear] * c
+        copies.append((f"clearance x{c:g}", y))
+    walked: dict[str, list[float]] = {}
+    for label, y in copies:
+        ev = problem.evaluate(np.clip(y, problem.xl, problem.xu))
+        m = ev.metrics
+        if not m.get("simulated", True):
+            print(f"   {label}: unreachable")
+            continue
+        walks = not m["fell"] and ev.constraints[1] <= 0
+        kind = label.split(" ")[-1] if label.startswith("stride") else label.split(" ")[0]
+        if walks:
+            walked.setdefault(kind, []).append(m["saturated_fraction"])
+        outcome = "walks" if walks else (f"fell at {m['fall_time']:.2f} s" if m["fell"] else "drifted")
+        print(f"   {label}: speed {-ev.objectives[1]:.3f}, saturated {m['saturated_fraction']:.4f}, {outcome}")
+    n = len(strides)
+    for kind in ("alone", "re-centred"):
+        print(f"   stride changed {kind}: {len(walked.get(kind, []))}/{n} copies walk")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -142,6 +179,11 @@ def main() -> None:
     g.add_argument("--file", type=Path, help="a JSON file {\"gaits\": [...]} (default: the shipped library)")
     s = sub.add_parser("saturation", help="saturated fraction against the swing's peak acceleration")
     s.add_argument("exports", nargs="+", type=Path)
+    v = sub.add_parser("vary", help="copies of one gait: stride alone / re-centred, clearances scaled")
+    v.add_argument("name")
+    v.add_argument("--file", type=Path)
+    v.add_argument("--strides", default="", help="comma-separated strides (m)")
+    v.add_argument("--clearances", default="", help="comma-separated factors on the four clearances")
     args = ap.parse_args()
     if args.cmd == "saturation":
         saturation(args.exports)
@@ -150,6 +192,12 @@ def main() -> None:
         entries = {e["name"]: e for e in json.loads(args.file.read_text())["gaits"]}
     else:
         entries = {e.name: e.to_dict() for e in gait_library()}
+    if args.cmd == "vary":
+        e = entries[args.name]
+        print(f"== {args.name}")
+        vary(np.asarray(e["x"], dtype=np.float64), [float(t) for t in args.strides.split(",") if t],
+             [float(t) for t in args.clearances.split(",") if t])
+        return
     for name in args.names:
         e = entries[name]
         report_gait(name, np.asarray(e["x"], dtype=np.float64), dict(e.get("problem_config") or {}))
