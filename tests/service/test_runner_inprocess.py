@@ -287,7 +287,9 @@ def test_idle_runner_releases_its_workers_once_after_a_job(sessions) -> None:  #
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("push", [{}, {"speed_push": 0.5}], ids=["plain", "speed-push"])
+@pytest.mark.parametrize("push", [{}, {"speed_push": 0.5},
+                                  {"speed_push": 0.5, "speed_push_keep": "cadence", "stride_push": 0.5}],
+                         ids=["plain", "speed-push", "cadence-and-stride-push"])
 def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path, push) -> None:  # type: ignore[no-untyped-def]
     """Ladder seeds in a speed window, noisy copies filling gen 1, repaired (and speed-pushed)
     offspring: still bit-identical after a stop and a resume, and gen 1 holds the seeds first, then
