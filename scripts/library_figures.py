@@ -3,9 +3,9 @@
 
     python scripts/library_figures.py --out docs/figures
 
-writes library_front.png and library_trends.png. The stride of a gait whose toes do not separate at
-every planned step is measured over two planned cycles; the planned stride is drawn beside it so the
-figure shows where measured and planned differ (docs/science.md).
+writes library_front.png and library_trends.png. The measured stride (mean speed / stride frequency
+from the toe contacts) is drawn beside the planned one (the genome's), so the figure shows where the
+gait slips or its contacts do not follow the plan (docs/science.md).
 """
 
 from __future__ import annotations
