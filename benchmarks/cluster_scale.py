@@ -147,7 +147,8 @@ def run_scale(
     """One simulated run on an already connected Ray (see the module docstring for the figures)."""
     import ray
 
-    from service.runner import algorithm, runner, steady
+    from catgait_core.problems.fixed_speed import FixedSpeedProblem
+    from service.runner import algorithm, context, runner, steady
     from service.storage import generations as gen_store
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
@@ -176,6 +177,8 @@ def run_scale(
         timers.wrap(gen_store, "store_offspring", "store_offspring"),
         timers.wrap(gen_store, "mark_dispatched", "mark_dispatched"),
         timers.wrap(gen_store, "commit_generation", "commit"),
+        timers.wrap(FixedSpeedProblem, "repair", "repair"),  # inside ask
+        timers.wrap(context.JobContext, "store", "handoff"),  # per result, between results
     ]
     try:
         job_runner = runner.JobRunner(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)

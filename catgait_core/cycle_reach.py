@@ -74,18 +74,15 @@ def _cubic_ctrl(p0: np.ndarray, v0: np.ndarray | float, p1: np.ndarray, v1: np.n
     return [p0, p0 + v0 * duration / 3.0, p1 - v1 * duration / 3.0, p1]
 
 
-def _cubic_basis(s: np.ndarray) -> list[np.ndarray]:
-    """The Bernstein terms `comb(3, k) * s**k * (1 - s)**(3 - k)` exactly as `bezier_value` forms
-    them (left to right, the same numpy powers). Numpy takes `x**0` as ones and `x**1` as a copy, so
-    the factors `1 * s**0` and `(1 - s)**0` are exact ones and are left out."""
+def _bases(s: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The cubic and the quartic Bernstein terms `comb(m, k) * s**k * (1 - s)**(m - k)` exactly as
+    `bezier_value` forms them (left to right, the same numpy powers). Numpy takes `x**0` as ones and
+    `x**1` as a copy, so the factors `1 * s**0` and `(1 - s)**0` are exact ones and are left out; the
+    powers both orders use (`(1 - s)**2`, `(1 - s)**3`, `s**2`, `s**3`: numpy's SIMD `pow`, most of
+    the cost) are computed once for both, the same operations on the same operands."""
     one_s = 1.0 - s
-    return [one_s**3, 3 * s * one_s**2, 3 * s**2 * one_s, s**3]
-
-
-def _quartic_basis(s: np.ndarray) -> list[np.ndarray]:
-    """As `_cubic_basis`, for order 4."""
-    one_s = 1.0 - s
-    return [one_s**4, 4 * s * one_s**3, 6 * s**2 * one_s**2, 4 * s**3 * one_s, s**4]
+    o2, o3, s2, s3 = one_s**2, one_s**3, s**2, s**3
+    return [o3, 3 * s * o2, 3 * s2 * one_s, s3], [one_s**4, 4 * s * o3, 6 * s2 * o2, 4 * s3 * one_s, s**4]
 
 
 def _mod1(a: np.ndarray) -> np.ndarray:
@@ -157,19 +154,22 @@ def _block(X: np.ndarray, P: Poses, n: np.ndarray, which: str, model: RoverModel
         # trajectory.leg_cartesian (rates=False)
         cyc = _mod1(t / t_c - phase) * t_c
         in_stance = cyc < ts
-        s_st = np.clip(cyc / ts, 0.0, 1.0)
-        s_sw = np.clip((cyc - ts) / tw, 0.0, 1.0)
+        # each sample's own phase parameter: s_st = clip(cyc / ts) in stance, s_sw = clip((cyc - ts) / tw)
+        # in swing (one clip of the picked value is elementwise the pick of the two clips)
+        s_par = np.clip(np.where(in_stance, cyc / ts, (cyc - ts) / tw), 0.0, 1.0)
         zmid = 0.5 * (z_p + z_a) + 8.0 * _col(X[:, _I[f"clearance_{leg}"]]) / 3.0
         pd_a, pd_p = _col(X[:, _I[f"psidot_aep_{leg}"]]), _col(X[:, _I[f"psidot_pep_{leg}"]])
         # x and psi are cubic in stance and in swing: one cubic per sample, at that sample's own
         # parameter and with its own phase's control points, is elementwise the very value
-        # `np.where(stance, curve_st, curve_sw)` picks, at half the cost
-        cubic = _cubic_basis(np.where(in_stance, s_st, s_sw))
+        # `np.where(stance, curve_st, curve_sw)` picks, at half the cost. The swing z is quartic in
+        # s_sw: its basis at s_par is the basis at s_sw on every swing sample, the only ones whose z
+        # comes from it
+        cubic, quartic = _bases(s_par)
         x = _curve(cubic, _either(in_stance, _cubic_ctrl(x_a, -V, x_p, -V, ts), _cubic_ctrl(x_p, -V, x_a, -V, tw)))
         psi = _curve(cubic, _either(in_stance, _cubic_ctrl(psi_a, pd_a, psi_p, pd_p, ts),
                                     _cubic_ctrl(psi_p, pd_p, psi_a, pd_a, tw)))
         z = np.where(in_stance, _curve(cubic, _cubic_ctrl(z_a, 0.0, z_p, 0.0, ts)),
-                     _curve(_quartic_basis(s_sw), [z_p, z_p, zmid, z_a, z_a]))
+                     _curve(quartic, [z_p, z_p, zmid, z_a, z_a]))
         # trajectory.reach_violation: level -> body frame, then the knee cosine
         xb, zb = c * x + s * z, -s * x + c * z
         viol = kinematics.reach_violation(k, xb, zb, psi - pitch, model=model)
