@@ -10,11 +10,14 @@ few async Ray actors; a slot sleeps for the duration of a real measured rollout
 that rollout's objectives, constraints and metrics. 43 genes run the fixed-speed problem, 2407 the
 cpg-gru problem, each with its own measured distribution.
 
-Figures (over all generations of the run):
-- busy: Σ simulated rollout seconds / (workers × Σ generation wall seconds);
-- coord_frac: Σ (generation wall − time waiting for results) / Σ wall, i.e. ask, offspring insert,
+Figures (over all generations of the run; "span" = from the first generation's ask until the job
+completes, so every generation's commit and lease renewal is in it):
+- busy: Σ simulated rollout seconds / (workers × span);
+- coord_frac: (span − Σ time waiting for results) / span, i.e. ask, lease renewal, offspring insert,
   result hand-off, tell (survival), archive and commit, as a fraction of the wall time;
-- results_per_s: evaluations / Σ wall (what the coordinator sustained), and `capacity`: evaluations
+  `coord_frac_rows` is the same over the generations' recorded wall times, which end before their
+  own commit (what this benchmark printed as coord_frac before the commit could run behind the ask);
+- results_per_s: evaluations / span (what the coordinator sustained), and `capacity`: evaluations
   per second of the coordinator process's CPU time (what it could sustain if CPU-bound);
 - bytes_per_gen: live bytes of this job's rows in PostgreSQL (pg_column_size) / generations.
 
@@ -119,12 +122,14 @@ class ScaleResult:
     mode: str = "generational"
     busy_after_gen1: float = float("nan")
     wall_total_s: float = 0.0
+    coord_frac_rows: float = float("nan")
 
     def line(self) -> str:
         return (
             f"mode={self.mode} workers={self.workers} pop={self.pop} genes={self.genes} "
             f"generations={self.generations} busy={self.busy:.3f} coord_frac={self.coord_frac:.4f} "
-            f"results_per_s={self.results_per_s:.1f} bytes_per_gen={self.bytes_per_gen:.0f}"
+            f"results_per_s={self.results_per_s:.1f} bytes_per_gen={self.bytes_per_gen:.0f} "
+            f"coord_frac_rows={self.coord_frac_rows:.4f}"
         )
 
 
@@ -180,6 +185,29 @@ def run_scale(
         timers.wrap(FixedSpeedProblem, "repair", "repair"),  # inside ask
         timers.wrap(context.JobContext, "store", "handoff"),  # per result, between results
     ]
+    span: list[float] = []  # first generation's start, the job's completion
+
+    def starts(module: Any) -> Callable[[], None]:
+        original = module.run_generation
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            span[:1] = span[:1] or [time.perf_counter()]
+            return original(*args, **kwargs)
+
+        module.run_generation = timed
+        return lambda: setattr(module, "run_generation", original)
+
+    def completes() -> Callable[[], None]:
+        original = context.JobContext.complete
+
+        def timed(self: Any) -> Any:
+            span[1:] = [time.perf_counter()]
+            return original(self)
+
+        context.JobContext.complete = timed  # type: ignore[method-assign]
+        return lambda: setattr(context.JobContext, "complete", original)
+
+    undo += [starts(runner), starts(steady), completes()]
     try:
         job_runner = runner.JobRunner(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)
         prof = cProfile.Profile() if profile else None
@@ -206,8 +234,9 @@ def run_scale(
             select(EvaluationRow.gen, EvaluationRow.duration_s).where(EvaluationRow.job_id == job_id)
         ).all()
     durations = [e.duration_s for e in evs]
-    wall = sum(g.wall_s for g in gens)
-    coord = sum(g.wall_s - g.eval_s for g in gens)
+    rows_wall = sum(g.wall_s for g in gens)
+    wall = span[1] - span[0]
+    coord = wall - sum(g.eval_s for g in gens)
     busy = sum(durations) / (workers * wall)
     # after the initial population (the same barrier in both modes): what a long run sees
     wall2 = sum(g.wall_s for g in gens if g.gen > 1)
@@ -220,6 +249,7 @@ def run_scale(
         generations=generations,
         busy=busy,
         coord_frac=coord / wall,
+        coord_frac_rows=sum(g.wall_s - g.eval_s for g in gens) / rows_wall,
         results_per_s=len(durations) / wall,
         capacity_per_s=len(durations) / cpu if cpu > 0 else float("inf"),
         bytes_per_gen=stored_bytes(sessions, job_id) / generations,

@@ -8,11 +8,12 @@ they share (store an outcome, decide whether to stop, commit a generation) in on
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
 from collections.abc import Callable, Collection
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
@@ -96,6 +97,9 @@ class JobContext:
     stop_requested: threading.Event
     on_generation: Callable[[int, int], None] | None = None
     generations_run: int = 0  # committed by this run
+    # opens the session a commit behind the next ask writes with (None: every commit in place)
+    sessions: sessionmaker[Session] | None = None
+    _behind: _CommitBehind | None = field(default=None, init=False, repr=False)
 
     # -------------------------------------------------------------------------------- stopping
 
@@ -176,22 +180,59 @@ class JobContext:
         eval_s: float,
         new_keys: np.ndarray | None = None,
         keep_offspring_of: Collection[int] | None = None,
+        behind: bool = False,
     ) -> None:
-        """Update the archive with what was told and commit generation `gen` (one transaction)."""
+        """Update the archive with what was told and commit generation `gen` (one transaction).
+
+        With `behind`, the transaction runs on its own session and thread while the caller goes on
+        (asking the next generation's offspring, which needs only the told algorithm in memory), and
+        `settle()` waits for it: the caller settles before its next write, so the database sees the
+        same writes in the same order as with a commit in place."""
+        self.settle()
         change = self.archive.update(
             gen=gen, X=X, F=F, G=G, cap=self.spec.effective_archive_size, failed=failed, new_keys=new_keys
         )
+        write = functools.partial(
+            gen_store.commit_generation, job_id=self.job_id, owner=self.owner, state=state, archive=change,
+            wall_s=time.perf_counter() - started, eval_s=eval_s, keep_offspring_of=keep_offspring_of,
+        )
+        if behind and self.sessions is not None:
+            self._behind = _CommitBehind(self.sessions, gen, write)
+            return
         with telemetry.commit_timer():
-            gen_store.commit_generation(
-                self.session,
-                job_id=self.job_id,
-                owner=self.owner,
-                state=state,
-                archive=change,
-                wall_s=time.perf_counter() - started,
-                eval_s=eval_s,
-                keep_offspring_of=keep_offspring_of,
-            )
+            write(self.session)
+        self._committed(gen)
+
+    def settle(self) -> None:
+        """Wait for a commit left running behind (`commit(behind=True)`); raise what it raised."""
+        behind, self._behind = self._behind, None
+        if behind is not None:
+            self._committed(behind.wait())
+
+    def _committed(self, gen: int) -> None:
         self.generations_run += 1
         if self.on_generation is not None:
             self.on_generation(self.job_id, gen)
+
+
+class _CommitBehind(threading.Thread):
+    """One generation's commit on its own session, while the runner thread asks the next offspring."""
+
+    def __init__(self, sessions: sessionmaker[Session], gen: int, write: Callable[[Session], None]) -> None:
+        super().__init__(name=f"commit-gen-{gen}", daemon=True)
+        self.sessions, self.gen, self.write = sessions, gen, write
+        self.error: BaseException | None = None
+        self.start()
+
+    def run(self) -> None:
+        try:
+            with self.sessions() as s, telemetry.commit_timer():
+                self.write(s)
+        except BaseException as exc:  # noqa: BLE001 - re-raised on the runner thread by wait()
+            self.error = exc
+
+    def wait(self) -> int:
+        self.join()
+        if self.error is not None:
+            raise self.error
+        return self.gen

@@ -20,11 +20,22 @@ from workers.base import EvalTask
 log = logging.getLogger("catgait.runner")
 
 
-def run_generation(ctx: JobContext, gen: int, driver: Nsga2Driver) -> str | None:
-    """Generation `gen` of `ctx`'s job; returns a stop reason if it had to stop before committing."""
+def run_generation(ctx: JobContext, gen: int, driver: Nsga2Driver, behind: bool = False) -> str | None:
+    """Generation `gen` of `ctx`'s job; returns a stop reason if it had to stop before committing.
+
+    The previous generation's commit may still be running (`ctx.commit(behind=True)`): the ask needs
+    only the algorithm in memory, so it overlaps that commit, which is settled before anything of this
+    generation is written and before the lease is renewed (the renewal would wait for the commit's
+    row lock on the job anyway). With `behind` this generation's commit is left running in turn."""
     s, job_id = ctx.session, ctx.job_id
     t0 = time.perf_counter()
-    X = driver.ask()
+    try:
+        X = driver.ask()
+    finally:
+        ctx.settle()
+    reason = ctx.renew()
+    if reason is not None:
+        return reason
     keep = gen == 1 or gen % ctx.spec.keep_every_k == 0
     X = gen_store.store_offspring(s, job_id=job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=keep)
     driver.replace_offspring(X)
@@ -69,5 +80,6 @@ def run_generation(ctx: JobContext, gen: int, driver: Nsga2Driver) -> str | None
     G = np.stack([results[i].g for i in range(len(X))]).reshape(len(X), n_constr)
     driver.tell(F, G)
     failed = np.array([results[i].status == "failed" for i in range(len(X))])
-    ctx.commit(gen=gen, state=driver.capture(), X=X, F=F, G=G, failed=failed, started=t0, eval_s=eval_s)
+    ctx.commit(gen=gen, state=driver.capture(), X=X, F=F, G=G, failed=failed, started=t0, eval_s=eval_s,
+               behind=behind)
     return None

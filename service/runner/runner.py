@@ -133,17 +133,23 @@ class JobRunner:
                     job_id=job_id, spec=spec, problem=problem, pspec=ProblemSpec(spec.problem, dict(config)),
                     session=s, writer=rs, archive=archive, heartbeat=hb, evaluator=self.evaluator, owner=self.owner,
                     lease_seconds=self.lease_seconds, stop_requested=self._stop, on_generation=self.on_generation,
+                    sessions=self.sessions,
                 )
                 if spec.steady_batch is not None:
                     return run_steady(ctx, state)
                 driver = Nsga2Driver.restore(spec, problem, state) if state else Nsga2Driver(spec, problem)
-                while True:
-                    gen = driver.next_gen
-                    if gen > spec.generations:
-                        return ctx.complete()
-                    reason = ctx.renew() or run_generation(ctx, gen, driver)
-                    if reason is not None:
-                        return ctx.halt(reason)
+                try:
+                    while True:
+                        gen = driver.next_gen
+                        if gen > spec.generations:
+                            ctx.settle()
+                            return ctx.complete()
+                        # each commit runs behind the next generation's ask (run_generation settles it)
+                        reason = run_generation(ctx, gen, driver, behind=True)
+                        if reason is not None:
+                            return ctx.halt(reason)
+                finally:
+                    ctx.settle()  # never leave a commit running past the run (e.g. when the ask raised)
         except repo.LeaseLost as exc:
             log.warning("job %s: %s", job_id, exc)
             return RunResult(job_id, "lost", _run(ctx))

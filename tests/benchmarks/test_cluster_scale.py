@@ -61,7 +61,7 @@ def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -
     r = cs.run_scale(pg_db_url, workers=6, pop=8, genes=43, generations=3, time_scale=0.02, hosts=2, seed=5)
     assert re.fullmatch(
         r"mode=generational workers=6 pop=8 genes=43 generations=3 busy=[0-9.]+ coord_frac=[0-9.]+ "
-        r"results_per_s=[0-9.]+ bytes_per_gen=[0-9]+",
+        r"results_per_s=[0-9.]+ bytes_per_gen=[0-9]+ coord_frac_rows=[0-9.]+",
         r.line(),
     ), r.line()
     assert 0.0 < r.busy <= 1.0 and 0.0 < r.coord_frac < 1.0 and r.bytes_per_gen > 0

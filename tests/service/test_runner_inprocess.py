@@ -15,7 +15,7 @@ from service.jobs.spec import validate_job
 from service.runner.runner import JobRunner, RunResult
 from service.storage import reads
 from service.storage import repository as repo
-from service.storage.models import EvaluationRow, JobRow
+from service.storage.models import EvaluationRow, GenerationRow, JobRow
 from tests.service.helpers import reference_run
 from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec
 from workers.local import ProcessPoolEvaluator, SerialEvaluator
@@ -319,3 +319,37 @@ def test_spread_seeded_windowed_fixed_speed_job_resumes_exactly(tmp_path, push) 
     assert len(np.unique(gen1, axis=0)) == 6
     speed = gen1[:, problem.var_names.index("speed")]
     assert np.all((speed >= 0.4) & (speed <= 1.1))
+
+
+class LeaseThiefEvaluator:
+    """A real serial evaluator that hands the job to another owner just before the last result of
+    generation 2: the runner then learns it only from that generation's commit (left running behind
+    the ask of generation 3), as after a lease expiry and takeover at that instant."""
+
+    def __init__(self, sessions, job_id: int) -> None:  # type: ignore[no-untyped-def]
+        self.inner, self.sessions, self.job_id, self.calls = SerialEvaluator(), sessions, job_id, 0
+
+    def evaluate(self, problem: ProblemSpec, tasks: Sequence[EvalTask]) -> Iterator[EvalOutcome]:
+        self.calls += 1
+        outcomes = list(self.inner.evaluate(problem, tasks))
+        for i, outcome in enumerate(outcomes):
+            if self.calls == 2 and i == len(outcomes) - 1:
+                with self.sessions() as s:
+                    s.execute(update(JobRow).where(JobRow.id == self.job_id).values(lease_owner="thief"))
+                    s.commit()
+            yield outcome
+
+
+def test_a_commit_behind_the_ask_that_loses_the_lease_writes_nothing_after_it(sessions) -> None:  # type: ignore[no-untyped-def]
+    with sessions() as s:
+        job_id = repo.create_job(s, job=validate_job(_spec(generations=5))).id
+    runner = _runner(sessions, LeaseThiefEvaluator(sessions, job_id), hb=4.0, lease=30.0)  # the heartbeat stays out
+    assert runner.run_forever(job_id=job_id, once=True)[0].outcome == "lost"
+    with sessions() as s:
+        job = reads.get_job(s, job_id=job_id)
+        assert job.lease_owner == "thief" and job.generations_done == 1
+        later = s.execute(select(func.count()).where(EvaluationRow.job_id == job_id, EvaluationRow.gen > 2))
+        assert later.scalar_one() == 0  # generation 3 was asked, but nothing of it reached the database
+        gens = s.scalars(select(GenerationRow.gen).where(GenerationRow.job_id == job_id)).all()
+        assert sorted(gens) == [1, 2]  # no offspring of generation 3 stored
+        assert reads.load_latest_generation(s, job_id=job_id).gen == 1
