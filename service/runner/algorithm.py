@@ -15,13 +15,13 @@ from pymoo.algorithms.moo.nsga2 import NSGA2
 from pymoo.core.population import Population
 from pymoo.core.problem import Problem as PymooProblem
 from pymoo.core.termination import NoTermination
-from pymoo.operators.crossover.sbx import SBX
 from pymoo.operators.mutation.pm import PM
 from pymoo.problems.static import StaticProblem
 
 from catgait_core.problems.base import Problem
 from service.jobs.spec import JobSpec
 from service.jobs.state import AlgorithmState
+from service.runner.crossover import KeptSBX
 from service.runner.duplicates import SortedDuplicateElimination
 
 
@@ -54,7 +54,7 @@ class Nsga2Driver:
         self._shape = _Shape(problem)
         self.algorithm = NSGA2(
             pop_size=spec.pop_size,
-            crossover=SBX(prob=spec.crossover_prob, eta=15),
+            crossover=KeptSBX(prob=spec.crossover_prob, eta=15),  # pymoo's SBX, children of kept matings only
             mutation=PM(prob=spec.mutation_prob, eta=20),
             eliminate_duplicates=SortedDuplicateElimination(),  # pymoo's answers, far fewer distances
             output=None,
