@@ -74,10 +74,10 @@ def cross_sbx_kept(
     return Q
 
 
-class KeptSBX(SBX):
+class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
     """`SBX` whose children are computed only for the matings that keep them (module docstring)."""
 
-    @default_random_state
+    @default_random_state  # type: ignore[untyped-decorator]
     def do(self, problem: Any, pop: Any, parents: Any = None, *args: Any, random_state: Any = None,
            **kwargs: Any) -> Population:
         """`pymoo.core.crossover.Crossover.do`, statement for statement, handing `cross` to `_do`."""

@@ -16,29 +16,77 @@ runs bit for bit).
 
 from __future__ import annotations
 
+import weakref
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from pymoo.core.duplicate import DefaultDuplicateElimination
+from pymoo.core.duplicate import DefaultDuplicateElimination, default_attr
 from pymoo.util.misc import cdist
 
 _U = np.finfo(np.float64).eps / 2  # unit roundoff
 
 
+@dataclass(frozen=True)
+class _Rows:
+    """What `_do` derives from one side's genomes: the genomes, whether all are finite, the row sums,
+    the largest row sum of magnitudes, and the rows in order of their sums."""
+
+    Y: np.ndarray
+    finite: bool
+    sums: np.ndarray
+    scale: float
+    order: np.ndarray
+    sorted_sums: np.ndarray
+
+    @classmethod
+    def of(cls, Y: np.ndarray) -> _Rows:
+        finite = bool(Y.ndim == 2 and np.isfinite(Y).all())
+        sums = Y.sum(axis=1) if finite else np.zeros(0)
+        order = np.argsort(sums, kind="stable")
+        scale = float(np.abs(Y).sum(axis=1).max(initial=0.0)) if finite else 0.0
+        return cls(Y, finite, sums, scale, order, sums[order])
+
+
 class SortedDuplicateElimination(DefaultDuplicateElimination):
-    """`DefaultDuplicateElimination` that computes distances only for possible duplicates."""
+    """`DefaultDuplicateElimination` that computes distances only for possible duplicates.
+
+    Mating compares every round's offspring with the same population (pymoo's `Mating.do` passes its
+    `pop` each round, ≈ 14 times per generation at population 1000): what `_do` derives from that
+    population is kept while the population object and its individuals' genome arrays are the same
+    objects (pymoo never changes a genome array in place), so it is derived once per generation."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        # the two sides compared last (the population and the offspring so far, alternately)
+        self._kept: list[tuple[weakref.ref[Any], list[Any], _Rows]] = []
+
+    def _rows_of(self, other: Any) -> _Rows:
+        if self.func is not default_attr:  # only pymoo's own attribute is known to be the genomes
+            return _Rows.of(np.asarray(self.func(other), dtype=np.float64))
+        arrays = [ind.X for ind in other]
+        for k, (ref, kept_arrays, rows) in enumerate(self._kept):
+            if (ref() is other and len(kept_arrays) == len(arrays)
+                    and all(a is b for a, b in zip(kept_arrays, arrays, strict=True))):
+                self._kept.append(self._kept.pop(k))
+                return rows
+        rows = _Rows.of(np.asarray(self.func(other), dtype=np.float64))
+        self._kept = [*self._kept[-1:], (weakref.ref(other), arrays, rows)]
+        return rows
 
     def _do(self, pop: Any, other: Any, is_duplicate: np.ndarray) -> np.ndarray:
         X = np.asarray(self.func(pop), dtype=np.float64)
-        Y = X if other is None else np.asarray(self.func(other), dtype=np.float64)
-        if X.ndim != 2 or Y.ndim != 2 or not (np.isfinite(X).all() and np.isfinite(Y).all()):
+        mine = _Rows.of(X)
+        theirs = mine if other is None else self._rows_of(other)
+        Y = theirs.Y
+        if X.ndim != 2 or Y.ndim != 2 or not (mine.finite and theirs.finite):
             return super()._do(pop, other, is_duplicate)  # NaN/inf rows: leave them to pymoo's own rule
         n = X.shape[1]
-        sx, sy = X.sum(axis=1), Y.sum(axis=1)
-        scale = max(float(np.abs(X).sum(axis=1).max(initial=0.0)), float(np.abs(Y).sum(axis=1).max(initial=0.0)))
+        sx = mine.sums
+        scale = max(mine.scale, theirs.scale)
         window = np.sqrt(n) * self.epsilon * 1.01 + 8.0 * n * _U * scale + 1e-300
-        order = np.argsort(sy, kind="stable")
-        sorted_sy = sy[order]
+        order = theirs.order
+        sorted_sy = theirs.sorted_sums
         lo = np.searchsorted(sorted_sy, sx - window, side="left")
         hi = np.searchsorted(sorted_sy, sx + window, side="right")
         for i in np.flatnonzero(hi - lo > (1 if other is None else 0)):

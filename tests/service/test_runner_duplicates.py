@@ -60,3 +60,17 @@ def test_whole_runs_are_bit_identical(monkeypatch: pytest.MonkeyPatch) -> None:
     fast = run()
     monkeypatch.setattr(algorithm, "SortedDuplicateElimination", DefaultDuplicateElimination)
     assert run() == fast
+
+
+def test_what_is_kept_of_a_population_follows_its_individuals() -> None:
+    """The rows derived from a population are reused only while it holds the same genome arrays."""
+    rng = np.random.default_rng(3)
+    X = _population(rng, 50, 43)
+    pop, oth = Population.new("X", X), Population.new("X", _population(rng, 40, 43))
+    ref, fast = DefaultDuplicateElimination(), SortedDuplicateElimination()
+    for step in range(5):
+        for o in (oth, None, oth):  # the population, then another side, then the population again
+            a = ref._do(pop, o, np.full(len(X), False))
+            assert np.array_equal(a, fast._do(pop, o, np.full(len(X), False)))
+        oth[step] = pop[10 + step]  # the same population object now holds a copy of an offspring
+        assert ref._do(pop, oth, np.full(len(X), False))[10 + step]
