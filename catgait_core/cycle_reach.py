@@ -129,19 +129,28 @@ def _count(n: np.ndarray, which: str) -> np.ndarray:
     return coarse if which == "coarse" else n - coarse if which == "rest" else n
 
 
-def _block(X: np.ndarray, P: Poses, n: np.ndarray, which: str, model: RoverModel) -> np.ndarray:
+def _block(X: np.ndarray, P: Poses, n: np.ndarray, which: str, model: RoverModel,
+           cut: float = np.inf) -> np.ndarray:
     """Reach violation of rows X (all with at least one sample) over their samples `which`, padded to
-    the longest row and masked (-inf for a row with none of them)."""
+    the longest row and masked (-inf for a row with none of them).
+
+    A row whose legs so far already exceed `cut` is not computed further (its value is then only known
+    to exceed `cut`: for callers that compare with it, as `within_margin` does)."""
     cols = _columns(int(n.max()), which)
-    if len(cols) == 0:
-        return np.full(len(X), -np.inf)
-    t = (cols * DT)[None, :]  # the same values as np.arange(n) * dt
-    valid = cols[None, :] < n[:, None]
-    stride, pitch, V = _col(X[:, _I["stride_length"]]), _col(X[:, _I["body_pitch"]]), _col(X[:, _I["speed"]])
-    t_c = stride / V
-    c, s = _col(P.c), _col(P.s)
     worst = np.full(len(X), -np.inf)
+    if len(cols) == 0:
+        return worst
+    t = (cols * DT)[None, :]  # the same values as np.arange(n) * dt
+    valid_all, P_all, X_all, live = cols[None, :] < n[:, None], P, X, np.arange(len(X))
     for k, leg in enumerate(LEG_NAMES):
+        if k == 0 or (worst[live] > cut).any():  # the rows still open, and their columns
+            live = live[~(worst[live] > cut)]
+            if len(live) == 0:
+                break
+            X, P, valid = X_all[live], P_all.take(live), valid_all[live]
+            stride, pitch, V = _col(X[:, _I["stride_length"]]), _col(X[:, _I["body_pitch"]]), _col(X[:, _I["speed"]])
+            t_c = stride / V
+            c, s = _col(P.c), _col(P.s)
         duty = _col(X[:, _I[f"duty_{leg}"]])
         phase = _col(X[:, _I[f"phase_{leg}"]]) if k else 0.0
         x_a, z_a, psi_a = _col(P.x_aep[:, k]), _col(P.z_aep[:, k]), _col(P.psi_aep[:, k])
@@ -174,7 +183,8 @@ def _block(X: np.ndarray, P: Poses, n: np.ndarray, which: str, model: RoverModel
         xb, zb = c * x + s * z, -s * x + c * z
         viol = kinematics.reach_violation(k, xb, zb, psi - pitch, model=model)
         leg_max = np.max(np.where(valid, viol, -np.inf), axis=1)
-        worst = np.where(leg_max > worst, leg_max, worst)  # Python's max(worst, leg_max): NaN skipped
+        so_far = worst[live]
+        worst[live] = np.where(leg_max > so_far, leg_max, so_far)  # Python's max(worst, leg_max): NaN skipped
     return worst
 
 
@@ -207,12 +217,13 @@ def _blocks(rows: np.ndarray, n: np.ndarray, which: str) -> list[np.ndarray]:
     return out
 
 
-def _run(X: np.ndarray, P: Poses, n: np.ndarray, rows: np.ndarray, which: str, model: RoverModel) -> np.ndarray:
+def _run(X: np.ndarray, P: Poses, n: np.ndarray, rows: np.ndarray, which: str, model: RoverModel,
+         cut: float = np.inf) -> np.ndarray:
     """`_block` over `rows` in blocks; the values in the order of `rows`."""
     out = np.empty(len(X))
     with np.errstate(all="ignore"):
         for idx in _blocks(rows, n, which):
-            out[idx] = _block(X[idx], P.take(idx), n[idx], which, model)
+            out[idx] = _block(X[idx], P.take(idx), n[idx], which, model, cut)
     picked: np.ndarray = out[rows]
     return picked
 
@@ -261,6 +272,7 @@ def within_margin(X: np.ndarray, margin: float, P: Poses | None = None, model: R
     if len(slow):
         out[slow] = cycle_reach(X[slow], P.take(slow), model) <= -margin
     rows = np.flatnonzero(fast)
-    passed = rows[_run(X, P, n, rows, "coarse", model) <= -margin]
-    out[passed] = _run(X, P, n, passed, "rest", model) <= -margin  # the coarse samples are already in
+    # a row is out as soon as one leg exceeds -margin: its other legs are not computed
+    passed = rows[_run(X, P, n, rows, "coarse", model, -margin) <= -margin]
+    out[passed] = _run(X, P, n, passed, "rest", model, -margin) <= -margin  # the coarse samples are already in
     return out
