@@ -24,7 +24,7 @@ import time
 from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import ray
@@ -33,6 +33,9 @@ from ray.exceptions import RayError, RayTaskError
 from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec, TaskResult
 from workers.cluster import RayConnection, connect_ray
 from workers.ray_actor import EvaluationActor, pack_genome, pack_spec
+
+if TYPE_CHECKING:
+    from workers.node_dispatch import NodePool, NodeStream
 
 log = logging.getLogger(__name__)
 
@@ -104,6 +107,8 @@ class RayEvaluator:
         startup_timeout_s: float = 120.0,
         max_workers: int | None = None,
         chunk_size: int = 1,
+        node_dispatch: bool = False,
+        linger_s: float = 0.05,
     ) -> None:
         if max_attempts < 1:
             raise ValueError(f"max_attempts must be at least 1, got {max_attempts}")
@@ -113,6 +118,10 @@ class RayEvaluator:
             raise ValueError(f"tasks_per_worker must be at least 1, got {tasks_per_worker}")
         if chunk_size < 1:
             raise ValueError(f"chunk_size must be at least 1, got {chunk_size}")
+        if node_dispatch and chunk_size > 1:
+            raise ValueError("chunk_size applies to per-actor dispatch, not to node_dispatch")
+        if not linger_s >= 0:
+            raise ValueError(f"linger_s must be at least 0, got {linger_s}")
         if max_workers is not None and max_workers < 1:
             raise ValueError(f"max_workers must be at least 1 or None, got {max_workers}")
         self.address, self.num_cpus, self.temp_dir = address, num_cpus, temp_dir
@@ -125,6 +134,17 @@ class RayEvaluator:
         self._connection: RayConnection | None = None
         self._workers: list[_Worker] = []
         self._startup_failures = 0
+        self.linger_s = linger_s
+        self._nodes: NodePool | None = self._node_pool() if node_dispatch else None
+
+    @property
+    def node_dispatch(self) -> bool:
+        return self._nodes is not None
+
+    def _node_pool(self) -> NodePool:
+        from workers.node_dispatch import NodePool
+
+        return NodePool(self)
 
     # -- pool management -------------------------------------------------------------------------
 
@@ -166,12 +186,17 @@ class RayEvaluator:
             pass
 
     def workers(self) -> list[dict[str, Any]]:
-        """The started actors: pid, host and Ray node id of each (for status pages and tests)."""
+        """The started actors: pid, host and Ray node id of each (for status pages and tests); with
+        node dispatch, the node actors (their rollout slots and pool process pids too)."""
+        if self._nodes is not None:
+            return self._nodes.infos()
         return [dict(w.info) for w in self._workers if w.ready]
 
     def wait_for_workers(self, timeout_s: float = 60.0) -> list[dict[str, Any]]:
         """Start the pool now (instead of at the first evaluation) and wait until every actor runs."""
         self._connect()
+        if self._nodes is not None:
+            return self._nodes.wait(timeout_s)
         self._reconcile()
         deadline = time.monotonic() + timeout_s
         while any(not w.ready for w in self._workers) and time.monotonic() < deadline:
@@ -205,9 +230,14 @@ class RayEvaluator:
         finally:
             stream.close()
 
-    def stream(self, problem: ProblemSpec) -> RayStream:
+    def stream(self, problem: ProblemSpec) -> RayStream | NodeStream:
         """An open-ended stream (`workers.stream`): tasks may be submitted while others run."""
         self._connect()
+        if self._nodes is not None:
+            from workers.node_dispatch import NodeStream
+
+            self._nodes.reconcile()
+            return NodeStream(self, self._nodes, problem)
         self._reconcile()
         return RayStream(self, problem)
 
@@ -335,11 +365,15 @@ class RayEvaluator:
         (another coordinator on the same cluster would starve). The next `evaluate` starts them again."""
         for w in list(self._workers):
             self._drop(w)
+        if self._nodes is not None:
+            self._nodes.drop_all()
 
     def close(self) -> None:
         """Kill the actors; disconnect from Ray if this evaluator connected."""
         for w in list(self._workers):
             self._drop(w)
+        if self._nodes is not None:
+            self._nodes.drop_all()
         if self._connection is not None:
             self._connection.close()
             self._connection = None

@@ -103,8 +103,10 @@ class LocalCluster:
 
 
 @contextlib.contextmanager
-def local_cluster(worker_nodes: int = 2, system_config: dict[str, Any] | None = None) -> Iterator[LocalCluster]:
-    """A real Ray cluster on this machine: a head with 0 CPUs and `worker_nodes` nodes of 1 CPU each.
+def local_cluster(worker_nodes: int = 2, system_config: dict[str, Any] | None = None,
+                  cpus_per_node: int = 1) -> Iterator[LocalCluster]:
+    """A real Ray cluster on this machine: a head with 0 CPUs and `worker_nodes` nodes of `cpus_per_node`
+    CPUs each.
 
     All of Ray's files stay in a short private temp dir (unix socket paths must fit ~107 chars), and
     this process is connected to the cluster as its driver.
@@ -120,10 +122,10 @@ def local_cluster(worker_nodes: int = 2, system_config: dict[str, Any] | None = 
         cluster = Cluster(initialize_head=True, head_node_args={**LocalCluster(None, tmp).node_args(), **head_args})
         local = LocalCluster(cluster, tmp)
         for _ in range(worker_nodes):
-            local.add_worker_node()
+            local.add_worker_node(cpus_per_node)
         cluster.wait_for_nodes()
         conn = connect_ray(address=cluster.address, temp_dir=tmp)
-        assert ray.cluster_resources().get("CPU", 0) == worker_nodes
+        assert ray.cluster_resources().get("CPU", 0) == worker_nodes * cpus_per_node
         yield local
     finally:
         if conn is not None:
