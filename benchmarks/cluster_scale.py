@@ -22,6 +22,10 @@ completes, so every generation's commit and lease renewal is in it):
 - bytes_per_gen: live bytes of this job's rows in PostgreSQL (pg_column_size) / generations.
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
+
+`--node-dispatch` runs the evaluator's node-level dispatch instead: each slot host is a node whose
+slots are its rollout pool (`workers/simulated.py`), sent its share in one call, results streamed
+back in batches gathered over `--linger` seconds.
 """
 
 from __future__ import annotations
@@ -148,6 +152,8 @@ def run_scale(
     chunk: int = 1,
     profile: str | None = None,
     problem_config: dict[str, Any] | None = None,
+    node_dispatch: bool = False,
+    linger: float = 0.05,
 ) -> ScaleResult:
     """One simulated run on an already connected Ray (see the module docstring for the figures)."""
     import ray
@@ -170,7 +176,7 @@ def run_scale(
         spec = job_spec(problem, pop, generations, seed, batch, problem_config)
         job_id = repo.create_job(s, job=validate_job(spec)).id
     evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None,
-                                      chunk_size=chunk)
+                                      chunk_size=chunk, node_dispatch=node_dispatch, linger_s=linger)
     evaluator.wait_for_workers(timeout_s=120)
     timers = Timers()
     undo = [
@@ -241,7 +247,7 @@ def run_scale(
     # after the initial population (the same barrier in both modes): what a long run sees
     wall2 = sum(g.wall_s for g in gens if g.gen > 1)
     busy2 = sum(e.duration_s for e in evs if e.gen > 1) / (workers * wall2) if wall2 > 0 else float("nan")
-    mode = "generational" if batch is None else f"steady/{batch}"
+    mode = ("generational" if batch is None else f"steady/{batch}") + ("+node" if node_dispatch else "")
     return ScaleResult(
         workers=workers,
         pop=pop,
@@ -291,6 +297,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--db", default=None, help="PostgreSQL URL (default: a fresh database, dropped after)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--chunk", type=int, default=1, help="evaluations per actor call at most (RayEvaluator chunk_size)")
+    ap.add_argument("--node-dispatch", action="store_true",
+                    help="node-level dispatch: each slot host is a node, sent its share in one streaming call")
+    ap.add_argument("--linger", type=float, default=0.05,
+                    help="with --node-dispatch: seconds a node gathers finished results into one batch")
     ap.add_argument("--profile", default=None, metavar="PATH",
                     help="cProfile the runner thread (ask, tell, commit, dispatch) into PATH (pstats format)")
     ap.add_argument("--problem-config", default=None, metavar="JSON",
@@ -304,6 +314,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.chunk < 1:
         print("cluster_scale: --chunk must be at least 1", file=sys.stderr)
+        return 2
+    if args.node_dispatch and args.chunk > 1:
+        print("cluster_scale: --chunk and --node-dispatch exclude each other", file=sys.stderr)
+        return 2
+    if args.linger < 0:
+        print("cluster_scale: --linger must be at least 0", file=sys.stderr)
         return 2
     if args.batch is not None and not 1 <= args.batch <= args.pop:
         print("cluster_scale: --batch must be between 1 and --pop", file=sys.stderr)
@@ -331,6 +347,8 @@ def main(argv: list[str] | None = None) -> int:
             chunk=args.chunk,
             profile=args.profile,
             problem_config=problem_config,
+            node_dispatch=args.node_dispatch,
+            linger=args.linger,
         )
     steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "

@@ -26,6 +26,9 @@ class Settings(BaseSettings):
     ray_chunk_size: int = Field(
         1, ge=1, description="Ray evaluator: at most this many evaluations per actor call (less driver time per result)"
     )
+    ray_node_dispatch: bool = Field(
+        False, description="Ray evaluator: one actor per node, sent its share in one call, results back in batches"
+    )
     keep_every_k: int = Field(50, ge=1, description="default genome retention for new jobs")
     runner_id: str | None = Field(None, description="lease owner name (None: host:pid:random)")
     # REST API

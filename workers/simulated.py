@@ -11,6 +11,12 @@ rollout would have finished, the same genome and result payloads over the wire. 
 reproduce: Ray's control plane for hundreds of separate actor processes, network latency between
 machines, and CPU contention on the workers themselves.
 
+With node dispatch (`node_dispatch=True`) a slot host is one simulated *node*: it gets the node's share
+of the queued evaluations in one streaming call (`run_share`, as `workers.node_actor.NodeActor`) and
+runs them on its slots (an asyncio semaphore of that many: at most one sleep per slot at a time, the
+local pool of a real node), yielding what finished within `linger_s` of each other as one list. The
+coordinator's side (`workers.node_dispatch`) is the real one.
+
 Each result is a real measured record (duration, objectives, constraints, the real metrics
 dictionary) chosen by a hash of the genome bytes: a pure function of the genome, so a retried
 evaluation gives the same result and resumed runs stay bit-identical.
@@ -31,6 +37,7 @@ import ray
 
 from workers.base import TaskResult
 from workers.ray_actor import unpack_genome
+from workers.node_dispatch import NodePool
 from workers.ray_evaluator import RayEvaluator, _Worker
 
 
@@ -53,8 +60,12 @@ def pick(records: list[dict[str, Any]], x: np.ndarray) -> dict[str, Any]:
 class SlotHost:
     """Many simulated workers in one process: each slot evaluates one task at a time."""
 
-    def __init__(self, records: list[dict[str, Any]], time_scale: float, host_index: int) -> None:
+    def __init__(self, records: list[dict[str, Any]], time_scale: float, host_index: int, slots: int = 1,
+                 linger_s: float = 0.0) -> None:
         self.records = records
+        self.slots, self.linger_s = slots, linger_s
+        self.cancelled: set[int] = set()
+        self.sem = asyncio.Semaphore(slots)  # the node's pool, shared by its calls (binds its loop at first use)
         self.time_scale = time_scale
         self.name = f"{socket.gethostname()}:{os.getpid()}"
         self.host_index = host_index
@@ -62,6 +73,42 @@ class SlotHost:
 
     async def info(self, slot: int) -> dict[str, Any]:
         return {"pid": os.getpid(), "host": socket.gethostname(), "slot": slot, "sim_host": self.host_index}
+
+    async def node_info(self) -> dict[str, Any]:
+        return {"pid": os.getpid(), "host": socket.gethostname(), "node_id": str(self.host_index),
+                "slots": self.slots, "pool_pids": []}
+
+    def _one(self, index: int, x: np.ndarray | bytes) -> tuple[float, TaskResult]:
+        rec = pick(self.records, unpack_genome(x))
+        dt = float(rec["duration_s"]) * self.time_scale
+        ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
+        return dt, TaskResult(index, ev, None, dt, f"{self.name}/node")
+
+    async def run_share(self, spec: Any, call: int, items: list[tuple[int, bytes]]) -> Any:
+        """A node's share on its slots; yields lists of results (see the module docstring)."""
+        sem = self.sem
+
+        async def run(index: int, x: bytes) -> TaskResult:
+            async with sem:
+                dt, result = self._one(index, x)
+                await asyncio.sleep(dt)
+                return result
+
+        pending = {asyncio.ensure_future(run(i, x)) for i, x in items}
+        try:
+            while pending and call not in self.cancelled:
+                done, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
+                if pending and self.linger_s > 0:
+                    more, pending = await asyncio.wait(pending, timeout=self.linger_s)
+                    done |= more
+                yield [f.result() for f in done]
+        finally:
+            for f in pending:
+                f.cancel()
+            self.cancelled.discard(call)
+
+    async def cancel(self, call: int) -> None:
+        self.cancelled.add(call)
 
     async def evaluate(self, slot: int, spec: Any, index: int, x: np.ndarray | bytes) -> TaskResult:
         lock = self.locks.setdefault(slot, asyncio.Lock())
@@ -105,6 +152,21 @@ class _SlotHandle:
         self.evaluate_many = _Call(host, "evaluate_many", slot)
 
 
+class _SimNodePool(NodePool):
+    """The simulated nodes: one slot host each, its share of the slots as its rollout pool."""
+
+    ev: SimulatedRayEvaluator
+
+    def targets(self) -> dict[str, int]:
+        n, h = self.ev.n_slots, self.ev.n_hosts
+        return {str(i): n // h + (i < n % h) for i in range(h)}
+
+    def spawn(self, key: str, slots: int) -> Any:
+        ref = self.ev._records_ref()
+        return SlotHost.options(max_concurrency=100_000).remote(  # type: ignore[attr-defined]
+            ref, self.ev.time_scale, int(key), slots, self.ev.linger_s)
+
+
 class SimulatedRayEvaluator(RayEvaluator):
     """`RayEvaluator` over `workers` simulated slots spread across `hosts` async actors."""
 
@@ -121,17 +183,26 @@ class SimulatedRayEvaluator(RayEvaluator):
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
         self.n_slots = workers
-        self.n_hosts = hosts or max(1, min(8, workers // 128))
+        self.n_hosts = min(workers, hosts or max(1, min(8, workers // 128)))
         self.records, self.time_scale = records, time_scale
         self._hosts: list[Any] = []
         self._next_slot = 0
+        self._records: Any = None
+
+    def _node_pool(self) -> NodePool:
+        return _SimNodePool(self)
+
+    def _records_ref(self) -> Any:
+        if self._records is None:
+            self._records = ray.put(self.records)
+        return self._records
 
     def target_workers(self) -> int:
         return self.n_slots
 
     def _spawn(self) -> _Worker:
         if not self._hosts:
-            ref = ray.put(self.records)
+            ref = self._records_ref()
             self._hosts = [
                 SlotHost.options(  # type: ignore[attr-defined]  # added by @ray.remote
                     max_concurrency=100_000

@@ -12,7 +12,7 @@ from service.settings import Settings
 
 
 def _evaluator(kind: str, workers: int | None, ray_address: str | None = None,  # type: ignore[no-untyped-def]
-               chunk_size: int = 1):
+               chunk_size: int = 1, node_dispatch: bool = False):
     from workers.local import ProcessPoolEvaluator, SerialEvaluator
 
     if kind == "serial":
@@ -24,7 +24,7 @@ def _evaluator(kind: str, workers: int | None, ray_address: str | None = None,  
             from workers.ray_evaluator import RayEvaluator  # type: ignore[import-not-found]
         except ImportError as exc:
             raise CLIError(f"the ray evaluator is not available: {exc}") from None
-        return RayEvaluator(address=ray_address, chunk_size=chunk_size)
+        return RayEvaluator(address=ray_address, chunk_size=chunk_size, node_dispatch=node_dispatch)
     raise CLIError(f"unknown evaluator {kind!r}")
 
 
@@ -72,8 +72,13 @@ def _run(args: argparse.Namespace) -> int:
         raise CLIError("--ray-chunk applies to --evaluator ray only")
     if args.ray_chunk is not None and args.ray_chunk < 1:
         raise CLIError(f"--ray-chunk must be at least 1, got {args.ray_chunk}")
-    evaluator = _evaluator(args.evaluator, args.workers, args.ray_address,
-                           args.ray_chunk if args.ray_chunk is not None else settings.ray_chunk_size)
+    if args.ray_node_dispatch and args.evaluator != "ray":
+        raise CLIError("--ray-node-dispatch applies to --evaluator ray only")
+    node_dispatch = args.ray_node_dispatch or (args.evaluator == "ray" and settings.ray_node_dispatch)
+    chunk = args.ray_chunk if args.ray_chunk is not None else settings.ray_chunk_size
+    if node_dispatch and chunk > 1:
+        raise CLIError("--ray-chunk and --ray-node-dispatch exclude each other (a node gets its whole share at once)")
+    evaluator = _evaluator(args.evaluator, args.workers, args.ray_address, chunk, node_dispatch)
     runner = JobRunner(
         sessions=sessions,
         evaluator=evaluator,
@@ -112,6 +117,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="with --evaluator ray: join this Ray cluster (default: start a private local Ray)")
     p.add_argument("--ray-chunk", type=int, metavar="N",
                    help="ray evaluator: up to N evaluations per actor call (default: CATGAIT_RAY_CHUNK_SIZE or 1)")
+    p.add_argument("--ray-node-dispatch", action="store_true",
+                   help="ray evaluator: one actor per node running its share on a local process pool, results "
+                        "streamed back in batches (default: CATGAIT_RAY_NODE_DISPATCH or off)")
     p.add_argument("--lease-seconds", type=float)
     p.add_argument("--heartbeat-seconds", type=float)
     p.add_argument("--poll-seconds", type=float)

@@ -97,7 +97,8 @@ def build_evaluator(kind: str, settings: Settings) -> tuple[Any, list[Any]]:
                 first = (str(exc).splitlines() or [""])[0]
                 raise CLIError(f"cannot start or join {where}: {type(exc).__name__}: {first}") from None
             log.info("Ray: %s (%s)", conn.address, "local" if conn.started_local else "cluster")
-            evaluator = RayEvaluator(chunk_size=settings.ray_chunk_size)
+            evaluator = RayEvaluator(chunk_size=1 if settings.ray_node_dispatch else settings.ray_chunk_size,
+                                     node_dispatch=settings.ray_node_dispatch)
             return evaluator, [evaluator, conn]
     evaluator = ProcessPoolEvaluator(processes=settings.cpus)
     return evaluator, [evaluator]

@@ -56,11 +56,14 @@ def _in_memory(spec_data: dict, records: list[dict]) -> list:  # type: ignore[ty
     return states
 
 
-def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -> None:
+@pytest.mark.parametrize("node_dispatch", [False, True], ids=["per-slot", "node"])
+def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None, node_dispatch: bool) -> None:
     cs = _module()
-    r = cs.run_scale(pg_db_url, workers=6, pop=8, genes=43, generations=3, time_scale=0.02, hosts=2, seed=5)
+    r = cs.run_scale(pg_db_url, workers=6, pop=8, genes=43, generations=3, time_scale=0.02, hosts=2, seed=5,
+                     node_dispatch=node_dispatch)
+    assert r.mode == "generational" + ("+node" if node_dispatch else "")
     assert re.fullmatch(
-        r"mode=generational workers=6 pop=8 genes=43 generations=3 busy=[0-9.]+ coord_frac=[0-9.]+ "
+        r"mode=generational(\+node)? workers=6 pop=8 genes=43 generations=3 busy=[0-9.]+ coord_frac=[0-9.]+ "
         r"results_per_s=[0-9.]+ bytes_per_gen=[0-9]+ coord_frac_rows=[0-9.]+",
         r.line(),
     ), r.line()
@@ -84,8 +87,9 @@ def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -
         workers_gen1 = set(
             s.scalars(select(EvaluationRow.worker).where(EvaluationRow.job_id == r.job_id, EvaluationRow.gen == 1))
         )
-    # 8 evaluations on 6 idle simulated workers: the least-loaded dispatch used every one of them
-    assert len(workers_gen1) == 6, workers_gen1
+    # 8 evaluations on 6 idle simulated workers: the least-loaded dispatch used every one of them; with
+    # node dispatch a result names its node (a slot host), and both of the 2 got their share
+    assert len(workers_gen1) == (2 if node_dispatch else 6), workers_gen1
 
 
 def test_chunked_simulated_run_is_the_in_memory_run(pg_db_url: str, ray_local: None) -> None:
@@ -112,5 +116,7 @@ def test_bad_options_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert cs.main(["--genes", "44"]) == 2
     assert cs.main(["--workers", "0"]) == 2
     assert cs.main(["--chunk", "0"]) == 2
+    assert cs.main(["--node-dispatch", "--chunk", "2"]) == 2
+    assert cs.main(["--node-dispatch", "--linger", "-1"]) == 2
     assert cs.main(["--problem-config", "{not json"]) == 2
     assert "must" in capsys.readouterr().err

@@ -1,6 +1,6 @@
-"""Bit-identical resume with chunked Ray dispatch: `catgait run-job --evaluator ray --ray-chunk 3`
-(its own local Ray) is SIGKILLed mid-generation, twice, restarted, and must end with exactly the
-populations of an uninterrupted in-memory run."""
+"""Bit-identical resume with chunked and with node-level Ray dispatch: `catgait run-job --evaluator ray
+--ray-chunk 3` / `--ray-node-dispatch` (its own local Ray) is SIGKILLed mid-generation, twice,
+restarted, and must end with exactly the populations of an uninterrupted in-memory run."""
 
 from __future__ import annotations
 
@@ -21,13 +21,15 @@ from tests.service.test_runner_kill import LEASE, _snapshot, _wait
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 
-def test_sigkilled_chunked_ray_runner_resumes_bit_identically(db_url: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize("dispatch", [["--ray-chunk", "3"], ["--ray-node-dispatch"]], ids=["chunked", "node"])
+def test_sigkilled_chunked_ray_runner_resumes_bit_identically(db_url: str, tmp_path: Path,
+                                                              dispatch: list[str]) -> None:
     spec = {"problem": "zdt1", "pop_size": 16, "generations": 4, "seed": 31, "keep_every_k": 1,
             "problem_config": {"n_var": 6, "eval_delay": 0.1}}
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
         job_id = repo.create_job(s, job=validate_job(spec)).id
-    args = ["--evaluator", "ray", "--ray-chunk", "3", *LEASE]
+    args = ["--evaluator", "ray", *dispatch, *LEASE]
     out = tmp_path / "runner.out"
     killed_mid = 0
     for _ in range(2):
@@ -54,7 +56,9 @@ def test_sigkilled_chunked_ray_runner_resumes_bit_identically(db_url: str, tmp_p
 @pytest.mark.parametrize(
     ("args", "words"),
     [(["--ray-chunk", "2"], "--ray-chunk applies to --evaluator ray only"),
-     (["--evaluator", "ray", "--ray-chunk", "0"], "--ray-chunk must be at least 1")],
+     (["--evaluator", "ray", "--ray-chunk", "0"], "--ray-chunk must be at least 1"),
+     (["--ray-node-dispatch"], "--ray-node-dispatch applies to --evaluator ray only"),
+     (["--evaluator", "ray", "--ray-node-dispatch", "--ray-chunk", "2"], "exclude each other")],
 )
 def test_bad_ray_chunk_is_a_clean_cli_error(db_url: str, args: list[str], words: str) -> None:
     import subprocess
