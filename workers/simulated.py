@@ -36,8 +36,8 @@ import numpy as np
 import ray
 
 from workers.base import TaskResult
-from workers.ray_actor import unpack_genome
 from workers.node_dispatch import NodePool
+from workers.ray_actor import unpack_genome
 from workers.ray_evaluator import RayEvaluator, _Worker
 
 
