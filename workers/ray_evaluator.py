@@ -94,6 +94,12 @@ class RayEvaluator:
     chunk may run `timeout_s` × its size), and when an actor dies under a chunk no attempt is
     charged to the chunk's evaluations, they are requeued to run alone, so a genome that crashes
     its worker is still the only one that uses up its attempts.
+
+    `node_dispatch` replaces the actor per CPU by one actor per node, sent its share of the queue in
+    one streaming call and running it on a local pool of rollout processes; results come back in
+    batches gathered over `linger_s` (see `workers.node_dispatch` for its faults). The coordinator's
+    Ray cost is then per node call and per batch instead of per evaluation, which is what matters
+    when there are more workers than evaluations and chunking cannot help.
     """
 
     def __init__(

@@ -24,6 +24,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 @pytest.mark.parametrize("dispatch", [["--ray-chunk", "3"], ["--ray-node-dispatch"]], ids=["chunked", "node"])
 def test_sigkilled_chunked_ray_runner_resumes_bit_identically(db_url: str, tmp_path: Path,
                                                               dispatch: list[str]) -> None:
+    if "--ray-node-dispatch" in dispatch and db_url.startswith("sqlite"):
+        pytest.skip("the evaluator never touches the database: node dispatch is resumed on PostgreSQL only (CI time)")
     spec = {"problem": "zdt1", "pop_size": 16, "generations": 4, "seed": 31, "keep_every_k": 1,
             "problem_config": {"n_var": 6, "eval_delay": 0.1}}
     sessions = session_factory(get_engine(db_url))

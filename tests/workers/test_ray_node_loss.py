@@ -76,3 +76,34 @@ def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool
         assert_identical(again, reference)
         # both actors were running when the batch was dispatched, so both got work
         assert {pid_of(o) for o in again} == {w["pid"] for w in now}
+
+
+def test_node_lost_under_node_dispatch_its_share_reruns_on_the_other_node_uncharged() -> None:
+    """A node with its node actor and pool gone mid-generation: everything it held reruns on the node left,
+    no attempt charged (none of its evaluations is to blame); a node that joins gets a node actor."""
+    tasks = fixed_speed_batch()
+    reference = serial_reference(FIXED_SPEED, tasks)
+    with local_cluster(worker_nodes=2, system_config=FAST_HEALTH_CHECKS) as cluster, \
+            RayEvaluator(node_dispatch=True) as ev:
+        nodes = ev.wait_for_workers()
+        assert len({n["node_id"] for n in nodes}) == 2
+        stream = ev.evaluate(FIXED_SPEED, tasks)
+        first = next(stream)
+        victim = next(n for n in nodes if pid_of(first) not in n["pool_pids"])
+        cluster.cluster.remove_node(cluster.worker_node(victim["node_id"]), allow_graceful=False)
+        outcomes = [first, *stream]
+        assert_identical(outcomes, reference)
+        assert all(o.attempts == 1 for o in outcomes)
+        for pid in [victim["pid"], *victim["pool_pids"]]:
+            wait_until_dead(pid)
+        _wait_for_cpus(1)
+        cluster.add_worker_node()
+        _wait_for_cpus(2)
+        deadline = time.monotonic() + 60
+        while True:
+            now = ev.wait_for_workers()
+            if len(now) == 2 and victim["node_id"] not in {n["node_id"] for n in now} or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
+        assert len(now) == 2 and victim["node_id"] not in {n["node_id"] for n in now}
+        assert_identical(list(ev.evaluate(FIXED_SPEED, tasks)), reference)
