@@ -47,6 +47,8 @@ class _Node:
     ready_ref: Any  # the pending node_info() call until the actor runs, then None
     info: dict[str, Any] = field(default_factory=dict)
     load: int = 0  # evaluations sent and not yet back
+    spawned: float = field(default_factory=time.monotonic)
+    replacement: bool = False  # started after a node actor of this pool died: work does not wait for it
 
     @property
     def ready(self) -> bool:
@@ -68,10 +70,15 @@ class _Share:
 class NodePool:
     """The node actors of one evaluator: one per node of the cluster that has CPUs."""
 
+    # How long a dispatch keeps the shares of node actors still starting (the first generation, a node
+    # that joined) instead of handing everything to the nodes that started first.
+    startup_grace_s = 10.0
+
     def __init__(self, ev: RayEvaluator) -> None:
         self.ev = ev
         self.nodes: list[_Node] = []
         self._startup_failures = 0
+        self._lost = False
 
     def targets(self) -> dict[str, int]:
         """Node key -> rollout slots, for every node that should have an actor."""
@@ -105,7 +112,8 @@ class NodePool:
         for key, slots in targets.items():
             if key not in have:
                 actor = self.spawn(key, slots)
-                self.nodes.append(_Node(key, actor, actor.node_info.remote()))
+                self.nodes.append(_Node(key, actor, actor.node_info.remote(), info={"slots": slots},
+                                        replacement=self._lost))
 
     def on_ready(self, node: _Node) -> None:
         from workers.ray_evaluator import NoWorkersError, _first_line
@@ -171,19 +179,27 @@ class NodeStream:
         self._dispatch()
 
     def _dispatch(self) -> None:
-        """Share the queue over the started node actors, most free slots first: one call per node."""
+        """Share the queue over the node actors, most free slots first: one call per started node. The
+        shares of node actors still starting (for at most `startup_grace_s`, replacements not at all)
+        stay in the queue, so the first node to start does not get the whole generation."""
+        now = time.monotonic()
         ready = [n for n in self.pool.nodes if n.ready]
+        waiting = [n for n in self.pool.nodes if not n.ready and not n.replacement
+                   and now - n.spawned < self.pool.startup_grace_s]
         if not self.queue or not ready:
             return
-        heap = [(n.load - n.slots, i) for i, n in enumerate(ready)]
+        nodes = ready + waiting
+        heap = [(n.load - n.slots, i) for i, n in enumerate(nodes)]
         heapq.heapify(heap)
         shares: dict[int, list[_Attempt]] = {}
+        held: list[_Attempt] = []
         while self.queue:
             load, i = heapq.heappop(heap)
-            shares.setdefault(i, []).append(self.queue.popleft())
+            (shares.setdefault(i, []) if i < len(ready) else held).append(self.queue.popleft())
             heapq.heappush(heap, (load + 1, i))
+        self.queue.extend(held)
         for i, items in shares.items():
-            node, call = ready[i], next(_calls)
+            node, call = nodes[i], next(_calls)
             gen = node.actor.run_share.options(num_returns="streaming").remote(
                 self.problem, call, [(a.task.index, pack_genome(a.task.x)) for a in items])
             by_index = {a.task.index: a for a in items}
@@ -204,6 +220,7 @@ class NodeStream:
                     self.queue.appendleft(_Attempt(a.task, a.attempt))
         node.load = 0
         self.pool.drop(node)
+        self.pool._lost = True
         self.pool.reconcile()
 
     def _take(self, share: _Share, batch: list[TaskResult]) -> None:

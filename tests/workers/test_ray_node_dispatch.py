@@ -66,6 +66,18 @@ def test_one_actor_per_node_runs_its_share_on_its_pool_and_equals_serial(cluster
         RayEvaluator(node_dispatch=True, chunk_size=2)
 
 
+def test_first_dispatch_waits_for_starting_node_actors_instead_of_giving_one_node_everything(
+        cluster: LocalCluster) -> None:
+    spec = ProblemSpec("zdt1", {"eval_delay": 0.2})
+    tasks = zdt_tasks(16, seed=8)
+    with RayEvaluator(node_dispatch=True) as ev:  # no wait_for_workers: the runner does not call it
+        outcomes = list(ev.evaluate(spec, tasks))
+        nodes = ev.workers()
+    assert_identical(outcomes, serial_by_index(spec, tasks))
+    by_node = [sum(pid_of(o) in n["pool_pids"] for o in outcomes) for n in nodes]
+    assert sorted(by_node) == [8, 8], by_node  # equal slots, equal shares
+
+
 def test_sigkilled_rollout_process_costs_its_evaluation_one_attempt_and_the_pool_goes_on(
         cluster: LocalCluster) -> None:
     spec = ProblemSpec("zdt1", {"eval_delay": 0.4})
