@@ -198,3 +198,32 @@ def test_runner_over_node_dispatch_commits_the_in_memory_populations(
         assert unpack(r.pop_x).tobytes() == st.X.tobytes(), r.gen
         assert unpack(r.pop_f).tobytes() == st.F.tobytes()
         assert unpack(r.pop_rank).tobytes() == st.rank.tobytes()
+
+
+def test_steady_state_runner_over_node_dispatch_equals_the_replay_of_its_record(
+        cluster: LocalCluster, tmp_path: Path) -> None:
+    """The steady-state runner submits while shares run (several calls per node at once): the committed
+    steps equal the in-memory replay of the order in which the results were applied."""
+    from service.runner.runner import JobRunner
+    from service.runner.steady import replay
+    from service.storage import repository as repo
+    from service.storage.engine import get_engine, session_factory
+    from service.storage.migrate import upgrade
+    from tests.service.test_runner_steady import _assert_equal_run, _committed, _scorer, _spec, bookkeeping_of
+
+    data = _spec(problem_config={"n_var": 5, "eval_delay": 0.05})
+    url = f"sqlite:///{tmp_path / 'steady.sqlite'}"
+    upgrade(url)
+    sessions = session_factory(get_engine(url))
+    with sessions() as s:
+        job_id = repo.create_job(s, job=validate_job(data)).id
+    with RayEvaluator(node_dispatch=True) as ev:
+        (res,) = JobRunner(sessions=sessions, evaluator=ev, lease_seconds=60, heartbeat_seconds=5).run_forever(
+            job_id=job_id, once=True)
+    assert res.outcome == "completed", res.error
+    spec, problem, evaluate = _scorer(data)
+    rows = _committed(sessions, job_id)
+    recorded = [bookkeeping_of(r)[0] for r in rows[1:]]
+    keys = [k for a in recorded for k in a]
+    assert len(set(keys)) == len(keys), "a result was applied twice"
+    _assert_equal_run(rows, replay(spec, problem, evaluate, recorded))
