@@ -36,14 +36,16 @@ def load43(path: str) -> np.ndarray:
     return np.asarray(data["x"], dtype=np.float64)
 
 
-def check(x: np.ndarray, period_model: dict, slow43: np.ndarray, fast43: np.ndarray) -> list[dict]:
+def check(x: np.ndarray, period_model: dict, slow43: np.ndarray, fast43: np.ndarray,
+          duty_generator: str = "narrow") -> list[dict]:
     """8 s at the two anchors' speeds and midway: the genome against the source (or interpolated) gait."""
     fixed = make_problem("fixed-speed", seconds=SECONDS)
     rows = []
     for name, g43 in (("slow", slow43), ("midway", 0.5 * (slow43 + fast43)), ("fast", fast43)):
         v = float(fixed_genome.decode(g43).speed)
         src = fixed.evaluate(g43)
-        problem = make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=SECONDS, period_model=period_model)
+        problem = make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=SECONDS, period_model=period_model,
+                               duty_generator=duty_generator)
         ev = problem.evaluate(x)
         rows.append({
             "at": name, "speed": v, "fell": bool(ev.metrics["fell"]), "fall_time": ev.metrics["fall_time"],
@@ -71,6 +73,7 @@ def main() -> None:
     ap.add_argument("--learning-rate", type=float, default=3e-2)
     ap.add_argument("--between", type=float, nargs="*", default=[])
     ap.add_argument("--seed", type=int, default=0, help="the fit's seed (the PT-RNN's starting weights)")
+    ap.add_argument("--duty-generator", choices=("narrow", "wide"), default="narrow")
     ap.add_argument("--out", help="write the fitted genome here")
     ap.add_argument("--refine", type=int, default=0,
                     help="then refine the 12 output offsets with this many ES generations (catgait_core.cpg.refine)")
@@ -84,10 +87,12 @@ def main() -> None:
     if args.genome:
         data = json.loads(Path(args.genome).read_text())
         x, pm = cg.from_dict(data), data["period_model"]
+        dg = cg.duty_generator_of(data)
     else:
+        dg = args.duty_generator
         config = InitConfig(max_epochs=args.epochs, time_budget=1e9, stance_weight=args.stance_weight,
                             velocity_weight=args.velocity_weight, learning_rate=args.learning_rate,
-                            between=tuple(args.between), seed=args.seed)
+                            between=tuple(args.between), seed=args.seed, duty_generator=dg)
         t0 = time.process_time()
         result = initialise(slow43, fast43, config)
         x = result.genome
@@ -96,30 +101,31 @@ def main() -> None:
               f" {result.history[-1][2]:.4f}, {time.process_time() - t0:.0f} CPU-s", flush=True)
         if args.out:
             Path(args.out).write_text(json.dumps({
-                **cg.to_dict(x), "period_model": pm,
+                **cg.to_dict(x, duty_generator=dg), "period_model": pm,
                 "init_config": {"max_epochs": args.epochs, "velocity_weight": args.velocity_weight,
                                 "stance_weight": args.stance_weight, "between": list(args.between),
                                 "learning_rate": args.learning_rate, "warmup": config.warmup,
                                 "seconds": config.seconds, "align_phase": config.align_phase,
                                 "anchors": [Path(args.slow).name, Path(args.fast).name]},
                 "loss": result.loss}) + "\n")
-    check(x, pm, slow43, fast43)
+    check(x, pm, slow43, fast43, dg)
     if args.refine:
         speeds = [float(fixed_genome.decode(g).speed) for g in (slow43, 0.5 * (slow43 + fast43), fast43)]
         t0 = time.process_time()
         refine = RefineConfig(iterations=args.refine, candidates=args.refine_candidates, sigma_deg=args.refine_sigma,
                               seed=args.refine_seed, gain_sigma=args.refine_gain)
-        result = refine_offsets(x, pm, speeds, refine)
+        result = refine_offsets(x, pm, speeds, refine, duty_generator=dg)
         print(f"refine: {args.refine} x {args.refine_candidates} candidates, {result.rollouts} rollouts, "
               f"score {result.start_score:.3f} -> {result.score:.3f}, offsets (deg) "
               f"{np.round(np.degrees(result.offsets), 2).tolist()}, {time.process_time() - t0:.0f} CPU-s", flush=True)
         for h in result.history:
             print(f"  generation {h['generation']}: score {h['score']:.3f} sigma {np.degrees(h['sigma']):.3f} deg")
         if args.refine_out:
-            Path(args.refine_out).write_text(json.dumps({**cg.to_dict(result.genome), "period_model": pm,
+            Path(args.refine_out).write_text(json.dumps({**cg.to_dict(result.genome, duty_generator=dg),
+                                                         "period_model": pm,
                                                          "refine": {"iterations": args.refine,
                                                                     "candidates": args.refine_candidates}}) + "\n")
-        check(result.genome, pm, slow43, fast43)
+        check(result.genome, pm, slow43, fast43, dg)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ from catgait_core.cpg import anchors
 from catgait_core.cpg import genome as cg
 from catgait_core.cpg.init import fixed_speed_gait, pattern_lag
 from catgait_core.cpg.matsuoka import DT
-from catgait_core.cpg.pgcpg import PeriodModel, generate_pattern
+from catgait_core.cpg.pgcpg import PeriodModel, design_named, generate_pattern
 from catgait_core.cpg.ptrnn import batched_forward
 
 WARMUP, SECONDS = 1.0, 8.0
@@ -40,8 +40,10 @@ def main() -> None:
     if args.genome:
         data = json.loads(Path(args.genome).read_text())
         x, pm = cg.from_dict(data), data["period_model"]
+        design = design_named(cg.duty_generator_of(data))
     else:
         x, pm = anchors.initialised()
+        design = design_named("narrow")
     slow43, fast43 = anchors.anchor_gaits()
     if args.anchors:
         slow43, fast43 = (np.asarray(json.loads(Path(p).read_text())["x"], dtype=np.float64) for p in args.anchors)
@@ -52,7 +54,7 @@ def main() -> None:
     for f in args.fractions:
         g43 = (1.0 - f) * slow43 + f * fast43
         v = float(fixed_genome.decode(g43).speed)
-        trace = generate_pattern(params, np.full((1, n), v), model)
+        trace = generate_pattern(params, np.full((1, n), v), model, design)
         pattern = trace.pattern
         gait = fixed_speed_gait(g43, n * DT)
         lag = pattern_lag(pattern[0], gait, 4 * gait.period)

@@ -27,7 +27,7 @@ from catgait_core import genome as fixed_genome
 from catgait_core import make_problem
 from catgait_core.cpg import genome as cg
 from catgait_core.cpg.init import fixed_speed_gait, pattern_lag
-from catgait_core.cpg.pgcpg import generate_pattern
+from catgait_core.cpg.pgcpg import design_named, generate_pattern
 from catgait_core.problems.cpg_gru import initial_plan, velocity_targets
 
 
@@ -58,6 +58,7 @@ def main() -> None:
     data = json.loads(Path(args.cpg).read_text())
     x = cg.validate(np.asarray(data["x"], dtype=np.float64))
     pm = data["period_model"]
+    dg = cg.duty_generator_of(data)
     seconds = 8.0
     for path in (args.slow, args.fast):
         g43 = load43(path)
@@ -67,7 +68,7 @@ def main() -> None:
         fixed = make_problem("fixed-speed", seconds=seconds, sim=sim)
         print(line("source, fixed-speed rollout", fixed.rollout(g43)[1]))
         problem = make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=seconds, period_model=pm, sim=sim,
-                               warmup=args.warmup)
+                               warmup=args.warmup, duty_generator=dg)
         warm = int(round(args.warmup / 1e-3))
         q = problem.joint_targets(x[None])[0][0]
         params = cg.decode_batch(x[None])[0]
@@ -75,7 +76,7 @@ def main() -> None:
         from catgait_core.cpg.pgcpg import PeriodModel
 
         model = PeriodModel(speeds=tuple(pm["speeds"]), periods=tuple(pm["periods"]))
-        pattern = generate_pattern(params, speeds, model).pattern[0]
+        pattern = generate_pattern(params, speeds, model, design_named(dg)).pattern[0]
         gait = fixed_speed_gait(g43, (warm + q.shape[0]) * 1e-3)
         lag = pattern_lag(pattern, gait, min(4 * gait.period, 0.5 * speeds.size * 1e-3))
         truth = fixed_speed_gait(g43, (warm + q.shape[0]) * 1e-3, lag).joints[warm:]

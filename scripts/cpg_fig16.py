@@ -26,8 +26,9 @@ from catgait_core.cpg import genome as cg
 from service.cli.cpg_report import speed_panel
 
 
-def speed_trace(x: np.ndarray, period_model: dict, start: float, end: float, seconds: float) -> dict:
-    problem = make_problem("cpg-gru", speed_start=start, speed_end=end, seconds=seconds, period_model=period_model)
+def speed_trace(x: np.ndarray, config: dict, start: float, end: float, seconds: float) -> dict:
+    """One rollout on the ramp; `config` is the genome file's problem options (period model, duty generator)."""
+    problem = make_problem("cpg-gru", speed_start=start, speed_end=end, seconds=seconds, **config)
     ev = problem.evaluate(x)
     trace = ev.metrics["speed_trace"]
     return {"dt": trace["dt"], "target": trace["target"], "achieved": trace["achieved"],
@@ -48,10 +49,10 @@ def main() -> None:
     if args.genomes:
         for path in args.genomes:
             data = json.loads(Path(path).read_text())
-            runs.append((Path(path).stem, cg.from_dict(data), data["period_model"]))
+            runs.append((Path(path).stem, cg.from_dict(data), cg.problem_config_of(data)))
     else:
         x, pm = anchors.initialised()
-        runs.append(("initialised (shipped)", x, pm))
+        runs.append(("initialised (shipped)", x, {"period_model": pm}))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, len(runs), figsize=(6.5 * len(runs), 4.2), squeeze=False)

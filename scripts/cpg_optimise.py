@@ -41,7 +41,7 @@ def main() -> None:
     spec = {"problem": "cpg-gru", "pop_size": args.pop, "generations": args.generations, "seed": args.seed,
             "seed_with_reference": True, "seed_spread": args.seed_spread, "trial_seconds": seconds,
             "crossover_prob": args.crossover_prob, "mutation_prob": args.mutation_prob, "keep_every_k": 1,
-            "problem_config": {"speed_start": start, "speed_end": end, "period_model": data["period_model"],
+            "problem_config": {"speed_start": start, "speed_end": end, **cg.problem_config_of(data),
                                "init_genome": [float(v) for v in x]}}
     upgrade(args.db)
     with session_factory(get_engine(args.db))() as s:

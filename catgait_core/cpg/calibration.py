@@ -115,9 +115,10 @@ class GaitCalibration:
     iterations: int
 
 
-# Reachable without losing 1:1 locking (docs/cpg.md): duty targets are clipped into this range.
-DUTY_RANGE = (0.62, 0.90)
-DUTY_SKEW_RANGE = (-0.6, 1.95)
+# Reachable without losing 1:1 locking with the default design (docs/cpg.md): duty targets are clipped
+# into this range; each design carries its own (`PGCPGDesign.duty_range`).
+DUTY_RANGE = DEFAULT_DESIGN.duty_range
+DUTY_SKEW_RANGE = DEFAULT_DESIGN.duty_skew_range
 MIN_ENTRY = 0.05  # every phase-layer inhibition stays at least this strong
 
 
@@ -146,7 +147,7 @@ def _feasible_step(u: np.ndarray, du: np.ndarray, design: PGCPGDesign) -> np.nda
     """Shrink a step so every phase entry stays >= MIN_ENTRY and duty skews stay in range."""
     for _ in range(20):
         v: np.ndarray = u + du
-        v[4:] = np.clip(v[4:], *DUTY_SKEW_RANGE)
+        v[4:] = np.clip(v[4:], *design.duty_skew_range)
         if phase_entries(phase_matrix_from_skews(v[:4], design)).min() >= MIN_ENTRY:
             return v
         du = 0.5 * du
@@ -170,9 +171,10 @@ def calibrate_gait(
     phase = np.asarray(phase, dtype=np.float64)
     if phase.size == 3:
         phase = np.concatenate([[0.0], phase])
-    target_duty = np.clip(np.asarray(duty, dtype=np.float64), *DUTY_RANGE)
-    # first guess: duty ≈ 0.705 + 0.09 δ at equal quarters (sweep in docs/cpg.md)
-    u = np.r_[np.zeros(4), np.clip((target_duty - 0.705) / 0.09, *DUTY_SKEW_RANGE)]
+    target_duty = np.clip(np.asarray(duty, dtype=np.float64), *design.duty_range)
+    # first guess: duty ≈ duty_guess[0] + duty_guess[1] δ at equal quarters (sweep in docs/cpg.md)
+    intercept, slope = design.duty_guess
+    u = np.r_[np.zeros(4), np.clip((target_duty - intercept) / slope, *design.duty_skew_range)]
     steps = np.r_[np.full(4, 0.02), np.full(4, 0.04)]
     best_u, best_err, best_gait = u, np.inf, None
     iterations = 0

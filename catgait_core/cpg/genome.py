@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from catgait_core.cpg.pgcpg import CPGParams, PeriodModel
+from catgait_core.cpg.pgcpg import DEFAULT_DUTY_GENERATOR, CPGParams, PeriodModel, design_named
 from catgait_core.cpg.ptrnn import N_PARAMETERS as N_PTRNN
 from catgait_core.problems.base import GenomeError
 
@@ -159,11 +159,15 @@ def decode_batch(X: np.ndarray) -> tuple[CPGParams, np.ndarray]:
     return params, arr[:, SLICES["ptrnn"]].copy()
 
 
-def to_dict(x: np.ndarray, period_model: PeriodModel | None = None) -> dict[str, Any]:
+def to_dict(
+    x: np.ndarray, period_model: PeriodModel | None = None, duty_generator: str = DEFAULT_DUTY_GENERATOR
+) -> dict[str, Any]:
     """JSON-able genome file content; floats keep full precision (json writes repr round-trips).
 
     The period model (speed -> cycle period, configuration rather than genes) can travel with the
-    genome so a file is evaluable on its own; see `period_model_of`.
+    genome so a file is evaluable on its own; see `period_model_of`. So does the duty generator the
+    CPG genes were calibrated for (written only when it is not the default, so files written before it
+    existed are unchanged; see `duty_generator_of`).
     """
     arr = check_shape(x)
     if arr.ndim != 1:
@@ -174,7 +178,29 @@ def to_dict(x: np.ndarray, period_model: PeriodModel | None = None) -> dict[str,
             "speeds": [float(v) for v in period_model.speeds],
             "periods": [float(v) for v in period_model.periods],
         }
+    if duty_generator != DEFAULT_DUTY_GENERATOR:
+        design_named(duty_generator)
+        out["duty_generator"] = duty_generator
     return out
+
+
+def duty_generator_of(data: Mapping[str, Any]) -> str:
+    """The duty generator a genome file's CPG genes were calibrated for (default when absent)."""
+    name = data.get("duty_generator", DEFAULT_DUTY_GENERATOR) if isinstance(data, Mapping) else DEFAULT_DUTY_GENERATOR
+    try:
+        design_named(name)
+    except ValueError as exc:
+        raise GenomeError(f"bad duty_generator in genome file: {exc}") from None
+    return str(name)
+
+
+def problem_config_of(data: Mapping[str, Any]) -> dict[str, Any]:
+    """The cpg-gru problem options a genome file carries: its period model and duty generator."""
+    model = period_model_of(data)
+    config: dict[str, Any] = {"duty_generator": duty_generator_of(data)}
+    if model is not None:
+        config["period_model"] = {"speeds": list(model.speeds), "periods": list(model.periods)}
+    return config
 
 
 def period_model_of(data: Mapping[str, Any]) -> PeriodModel | None:

@@ -26,7 +26,7 @@ from catgait_core import genome as fixed_genome
 from catgait_core.cpg import genome as cg
 from catgait_core.cpg.calibration import GaitCalibration, calibrate_gait
 from catgait_core.cpg.matsuoka import DT
-from catgait_core.cpg.pgcpg import CPGParams, PeriodModel, generate_pattern
+from catgait_core.cpg.pgcpg import DEFAULT_DUTY_GENERATOR, CPGParams, PeriodModel, design_named, generate_pattern
 from catgait_core.cpg.ptrnn import PTRNN, batched_forward, torch_threads
 from catgait_core.cpg.refine import RefineConfig, RefineResult, refine_offsets
 from catgait_core.trajectory import joint_trajectory
@@ -57,6 +57,9 @@ class InitConfig:
     refine_generations: int = 0
     refine_candidates: int = 4
     refine_seed: int = 0  # the search's own seed (`seed` is the fit's)
+    # PG-CPG duty generator the gaits are calibrated for ("wide" holds the fast gaits' duty factors,
+    # docs/cpg.md §2); the genome must be evaluated with the same (cpg-gru `duty_generator`)
+    duty_generator: str = DEFAULT_DUTY_GENERATOR
 
 
 @dataclass(frozen=True)
@@ -136,8 +139,9 @@ def cpg_genes(
     slow: FixedSpeedGait, fast: FixedSpeedGait, config: InitConfig
 ) -> tuple[np.ndarray, tuple[GaitCalibration, GaitCalibration]]:
     """The 42 PG-CPG genes: A1/A2 from the calibrated skew map, v_T midway, the configured rate."""
-    cal1 = calibrate_gait(slow.phase, slow.duty, slow.period)
-    cal2 = calibrate_gait(fast.phase, fast.duty, fast.period)
+    design = design_named(config.duty_generator)
+    cal1 = calibrate_gait(slow.phase, slow.duty, slow.period, design)
+    cal2 = calibrate_gait(fast.phase, fast.duty, fast.period, design)
     genes = np.concatenate(
         [cal1.phase12, cal1.duty8, cal2.phase12, cal2.duty8, [0.5 * (slow.speed + fast.speed)], [config.blend_rate]]
     )
@@ -267,7 +271,7 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     K = len(gaits)
     many = CPGParams(*(np.repeat(np.asarray(a), K, axis=0) for a in vars(params).values()))
     speeds = np.stack([np.full(n_steps, g.speed) for g in gaits])
-    patterns = generate_pattern(many, speeds, model).pattern
+    patterns = generate_pattern(many, speeds, model, design_named(config.duty_generator)).pattern
     if config.align_phase:  # settle: the square-wave start-up lasts three cycles
         gaits = [
             fixed_speed_gait(g43, horizon, pattern_lag(patterns[k], gait, min(horizon / 2, 4 * gait.period)))
@@ -292,6 +296,7 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
             genome, pm, [slow.speed, mid, fast.speed],
             RefineConfig(iterations=config.refine_generations, candidates=config.refine_candidates,
                          seconds=config.seconds, seed=config.refine_seed),
+            duty_generator=config.duty_generator,
         )
         genome = refinement.genome
         weights = genome[cg.N_CPG:]

@@ -74,6 +74,11 @@ class PGCPGDesign:
     startup_phases: tuple[float, ...] = LATERAL_SEQUENCE_PHASES
     startup_cycles: float = 3.0
     unit_period: float = 0.28  # s, approx. period at time scale 1 (only a first guess; see below)
+    # calibration (`calibration.calibrate_gait`): duty targets are clipped into `duty_range`, duty skews
+    # kept in `duty_skew_range`, and the first guess is duty ≈ duty_guess[0] + duty_guess[1] δ
+    duty_range: tuple[float, float] = (0.62, 0.90)
+    duty_skew_range: tuple[float, float] = (-0.6, 1.95)
+    duty_guess: tuple[float, float] = (0.705, 0.09)
 
     def previous_leg(self, leg: int) -> int:
         position = self.order.index(leg)
@@ -93,6 +98,26 @@ class PGCPGDesign:
 
 
 DEFAULT_DESIGN = PGCPGDesign()
+# The duty generator with a symmetric fatigue pair (b_swing = b_stance = 2.5, the Fig. 5 value): with the
+# pattern connections it locks 1:1 from duty ≈ 0.37 to 0.86 at equal quarters (docs/cpg.md §2), which
+# holds the fast gaits' duty factors (0.44–0.60) that the default's short swing bursts cannot. A genome
+# says which generator it was calibrated for (`duty_generator`); the default stays the one every genome
+# before it was calibrated with, so those evaluate bit-identically.
+WIDE_DUTY_DESIGN = PGCPGDesign(
+    b_swing=2.5, duty_range=(0.40, 0.85), duty_skew_range=(-1.9, 1.9), duty_guess=(0.62, 0.125)
+)
+DUTY_GENERATORS: dict[str, PGCPGDesign] = {"narrow": DEFAULT_DESIGN, "wide": WIDE_DUTY_DESIGN}
+DEFAULT_DUTY_GENERATOR = "narrow"
+
+
+def design_named(duty_generator: str) -> PGCPGDesign:
+    """The PG-CPG design of a duty generator name ("narrow", the default, or "wide"); ValueError else."""
+    try:
+        return DUTY_GENERATORS[duty_generator]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"duty_generator must be one of {', '.join(sorted(DUTY_GENERATORS))}, got {duty_generator!r}"
+        ) from None
 
 
 @dataclass(frozen=True)

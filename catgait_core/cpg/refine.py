@@ -72,14 +72,15 @@ def _rows(X: np.ndarray, problems: list[tuple[float, Any]], seconds: float) -> l
 
 def refine_offsets(
     genome: np.ndarray, period_model: dict[str, Any], speeds: list[float], config: RefineConfig = RefineConfig(),
-    sim: dict[str, Any] | None = None,
+    sim: dict[str, Any] | None = None, duty_generator: str = "narrow",
 ) -> RefineResult:
     """The genome with its 12 output offsets moved to where its constant-speed walks at `speeds` score
     best (`walk_score`); the fitted genome itself is the starting parent and is kept if nothing beats it."""
     from catgait_core import make_problem
 
     problems = [(v, make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=config.seconds,
-                                 period_model=period_model, **({"sim": sim} if sim else {}))) for v in speeds]
+                                 period_model=period_model, duty_generator=duty_generator,
+                                 **({"sim": sim} if sim else {}))) for v in speeds]
     rng = np.random.default_rng(config.seed)
     parent = np.asarray(genome, dtype=np.float64).copy()
     (rows,) = _rows(parent[None], problems, config.seconds)

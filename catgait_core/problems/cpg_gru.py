@@ -24,7 +24,7 @@ import numpy as np
 
 from catgait_core import kinematics
 from catgait_core.cpg import genome as cg
-from catgait_core.cpg.pgcpg import PeriodModel, generate_pattern
+from catgait_core.cpg.pgcpg import DEFAULT_DUTY_GENERATOR, PeriodModel, design_named, generate_pattern
 from catgait_core.cpg.ptrnn import batched_forward
 from catgait_core.metrics import rollout_metrics
 from catgait_core.problems.base import Evaluation, GenomeError
@@ -125,6 +125,7 @@ class CpgGruProblem(RolloutProblem):
         max_saturated_fraction: float = 0.05,
         joint_speed_limit: float | None = None,
         sim: dict[str, Any] | None = None,
+        duty_generator: str = DEFAULT_DUTY_GENERATOR,
         **extra: Any,
     ) -> None:
         if extra:
@@ -148,6 +149,7 @@ class CpgGruProblem(RolloutProblem):
         if isinstance(seed_count, bool) or not isinstance(seed_count, int) or seed_count < 1:
             raise ValueError(f"seed_count must be a positive whole number, got {seed_count!r}")
         self.settings = sim_settings(sim)
+        self.design = design_named(duty_generator)  # the PG-CPG constants the genome was calibrated for
         self.seconds = self.profile.seconds
         super().__init__(
             speed_start=self.profile.start,
@@ -164,6 +166,7 @@ class CpgGruProblem(RolloutProblem):
             max_saturated_fraction=float(max_saturated_fraction),
             joint_speed_limit=joint_speed_limit,
             sim=self.settings.to_dict(),
+            duty_generator=str(duty_generator),
         )
         self.xl, self.xu = cg.bounds()
         self.var_names = tuple(
@@ -199,7 +202,7 @@ class CpgGruProblem(RolloutProblem):
         profile = self.speed_profile()
         warm = int(round(self.config["warmup"] / self.settings.dt))
         speeds = np.concatenate([np.full(warm, profile[0]), profile])
-        trace = generate_pattern(params, speeds, self.period_model, dt=self.settings.dt)
+        trace = generate_pattern(params, speeds, self.period_model, self.design, dt=self.settings.dt)
         q = batched_forward(weights, trace.pattern).double().numpy()
         return q[:, warm:], trace.meta["rhythmic"]
 

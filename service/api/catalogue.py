@@ -52,6 +52,8 @@ _OPTIONS: dict[str, tuple[str, str | None, float | None, float | None]] = {
             None, None, None),
     "speed_start": ("target speed at the start of the variable-speed profile", "m/s", 0.0, None),
     "speed_end": ("target speed at the end of the variable-speed profile", "m/s", 0.0, None),
+    "duty_generator": ("PG-CPG duty generator the genome was calibrated for: narrow (duty 0.62-0.90) | wide "
+                       "(0.40-0.85, for fast gaits); from `catgait init-cpg`", None, None, None),
     "period_model": ("stride period as a function of speed (from `catgait init-cpg`)", None, None, None),
     "init_genome": ("the 2407-parameter genome the initial population is spread around", None, None, None),
     "seed_count": ("how many initial members are copies of init_genome (with seed_spread noise)", None, 0, None),
@@ -87,7 +89,7 @@ def _type_name(annotation: Any) -> str:
     text = str(text).replace("typing.", "")
     return {"dict[str, Any] | None": "object | null", "list[float] | None": "array | null",
             "float | None": "number | null", "float": "number", "int": "integer", "bool": "boolean",
-            "str | None": "string | null"}.get(text, text)
+            "str | None": "string | null", "str": "string"}.get(text, text)
 
 
 def options(name: str) -> list[dict[str, Any]]:

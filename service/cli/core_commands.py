@@ -49,7 +49,7 @@ def load_genome_file_config(path: str) -> tuple[str, np.ndarray, dict[str, Any]]
     """`load_genome_file` plus the problem config the file carries (a cpg-gru file's period model).
 
     A file with "kind": "cpg-gru" (what `catgait init-cpg` writes) must have the layout version this
-    code reads; its optional "period_model" becomes the problem's `period_model`.
+    code reads; its optional "period_model" and "duty_generator" become the problem's options.
     """
     from catgait_core import genome
 
@@ -83,12 +83,9 @@ def load_genome_file_config(path: str) -> tuple[str, np.ndarray, dict[str, Any]]
 
         try:
             vec = cg.from_dict(data)
-            model = cg.period_model_of(data)
+            config: dict[str, Any] = cg.problem_config_of(data)
         except GenomeError as exc:
             raise CLIError(f"genome file {path}: {str(exc).splitlines()[0]}") from None
-        config: dict[str, Any] = {}
-        if model is not None:
-            config["period_model"] = {"speeds": list(model.speeds), "periods": list(model.periods)}
         return "cpg-gru", vec, config
     if vec.size == genome.N_VAR:
         return "fixed-speed", vec, {}

@@ -49,6 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refine", type=int, default=0, metavar="N",
                    help="then search the 12 output offsets for N generations of 4 candidates, each scored by real "
                         "8 s rollouts at the two speeds and midway (12 rollouts a generation; default 0: none)")
+    p.add_argument("--duty-generator", choices=("narrow", "wide"), default="narrow",
+                   help="PG-CPG duty generator: narrow (duty 0.62-0.90, the default) or wide (0.40-0.85, which "
+                        "holds fast gaits' duty factors); written into the genome file")
     p.add_argument("--out", required=True, metavar="FILE", help="where to write the cpg-gru genome (JSON)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.set_defaults(func=cmd_init_cpg)
@@ -130,7 +133,7 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         a, b = pick_from_job(args.db, args.from_job, (args.speeds[0], args.speeds[1]))
     config = InitConfig(seconds=args.trial_seconds, time_budget=args.seconds_budget, max_epochs=args.epochs,
                         stance_weight=args.stance_weight, between=tuple(args.between),
-                        refine_generations=args.refine, seed=args.seed)
+                        refine_generations=args.refine, seed=args.seed, duty_generator=args.duty_generator)
     started_wall, started_cpu = time.monotonic(), time.process_time()
     try:
         result = initialise(a, b, config)
@@ -138,7 +141,7 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         raise CLIError(str(exc).splitlines()[0]) from None
     wall, cpu = time.monotonic() - started_wall, time.process_time() - started_cpu
     try:
-        out.write_text(json.dumps(cg.to_dict(result.genome, result.period_model)) + "\n")
+        out.write_text(json.dumps(cg.to_dict(result.genome, result.period_model, args.duty_generator)) + "\n")
     except OSError as exc:
         raise CLIError(f"cannot write {out}: {exc.strerror or exc}") from None
     summary = {
