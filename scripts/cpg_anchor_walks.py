@@ -74,6 +74,8 @@ def main() -> None:
     ap.add_argument("--between", type=float, nargs="*", default=[])
     ap.add_argument("--seed", type=int, default=0, help="the fit's seed (the PT-RNN's starting weights)")
     ap.add_argument("--duty-generator", choices=("narrow", "wide"), default="narrow")
+    ap.add_argument("--ramp", type=float, nargs=2, help="also fit along this ramp (InitConfig.ramp)")
+    ap.add_argument("--blend-rate", type=float, default=20.0)
     ap.add_argument("--out", help="write the fitted genome here")
     ap.add_argument("--refine", type=int, default=0,
                     help="then refine the 12 output offsets with this many ES generations (catgait_core.cpg.refine)")
@@ -92,7 +94,8 @@ def main() -> None:
         dg = args.duty_generator
         config = InitConfig(max_epochs=args.epochs, time_budget=1e9, stance_weight=args.stance_weight,
                             velocity_weight=args.velocity_weight, learning_rate=args.learning_rate,
-                            between=tuple(args.between), seed=args.seed, duty_generator=dg)
+                            between=tuple(args.between), seed=args.seed, duty_generator=dg,
+                            blend_rate=args.blend_rate, ramp=None if args.ramp is None else tuple(args.ramp))
         t0 = time.process_time()
         result = initialise(slow43, fast43, config)
         x = result.genome

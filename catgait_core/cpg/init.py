@@ -28,6 +28,7 @@ from catgait_core.cpg.calibration import GaitCalibration, calibrate_gait
 from catgait_core.cpg.matsuoka import DT
 from catgait_core.cpg.pgcpg import DEFAULT_DUTY_GENERATOR, CPGParams, PeriodModel, design_named, generate_pattern
 from catgait_core.cpg.ptrnn import PTRNN, batched_forward, torch_threads
+from catgait_core.cpg.ramp import ramp_speeds, ramp_targets
 from catgait_core.cpg.refine import RefineConfig, RefineResult, refine_offsets
 from catgait_core.trajectory import joint_trajectory
 
@@ -60,6 +61,10 @@ class InitConfig:
     # PG-CPG duty generator the gaits are calibrated for ("wide" holds the fast gaits' duty factors,
     # docs/cpg.md §2); the genome must be evaluated with the same (cpg-gru `duty_generator`)
     duty_generator: str = DEFAULT_DUTY_GENERATOR
+    # also fit along a speed ramp (start, end) m/s over `seconds`: the pattern the controller meets there
+    # against the σ-blend of the two anchors' trajectories at the pattern's phase (`ramp.ramp_targets`);
+    # with refinement, the ramp and the slow anchor are then the walks checked (docs/cpg.md §7.5)
+    ramp: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -279,6 +284,15 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
         ]
     slow, fast = gaits[0], gaits[1]
     targets = np.stack([g.joints for g in gaits])
+    if config.ramp is not None:
+        if config.stance_weight != 1.0:
+            raise ValueError("a ramp fit has no planned stance to weight; use stance_weight 1")
+        ramp_v = ramp_speeds(config.ramp[0], config.ramp[1], config.seconds, config.warmup)
+        ramp_trace = generate_pattern(params, ramp_v[None], model, design_named(config.duty_generator))
+        settle = int(np.ceil(3.0 * float(model.period(config.ramp[0])) / DT))  # the square-wave start-up
+        ramp_q = ramp_targets(slow43, fast43, ramp_trace.pattern[0], ramp_trace.meta["sigma"][0], settle)
+        patterns = np.concatenate([patterns, ramp_trace.pattern])
+        targets = np.concatenate([targets, ramp_q[None]])
     weight = None
     if config.stance_weight != 1.0:
         stance = np.stack([cast(np.ndarray, g.stance) for g in gaits])  # (K, n, 4)
@@ -292,8 +306,11 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     if config.refine_generations > 0:
         mid = float(fixed_genome.decode(0.5 * (slow43 + fast43)).speed)
         pm = {"speeds": list(model.speeds), "periods": list(model.periods)}
+        checks: list[float | tuple[float, float]] = [slow.speed, mid, fast.speed]
+        if config.ramp is not None:
+            checks = [slow.speed, (config.ramp[0], config.ramp[1])]
         refinement = refine_offsets(
-            genome, pm, [slow.speed, mid, fast.speed],
+            genome, pm, checks,
             RefineConfig(iterations=config.refine_generations, candidates=config.refine_candidates,
                          seconds=config.seconds, seed=config.refine_seed),
             duty_generator=config.duty_generator,

@@ -50,35 +50,49 @@ class RefineResult:
 
 
 def walk_score(rows: list[dict[str, Any]]) -> float:
-    """Lower is better: 10 per fraction of a trial not walked, plus the relative mean-speed error, plus
-    0.1 ln Γ_T (scale-free across speeds), summed over the check speeds."""
+    """Lower is better: 10 per fraction of a trial not walked, plus the relative mean-speed error (on a
+    ramp: the RMS tracking error over the mean target speed), plus 0.1 ln Γ_T (scale-free across
+    speeds), summed over the checks."""
     total = 0.0
     for r in rows:
         walked = (r["fall_time"] if r["fall_time"] is not None else r["seconds"]) / r["seconds"]
-        speed_error = abs(r["mean_speed"] / r["speed"] - 1.0)
+        if "tracking_error" in r:
+            speed_error = r["tracking_error"] / r["speed"]
+        else:
+            speed_error = abs(r["mean_speed"] / r["speed"] - 1.0)
         total += 10.0 * (1.0 - walked) + speed_error + 0.1 * math.log(max(r["torque"], 1e-9))
     return total
 
 
-def _rows(X: np.ndarray, problems: list[tuple[float, Any]], seconds: float) -> list[list[dict[str, Any]]]:
-    """Per genome of X, one row per check speed (one batched controller call per speed)."""
+Check = float | tuple[float, float]  # a constant speed, or a ramp (start, end) over the trial
+
+
+def _rows(X: np.ndarray, problems: list[tuple[Check, Any]], seconds: float) -> list[list[dict[str, Any]]]:
+    """Per genome of X, one row per check (one batched controller call per check)."""
     out: list[list[dict[str, Any]]] = [[] for _ in range(X.shape[0])]
     for v, problem in problems:
         for k, ev in enumerate(problem.evaluate_batch(X)):
-            out[k].append({"speed": v, "seconds": seconds, "fall_time": ev.metrics["fall_time"],
-                           "mean_speed": float(ev.metrics["mean_speed"]), "torque": float(ev.objectives[0])})
+            row = {"speed": v, "seconds": seconds, "fall_time": ev.metrics["fall_time"],
+                   "mean_speed": float(ev.metrics["mean_speed"]), "torque": float(ev.objectives[0])}
+            if isinstance(v, tuple):
+                row.update(speed=0.5 * (v[0] + v[1]), ramp=list(v), tracking_error=float(ev.objectives[1]))
+            out[k].append(row)
     return out
 
 
 def refine_offsets(
-    genome: np.ndarray, period_model: dict[str, Any], speeds: list[float], config: RefineConfig = RefineConfig(),
+    genome: np.ndarray, period_model: dict[str, Any], speeds: list[Check], config: RefineConfig = RefineConfig(),
     sim: dict[str, Any] | None = None, duty_generator: str = "narrow",
 ) -> RefineResult:
-    """The genome with its 12 output offsets moved to where its constant-speed walks at `speeds` score
-    best (`walk_score`); the fitted genome itself is the starting parent and is kept if nothing beats it."""
+    """The genome with its 12 output offsets moved to where its walks at `speeds` (constant speeds, or
+    (start, end) ramps) score best (`walk_score`); the fitted genome itself is the starting parent and is
+    kept if nothing beats it."""
     from catgait_core import make_problem
 
-    problems = [(v, make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=config.seconds,
+    def ends(v: Check) -> tuple[float, float]:
+        return (v[0], v[1]) if isinstance(v, tuple) else (v, v)
+
+    problems = [(v, make_problem("cpg-gru", speed_start=ends(v)[0], speed_end=ends(v)[1], seconds=config.seconds,
                                  period_model=period_model, duty_generator=duty_generator,
                                  **({"sim": sim} if sim else {}))) for v in speeds]
     rng = np.random.default_rng(config.seed)

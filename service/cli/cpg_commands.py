@@ -49,6 +49,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refine", type=int, default=0, metavar="N",
                    help="then search the 12 output offsets for N generations of 4 candidates, each scored by real "
                         "8 s rollouts at the two speeds and midway (12 rollouts a generation; default 0: none)")
+    p.add_argument("--ramp", type=float, nargs=2, metavar=("V0", "V1"),
+                   help="also fit along the V0 -> V1 m/s ramp over the trial: the blend of the two gaits' "
+                        "trajectories at the pattern's phase (docs/cpg.md §7.5); refinement then checks that ramp "
+                        "and the slow gait")
+    p.add_argument("--blend-rate", type=float, default=20.0, metavar="S",
+                   help="s of eq. 16, the steepness of the gait blend around v_T, per m/s (default 20)")
     p.add_argument("--duty-generator", choices=("narrow", "wide"), default="narrow",
                    help="PG-CPG duty generator: narrow (duty 0.62-0.90, the default) or wide (0.40-0.85, which "
                         "holds fast gaits' duty factors); written into the genome file")
@@ -120,6 +126,12 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         raise CLIError(f"--stance-weight must be a positive number, got {args.stance_weight}")
     if not all(math.isfinite(f) and 0 < f < 1 for f in args.between):
         raise CLIError(f"--between takes fractions strictly between 0 and 1, got {args.between}")
+    if not (math.isfinite(args.blend_rate) and 1 <= args.blend_rate <= 100):
+        raise CLIError(f"--blend-rate must be within the genome's bounds [1, 100], got {args.blend_rate}")
+    if args.ramp is not None and not all(math.isfinite(v) and v > 0 for v in args.ramp):
+        raise CLIError(f"--ramp must be two positive speeds, got {args.ramp}")
+    if args.ramp is not None and args.stance_weight != 1.0:
+        raise CLIError("--ramp cannot be combined with --stance-weight")
     if args.refine < 0:
         raise CLIError(f"--refine must be 0 or more generations, got {args.refine}")
     if not all(math.isfinite(v) and v > 0 for v in args.speeds):
@@ -133,7 +145,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         a, b = pick_from_job(args.db, args.from_job, (args.speeds[0], args.speeds[1]))
     config = InitConfig(seconds=args.trial_seconds, time_budget=args.seconds_budget, max_epochs=args.epochs,
                         stance_weight=args.stance_weight, between=tuple(args.between),
-                        refine_generations=args.refine, seed=args.seed, duty_generator=args.duty_generator)
+                        refine_generations=args.refine, seed=args.seed, duty_generator=args.duty_generator,
+                        blend_rate=args.blend_rate, ramp=None if args.ramp is None else (args.ramp[0], args.ramp[1]))
     started_wall, started_cpu = time.monotonic(), time.process_time()
     try:
         result = initialise(a, b, config)
