@@ -44,7 +44,7 @@ def joint_angles_at(p: GaitParams, t: np.ndarray) -> np.ndarray:
 
 def _extrapolating_interp(t: np.ndarray, ts: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """np.interp, continued linearly with the first / last interval's slope outside [ts[0], ts[-1]]."""
-    out = np.interp(t, ts, ys)
+    out: np.ndarray = np.asarray(np.interp(t, ts, ys), dtype=np.float64)
     lo, hi = t < ts[0], t > ts[-1]
     out[lo] = ys[0] + (t[lo] - ts[0]) * (ys[1] - ys[0]) / (ts[1] - ts[0])
     out[hi] = ys[-1] + (t[hi] - ts[-1]) * (ys[-1] - ys[-2]) / (ts[-1] - ts[-2])
