@@ -6,7 +6,9 @@ them (`init_0.30_0.50.json`, its `init_config` says how), the best feasible memb
 from it on the 0.3 -> 0.5 m/s ramp (`optimised_ramp_0.30_0.50.json`, docs/cpg.md §5.1), and a genome
 initialised and refined from the library gaits v0.25 / v0.50 (`init_refined_v0.25_v0.50.json`, §7.4)
 with the best member NSGA-II found from it on the 0.2 -> 0.45 m/s ramp (`optimised_ramp_0.20_0.45.json`,
-§5.1). They let
+§5.1), and a genome initialised from the fast library gaits v1.25 / v2.00 with the wide duty generator,
+a fit along the 1 -> 2 m/s ramp and the refinement on that ramp (`init_refined_v1.25_v2.00.json`,
+§7.5). They let
 tests and users check the initialised controller without the minutes-long fit; docs/cpg.md §7 has
 what it does and does not do.
 """
@@ -29,6 +31,10 @@ LIBRARY_PAIR = ("v0.25", "v0.50")
 REFINED = "init_refined_v0.25_v0.50.json"
 # the best feasible member of a 24 × 12 cpg-gru job seeded with REFINED on the 0.2 -> 0.45 m/s ramp
 OPTIMISED_REFINED_RAMP = "optimised_ramp_0.20_0.45.json"
+# the thesis's experiment: initialised from the fast library pair for the 1 -> 2 m/s ramp (`catgait init-cpg
+# --genomes v1.25 v2.00 --epochs 2000 --duty-generator wide --ramp 1 2 --blend-rate 8 --refine 10`)
+FAST_PAIR = ("v1.25", "v2.00")
+FAST_REFINED = "init_refined_v1.25_v2.00.json"
 
 
 def load(name: str) -> dict[str, Any]:
@@ -41,6 +47,13 @@ def anchor_gaits() -> tuple[np.ndarray, np.ndarray]:
     """The two fixed-speed 43-vectors, slower first."""
     slow, fast = (np.asarray(load(n)["x"], dtype=np.float64) for n in (SLOW, FAST))
     return slow, fast
+
+
+def problem_config(name: str) -> dict[str, Any]:
+    """The cpg-gru options a shipped genome file carries (period model, duty generator)."""
+    from catgait_core.cpg import genome as cg
+
+    return cg.problem_config_of(load(name))
 
 
 def initialised(name: str = INITIALISED) -> tuple[np.ndarray, dict[str, list[float]]]:

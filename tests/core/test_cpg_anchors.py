@@ -116,3 +116,30 @@ def test_refined_genome_walks_both_anchors_and_midway(library_pair, at: int) -> 
     ev = problem.evaluate(x)
     assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
     assert ev.metrics["mean_speed"] == pytest.approx(src["speed"], rel=0.10)
+
+
+def test_fast_genome_is_the_fast_pairs_wide_calibration() -> None:
+    """The genome initialised for the thesis's 1 -> 2 m/s ramp (docs/cpg.md §7.5): its CPG genes are the
+    library gaits v1.25 / v2.00 calibrated for the wide duty generator, and its file says so."""
+    data = anchors.load(anchors.FAST_REFINED)
+    config = anchors.problem_config(anchors.FAST_REFINED)
+    assert config["duty_generator"] == "wide"
+    slow, fast = (fixed_speed_gait(library_gait(name).x, 1.0) for name in anchors.FAST_PAIR)
+    genes, _ = cpg_genes(slow, fast, InitConfig(duty_generator="wide", blend_rate=8.0))
+    np.testing.assert_array_equal(cg.from_dict(data)[: cg.N_CPG], genes)
+    assert config["period_model"] == {"speeds": [slow.speed, fast.speed], "periods": [slow.period, fast.period]}
+
+
+def test_fast_genome_walks_the_whole_thesis_ramp_untrained() -> None:
+    """The thesis's experiment (its Fig. 16: the untrained model fell at about 1.5 m/s): the initialised
+    genome walks the whole 1 -> 2 m/s ramp over 8 s without a fall (measured: RMS speed error 0.145 m/s,
+    body up to ≈ 1.8 m/s). Not asserted because not true: feasibility (it drifts 0.52 m sideways
+    against the 0.25 m limit)."""
+    x = cg.from_dict(anchors.load(anchors.FAST_REFINED))
+    problem = make_problem("cpg-gru", speed_start=1.0, speed_end=2.0, seconds=SECONDS,
+                           **anchors.problem_config(anchors.FAST_REFINED))
+    ev = problem.evaluate(x)
+    assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
+    assert ev.objectives[1] < 0.2  # RMS speed error over the ramp
+    achieved = np.asarray(ev.metrics["speed_trace"]["achieved"])
+    assert achieved[-20:].max() > 1.75  # it is still walking fast near the end, not merely standing up
