@@ -3,6 +3,9 @@
     .venv/bin/python scripts/cpg_ramp_check.py duty-sweep
         duty factor reached by a duty pair per design (b_swing, b_stance, a_pair) over duty skews, at
         equal quarters and the fast gaits' periods 0.13 / 0.21 s; only skews that lock 1:1 at both
+    .venv/bin/python scripts/cpg_ramp_check.py calibrate NAME ...
+        each library gait's planned duty factors against what `calibrate_gait` reaches with the narrow
+        (default) and the wide duty generator
     .venv/bin/python scripts/cpg_ramp_check.py targets SLOW.json FAST.json [--rate 8] [--phase0 0 ...]
         [--mode sigma|linear|joint]
         a phase-continuous ramp trajectory between two fixed-speed gaits, fed straight through the
@@ -64,6 +67,18 @@ def duty_sweep() -> None:
         span = "none lock" if duty is None else f"{np.nanmin(duty):.2f}-{np.nanmax(duty):.2f}"
         print(f"b_swing {b_swing} b_stance {b_stance} a_pair {a_pair}: duty {span} over {int(ok.sum())} of "
               f"{deltas.size} skews in [-2, 2]", flush=True)
+
+
+def calibrate(names: list[str]) -> None:
+    from catgait_core.gaits import library_gait
+
+    for name in names:
+        p = fixed_genome.decode(library_gait(name).x)
+        for label, design in pgcpg.DUTY_GENERATORS.items():
+            c = cal.calibrate_gait(np.asarray(p.phase), np.asarray(p.duty), p.cycle_period, design)
+            print(f"{name} T_c {p.cycle_period:.3f} s, planned duty {np.round(p.duty, 3)}; {label}: duty "
+                  f"{np.round(c.achieved_duty, 3)}, phase {np.round(c.achieved_phase, 3)}, "
+                  f"{c.iterations} iterations, duty skews {np.round(c.duty_skew, 2)}", flush=True)
 
 
 def targets(args: argparse.Namespace, profile: tuple[float, float, float]) -> None:
@@ -129,6 +144,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
     sub.add_parser("duty-sweep")
+    c = sub.add_parser("calibrate")
+    c.add_argument("names", nargs="+")
     t = sub.add_parser("targets")
     t.add_argument("slow")
     t.add_argument("fast")
@@ -144,6 +161,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.what == "duty-sweep":
         duty_sweep()
+        return
+    if args.what == "calibrate":
+        calibrate(args.names)
         return
     v0, v1, seconds = (float(v) for v in args.profile.split(":"))
     if args.what == "targets":
