@@ -223,3 +223,19 @@ def test_init_cpg_from_job_initialises_from_two_feasible_members(tmp_path: Path)
     rest = feasible[feasible != first]
     second = rest[np.argmin(np.abs(-pop.F[rest, 1] - 0.75))]
     assert data["period_model"]["speeds"] == sorted([pop.X[first, i_speed], pop.X[second, i_speed]])
+
+
+def test_evaluate_uses_the_files_duty_generator(capsys) -> None:
+    """A genome calibrated for the wide duty generator is evaluated with it (the file says so)."""
+    from catgait_core.cpg import anchors
+
+    path = REPO / "catgait_core" / "data" / "cpg_anchors" / anchors.FAST_REFINED
+    capsys.readouterr()
+    assert main(["evaluate", "--genome", str(path), "--profile", "1:2:0.5", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    data = json.loads(path.read_text())
+    x = cg.from_dict(data)
+    wide = make_problem("cpg-gru", speed_start=1, speed_end=2, seconds=0.5, **cg.problem_config_of(data)).evaluate(x)
+    narrow = make_problem("cpg-gru", speed_start=1, speed_end=2, seconds=0.5,
+                          period_model=data["period_model"]).evaluate(x)
+    assert list(result["objectives"].values()) == wide.objectives.tolist() != narrow.objectives.tolist()
