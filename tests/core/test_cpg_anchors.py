@@ -143,3 +143,15 @@ def test_fast_genome_walks_the_whole_thesis_ramp_untrained() -> None:
     assert ev.objectives[1] < 0.2  # RMS speed error over the ramp
     achieved = np.asarray(ev.metrics["speed_trace"]["achieved"])
     assert achieved[-20:].max() > 1.75  # it is still walking fast near the end, not merely standing up
+
+
+def test_optimised_fast_genome_tracks_the_thesis_ramp_feasibly() -> None:
+    """The best feasible member of a 24 × 12 cpg-gru job seeded with the fast genome (docs/cpg.md §7.5)
+    walks the whole 1 -> 2 m/s ramp, feasibly (its seed drifts too far sideways), inside the 0.15 m/s
+    RMS goal (measured 0.094 m/s; the seed 0.145 m/s)."""
+    x = cg.from_dict(anchors.load(anchors.OPTIMISED_FAST_RAMP))
+    config = anchors.problem_config(anchors.OPTIMISED_FAST_RAMP)
+    assert config == anchors.problem_config(anchors.FAST_REFINED)
+    ev = make_problem("cpg-gru", speed_start=1.0, speed_end=2.0, seconds=SECONDS, **config).evaluate(x)
+    assert ev.feasible and not ev.metrics["fell"]
+    assert ev.objectives[1] < 0.15
