@@ -58,6 +58,7 @@ class InitConfig:
     refine_generations: int = 0
     refine_candidates: int = 4
     refine_seed: int = 0  # the search's own seed (`seed` is the fit's)
+    refine_drift_weight: float = 0.0  # `RefineConfig.drift_weight` (ramp checks only)
     # PG-CPG duty generator the gaits are calibrated for ("wide" holds the fast gaits' duty factors,
     # docs/cpg.md §2); the genome must be evaluated with the same (cpg-gru `duty_generator`)
     duty_generator: str = DEFAULT_DUTY_GENERATOR
@@ -312,7 +313,7 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
         refinement = refine_offsets(
             genome, pm, checks,
             RefineConfig(iterations=config.refine_generations, candidates=config.refine_candidates,
-                         seconds=config.seconds, seed=config.refine_seed),
+                         seconds=config.seconds, seed=config.refine_seed, drift_weight=config.refine_drift_weight),
             duty_generator=config.duty_generator,
         )
         genome = refinement.genome

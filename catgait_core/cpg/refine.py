@@ -36,6 +36,9 @@ class RefineConfig:
     # also scale each joint's output row (its amplitude about the offset) by 1 + gain_sigma x N(0, 1)
     # per candidate (0: offsets only)
     gain_sigma: float = 0.0
+    # on a ramp check, add this × (lateral drift beyond the cpg-gru limit) / limit to the score (0: off),
+    # so the search can trade tracking for a feasible walk (docs/cpg.md §7.5)
+    drift_weight: float = 0.0
 
 
 @dataclass
@@ -49,10 +52,11 @@ class RefineResult:
     history: list[dict[str, Any]] = field(default_factory=list)
 
 
-def walk_score(rows: list[dict[str, Any]]) -> float:
+def walk_score(rows: list[dict[str, Any]], drift_weight: float = 0.0) -> float:
     """Lower is better: 10 per fraction of a trial not walked, plus the relative mean-speed error (on a
     ramp: the RMS tracking error over the mean target speed), plus 0.1 ln Γ_T (scale-free across
-    speeds), summed over the checks."""
+    speeds), summed over the checks; with `drift_weight`, a ramp's sideways drift beyond its limit costs
+    drift_weight per limit's worth."""
     total = 0.0
     for r in rows:
         walked = (r["fall_time"] if r["fall_time"] is not None else r["seconds"]) / r["seconds"]
@@ -61,6 +65,8 @@ def walk_score(rows: list[dict[str, Any]]) -> float:
         else:
             speed_error = abs(r["mean_speed"] / r["speed"] - 1.0)
         total += 10.0 * (1.0 - walked) + speed_error + 0.1 * math.log(max(r["torque"], 1e-9))
+        if drift_weight > 0 and "drift_limit" in r:
+            total += drift_weight * max(0.0, r["lateral_drift"] - r["drift_limit"]) / r["drift_limit"]
     return total
 
 
@@ -75,7 +81,9 @@ def _rows(X: np.ndarray, problems: list[tuple[Check, Any]], seconds: float) -> l
             row = {"speed": v, "seconds": seconds, "fall_time": ev.metrics["fall_time"],
                    "mean_speed": float(ev.metrics["mean_speed"]), "torque": float(ev.objectives[0])}
             if isinstance(v, tuple):
-                row.update(speed=0.5 * (v[0] + v[1]), ramp=list(v), tracking_error=float(ev.objectives[1]))
+                row.update(speed=0.5 * (v[0] + v[1]), ramp=list(v), tracking_error=float(ev.objectives[1]),
+                           lateral_drift=float(ev.metrics["lateral_drift"]),
+                           drift_limit=float(problem.config["max_lateral_drift"]))
             out[k].append(row)
     return out
 
@@ -98,7 +106,7 @@ def refine_offsets(
     rng = np.random.default_rng(config.seed)
     parent = np.asarray(genome, dtype=np.float64).copy()
     (rows,) = _rows(parent[None], problems, config.seconds)
-    best = walk_score(rows)
+    best = walk_score(rows, config.drift_weight)
     start = best
     sigma = math.radians(config.sigma_deg)
     history: list[dict[str, Any]] = [{"generation": 0, "score": best, "sigma": sigma, "rows": rows}]
@@ -115,7 +123,7 @@ def refine_offsets(
             w = X[:, out_rows].reshape(-1, N_OFFSETS, N_DENSE) * scale[:, :, None]
             X[:, out_rows] = w.reshape(config.candidates, -1)
         X = np.clip(X, lo, hi)
-        scored = [(walk_score(r), k, r) for k, r in enumerate(_rows(X, problems, config.seconds))]
+        scored = [(walk_score(r, config.drift_weight), k, r) for k, r in enumerate(_rows(X, problems, config.seconds))]
         rollouts += config.candidates * len(speeds)
         score, k, candidate_rows = min(scored, key=lambda s: (s[0], s[1]))
         if score < best:

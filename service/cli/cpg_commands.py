@@ -53,6 +53,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also fit along the V0 -> V1 m/s ramp over the trial: the blend of the two gaits' "
                         "trajectories at the pattern's phase (docs/cpg.md §7.5); refinement then checks that ramp "
                         "and the slow gait")
+    p.add_argument("--refine-drift-weight", type=float, default=0.0, metavar="W",
+                   help="with --ramp and --refine: add W per limit's worth of sideways drift beyond the cpg-gru limit "
+                        "to the ramp's score (default 0: off)")
     p.add_argument("--blend-rate", type=float, default=20.0, metavar="S",
                    help="s of eq. 16, the steepness of the gait blend around v_T, per m/s (default 20)")
     p.add_argument("--duty-generator", choices=("narrow", "wide"), default="narrow",
@@ -132,6 +135,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         raise CLIError(f"--ramp must be two positive speeds, got {args.ramp}")
     if args.ramp is not None and args.stance_weight != 1.0:
         raise CLIError("--ramp cannot be combined with --stance-weight")
+    if not (math.isfinite(args.refine_drift_weight) and args.refine_drift_weight >= 0):
+        raise CLIError(f"--refine-drift-weight must be a number >= 0, got {args.refine_drift_weight}")
     if args.refine < 0:
         raise CLIError(f"--refine must be 0 or more generations, got {args.refine}")
     if not all(math.isfinite(v) and v > 0 for v in args.speeds):
@@ -146,7 +151,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
     config = InitConfig(seconds=args.trial_seconds, time_budget=args.seconds_budget, max_epochs=args.epochs,
                         stance_weight=args.stance_weight, between=tuple(args.between),
                         refine_generations=args.refine, seed=args.seed, duty_generator=args.duty_generator,
-                        blend_rate=args.blend_rate, ramp=None if args.ramp is None else (args.ramp[0], args.ramp[1]))
+                        blend_rate=args.blend_rate, refine_drift_weight=args.refine_drift_weight,
+                        ramp=None if args.ramp is None else (args.ramp[0], args.ramp[1]))
     started_wall, started_cpu = time.monotonic(), time.process_time()
     try:
         result = initialise(a, b, config)

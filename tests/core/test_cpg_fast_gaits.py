@@ -89,3 +89,12 @@ def test_a_ramp_check_is_scored_by_its_tracking_error() -> None:
     # the mean speed of a ramp says little (a walk that lags early and overshoots late has the right mean)
     assert walk_score([{**ramp, "tracking_error": 0.3}]) > walk_score([ramp])
     assert walk_score([{**ramp, "fall_time": 6.0}]) > walk_score([{**ramp, "tracking_error": 0.5}])
+
+
+def test_drift_weight_scores_only_a_ramps_drift_beyond_its_limit() -> None:
+    ramp = {"speed": 1.5, "ramp": [1.0, 2.0], "seconds": 8.0, "fall_time": None, "mean_speed": 1.5, "torque": 100.0,
+            "tracking_error": 0.1, "lateral_drift": 0.5, "drift_limit": 0.25}
+    assert walk_score([ramp], 2.0) == pytest.approx(walk_score([ramp]) + 2.0)  # one limit's worth beyond it
+    assert walk_score([{**ramp, "lateral_drift": 0.2}], 2.0) == walk_score([ramp])  # within the limit: free
+    constant = {"speed": 1.2, "seconds": 8.0, "fall_time": None, "mean_speed": 1.2, "torque": 70.0}
+    assert walk_score([constant], 2.0) == walk_score([constant])
