@@ -74,18 +74,15 @@ def _cubic_ctrl(p0: np.ndarray, v0: np.ndarray | float, p1: np.ndarray, v1: np.n
     return [p0, p0 + v0 * duration / 3.0, p1 - v1 * duration / 3.0, p1]
 
 
-def _cubic_basis(s: np.ndarray) -> list[np.ndarray]:
-    """The Bernstein terms `comb(3, k) * s**k * (1 - s)**(3 - k)` exactly as `bezier_value` forms
-    them (left to right, the same numpy powers). Numpy takes `x**0` as ones and `x**1` as a copy, so
-    the factors `1 * s**0` and `(1 - s)**0` are exact ones and are left out."""
+def _bases(s: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The cubic and the quartic Bernstein terms `comb(m, k) * s**k * (1 - s)**(m - k)` exactly as
+    `bezier_value` forms them (left to right, the same numpy powers). Numpy takes `x**0` as ones and
+    `x**1` as a copy, so the factors `1 * s**0` and `(1 - s)**0` are exact ones and are left out; the
+    powers both orders use (`(1 - s)**2`, `(1 - s)**3`, `s**2`, `s**3`: numpy's SIMD `pow`, most of
+    the cost) are computed once for both, the same operations on the same operands."""
     one_s = 1.0 - s
-    return [one_s**3, 3 * s * one_s**2, 3 * s**2 * one_s, s**3]
-
-
-def _quartic_basis(s: np.ndarray) -> list[np.ndarray]:
-    """As `_cubic_basis`, for order 4."""
-    one_s = 1.0 - s
-    return [one_s**4, 4 * s * one_s**3, 6 * s**2 * one_s**2, 4 * s**3 * one_s, s**4]
+    o2, o3, s2, s3 = one_s**2, one_s**3, s**2, s**3
+    return [o3, 3 * s * o2, 3 * s2 * one_s, s3], [one_s**4, 4 * s * o3, 6 * s2 * o2, 4 * s3 * one_s, s**4]
 
 
 def _mod1(a: np.ndarray) -> np.ndarray:
@@ -132,19 +129,28 @@ def _count(n: np.ndarray, which: str) -> np.ndarray:
     return coarse if which == "coarse" else n - coarse if which == "rest" else n
 
 
-def _block(X: np.ndarray, P: Poses, n: np.ndarray, which: str, model: RoverModel) -> np.ndarray:
+def _block(X: np.ndarray, P: Poses, n: np.ndarray, which: str, model: RoverModel,
+           cut: float = np.inf) -> np.ndarray:
     """Reach violation of rows X (all with at least one sample) over their samples `which`, padded to
-    the longest row and masked (-inf for a row with none of them)."""
+    the longest row and masked (-inf for a row with none of them).
+
+    A row whose legs so far already exceed `cut` is not computed further (its value is then only known
+    to exceed `cut`: for callers that compare with it, as `within_margin` does)."""
     cols = _columns(int(n.max()), which)
-    if len(cols) == 0:
-        return np.full(len(X), -np.inf)
-    t = (cols * DT)[None, :]  # the same values as np.arange(n) * dt
-    valid = cols[None, :] < n[:, None]
-    stride, pitch, V = _col(X[:, _I["stride_length"]]), _col(X[:, _I["body_pitch"]]), _col(X[:, _I["speed"]])
-    t_c = stride / V
-    c, s = _col(P.c), _col(P.s)
     worst = np.full(len(X), -np.inf)
+    if len(cols) == 0:
+        return worst
+    t = (cols * DT)[None, :]  # the same values as np.arange(n) * dt
+    valid_all, P_all, X_all, live = cols[None, :] < n[:, None], P, X, np.arange(len(X))
     for k, leg in enumerate(LEG_NAMES):
+        if k == 0 or (worst[live] > cut).any():  # the rows still open, and their columns
+            live = live[~(worst[live] > cut)]
+            if len(live) == 0:
+                break
+            X, P, valid = X_all[live], P_all.take(live), valid_all[live]
+            stride, pitch, V = _col(X[:, _I["stride_length"]]), _col(X[:, _I["body_pitch"]]), _col(X[:, _I["speed"]])
+            t_c = stride / V
+            c, s = _col(P.c), _col(P.s)
         duty = _col(X[:, _I[f"duty_{leg}"]])
         phase = _col(X[:, _I[f"phase_{leg}"]]) if k else 0.0
         x_a, z_a, psi_a = _col(P.x_aep[:, k]), _col(P.z_aep[:, k]), _col(P.psi_aep[:, k])
@@ -157,24 +163,28 @@ def _block(X: np.ndarray, P: Poses, n: np.ndarray, which: str, model: RoverModel
         # trajectory.leg_cartesian (rates=False)
         cyc = _mod1(t / t_c - phase) * t_c
         in_stance = cyc < ts
-        s_st = np.clip(cyc / ts, 0.0, 1.0)
-        s_sw = np.clip((cyc - ts) / tw, 0.0, 1.0)
+        # each sample's own phase parameter: s_st = clip(cyc / ts) in stance, s_sw = clip((cyc - ts) / tw)
+        # in swing (one clip of the picked value is elementwise the pick of the two clips)
+        s_par = np.clip(np.where(in_stance, cyc / ts, (cyc - ts) / tw), 0.0, 1.0)
         zmid = 0.5 * (z_p + z_a) + 8.0 * _col(X[:, _I[f"clearance_{leg}"]]) / 3.0
         pd_a, pd_p = _col(X[:, _I[f"psidot_aep_{leg}"]]), _col(X[:, _I[f"psidot_pep_{leg}"]])
         # x and psi are cubic in stance and in swing: one cubic per sample, at that sample's own
         # parameter and with its own phase's control points, is elementwise the very value
-        # `np.where(stance, curve_st, curve_sw)` picks, at half the cost
-        cubic = _cubic_basis(np.where(in_stance, s_st, s_sw))
+        # `np.where(stance, curve_st, curve_sw)` picks, at half the cost. The swing z is quartic in
+        # s_sw: its basis at s_par is the basis at s_sw on every swing sample, the only ones whose z
+        # comes from it
+        cubic, quartic = _bases(s_par)
         x = _curve(cubic, _either(in_stance, _cubic_ctrl(x_a, -V, x_p, -V, ts), _cubic_ctrl(x_p, -V, x_a, -V, tw)))
         psi = _curve(cubic, _either(in_stance, _cubic_ctrl(psi_a, pd_a, psi_p, pd_p, ts),
                                     _cubic_ctrl(psi_p, pd_p, psi_a, pd_a, tw)))
         z = np.where(in_stance, _curve(cubic, _cubic_ctrl(z_a, 0.0, z_p, 0.0, ts)),
-                     _curve(_quartic_basis(s_sw), [z_p, z_p, zmid, z_a, z_a]))
+                     _curve(quartic, [z_p, z_p, zmid, z_a, z_a]))
         # trajectory.reach_violation: level -> body frame, then the knee cosine
         xb, zb = c * x + s * z, -s * x + c * z
         viol = kinematics.reach_violation(k, xb, zb, psi - pitch, model=model)
         leg_max = np.max(np.where(valid, viol, -np.inf), axis=1)
-        worst = np.where(leg_max > worst, leg_max, worst)  # Python's max(worst, leg_max): NaN skipped
+        so_far = worst[live]
+        worst[live] = np.where(leg_max > so_far, leg_max, so_far)  # Python's max(worst, leg_max): NaN skipped
     return worst
 
 
@@ -207,12 +217,13 @@ def _blocks(rows: np.ndarray, n: np.ndarray, which: str) -> list[np.ndarray]:
     return out
 
 
-def _run(X: np.ndarray, P: Poses, n: np.ndarray, rows: np.ndarray, which: str, model: RoverModel) -> np.ndarray:
+def _run(X: np.ndarray, P: Poses, n: np.ndarray, rows: np.ndarray, which: str, model: RoverModel,
+         cut: float = np.inf) -> np.ndarray:
     """`_block` over `rows` in blocks; the values in the order of `rows`."""
     out = np.empty(len(X))
     with np.errstate(all="ignore"):
         for idx in _blocks(rows, n, which):
-            out[idx] = _block(X[idx], P.take(idx), n[idx], which, model)
+            out[idx] = _block(X[idx], P.take(idx), n[idx], which, model, cut)
     picked: np.ndarray = out[rows]
     return picked
 
@@ -261,6 +272,7 @@ def within_margin(X: np.ndarray, margin: float, P: Poses | None = None, model: R
     if len(slow):
         out[slow] = cycle_reach(X[slow], P.take(slow), model) <= -margin
     rows = np.flatnonzero(fast)
-    passed = rows[_run(X, P, n, rows, "coarse", model) <= -margin]
-    out[passed] = _run(X, P, n, passed, "rest", model) <= -margin  # the coarse samples are already in
+    # a row is out as soon as one leg exceeds -margin: its other legs are not computed
+    passed = rows[_run(X, P, n, rows, "coarse", model, -margin) <= -margin]
+    out[passed] = _run(X, P, n, passed, "rest", model, -margin) <= -margin  # the coarse samples are already in
     return out
