@@ -34,7 +34,8 @@ def cli(server: Server, *args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_every_listed_option_is_accepted_and_nothing_else(server: Server) -> None:
-    catalogue = {p["name"]: p for p in httpx.get(f"{server.url}/api/problems").json()}
+    # the first full catalogue builds cpg-gru, which imports PyTorch: seconds on a loaded machine
+    catalogue = {p["name"]: p for p in httpx.get(f"{server.url}/api/problems", timeout=60).json()}
     assert sorted(catalogue) == sorted(PROBLEM_NAMES)
     with httpx.Client(base_url=server.url) as c:
         for name, p in catalogue.items():
