@@ -60,6 +60,17 @@ function problemInfo(name) {
   return problems.find((p) => p.name === name) || { name, rollout: false, options: [] };
 }
 
+// How an option is typed in: a select for booleans, a number field, JSON for objects and arrays, plain
+// text for strings; an option that is a string or a structure ("str | list[...]") takes either.
+function optionKind(o) {
+  const t = o.type;
+  if (t === "boolean") return "boolean";
+  const text = /\bstr(ing)?\b/.test(t);
+  const structured = (typeof o.default === "object" && o.default !== null) || /object|array|list/.test(t);
+  if (text) return structured ? "text-or-json" : "text";
+  return structured ? "json" : "number";
+}
+
 // One input per problem_config option: empty = the default (shown as placeholder), JSON for objects.
 function renderOptions() {
   const info = problemInfo(document.getElementById("f-problem").value);
@@ -67,12 +78,15 @@ function renderOptions() {
   const fields = info.options.filter((o) => !o.job_field).map((o) => {
     const bounds = o.minimum !== null || o.maximum !== null ? ` · bounds [${o.minimum ?? ""}, ${o.maximum ?? ""}]` : "";
     const title = `${o.meaning}${o.unit ? ` (${o.unit})` : ""} · ${o.type}${bounds}`;
-    const structured = typeof o.default === "object" && o.default !== null || o.type.includes("object") || o.type.includes("array");
-    const input = o.type === "boolean"
+    const kind = optionKind(o);
+    const input = kind === "boolean"
       ? el("select", { "data-option": o.name, "data-kind": "boolean" }, el("option", { value: "" }, `default (${o.default})`),
         el("option", { value: "true" }, "true"), el("option", { value: "false" }, "false"))
-      : el("input", { type: structured ? "text" : "number", step: "any", "data-option": o.name, "data-kind": structured ? "json" : "number",
-        placeholder: structured ? "default (JSON to override)" : String(o.default ?? "none"), min: o.minimum ?? undefined, max: o.maximum ?? undefined });
+      : kind === "number"
+        ? el("input", { type: "number", step: "any", "data-option": o.name, "data-kind": "number",
+          placeholder: String(o.default ?? "none"), min: o.minimum ?? undefined, max: o.maximum ?? undefined })
+        : el("input", { type: "text", "data-option": o.name, "data-kind": kind,
+          placeholder: kind === "json" ? "default (JSON to override)" : `${o.default ?? "none"}${kind === "text-or-json" ? " (or JSON)" : ""}` });
     return el("label", { class: "field", title }, `${o.name}${o.unit ? ` (${o.unit})` : ""}`, input);
   });
   box.replaceChildren(...fields);
@@ -147,6 +161,7 @@ function specFromForm(form) {
     const kind = input.dataset.kind;
     if (kind === "boolean") config[input.dataset.option] = v === "true";
     else if (kind === "number") config[input.dataset.option] = Number(v);
+    else if (kind === "text" || (kind === "text-or-json" && !/^[[{]/.test(v))) config[input.dataset.option] = v;
     else {
       try {
         config[input.dataset.option] = JSON.parse(v);

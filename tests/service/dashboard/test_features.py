@@ -144,14 +144,32 @@ def test_submit_form_offers_problem_options(page, server: Server) -> None:
     page.fill("input[name=pop_size]", "4")
     page.fill("input[name=generations]", "1")
     field.fill("0.2")
+    seeds = page.locator('[data-option="seeds"]')  # a word or a list of genomes: typed as text
+    assert seeds.get_attribute("type") == "text"
+    seeds.fill("ladder")
     page.click("#submit-button")
     link = page.wait_for_selector("#created-job-link")
     job_id = int(re.search(r"#(\d+)", link.inner_text()).group(1))
     with server.client(auth=True) as c:
         job = c.get(f"/api/jobs/{job_id}").json()
         c.post(f"/api/jobs/{job_id}/cancel")
-    assert job["spec"]["problem_config"] == {"max_lateral_drift": 0.2}
+    assert job["spec"]["problem_config"] == {"max_lateral_drift": 0.2, "seeds": "ladder"}
     screenshot(page, "jobs-submit-options")
+
+    page.select_option("#f-problem", "cpg-gru")  # a string option of the cpg-gru problem
+    page.wait_for_selector('#f-options[data-problem="cpg-gru"]', state="attached")
+    duty = page.locator('[data-option="duty_generator"]')
+    assert duty.get_attribute("type") == "text"
+    duty.fill("wide")
+    page.fill("input[name=pop_size]", "4")
+    page.click("#submit-button")
+    page.wait_for_function("old => document.querySelector('#created-job-link')?.textContent !== old",
+                           arg=link.inner_text())
+    job_id = int(re.search(r"#(\d+)", page.inner_text("#created-job-link")).group(1))
+    with server.client(auth=True) as c:
+        job = c.get(f"/api/jobs/{job_id}").json()
+        c.post(f"/api/jobs/{job_id}/cancel")
+    assert job["spec"]["problem_config"] == {"duty_generator": "wide"}
 
 
 def test_torque_plot_draws_the_motor_force_limit(page, server: Server) -> None:
