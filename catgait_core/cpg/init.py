@@ -26,8 +26,9 @@ from catgait_core import genome as fixed_genome
 from catgait_core.cpg import genome as cg
 from catgait_core.cpg.calibration import GaitCalibration, calibrate_gait
 from catgait_core.cpg.matsuoka import DT
-from catgait_core.cpg.pgcpg import CPGParams, PeriodModel, generate_pattern
+from catgait_core.cpg.pgcpg import DEFAULT_DUTY_GENERATOR, CPGParams, PeriodModel, design_named, generate_pattern
 from catgait_core.cpg.ptrnn import PTRNN, batched_forward, torch_threads
+from catgait_core.cpg.ramp import ramp_speeds, ramp_targets
 from catgait_core.cpg.refine import RefineConfig, RefineResult, refine_offsets
 from catgait_core.trajectory import joint_trajectory
 
@@ -57,6 +58,14 @@ class InitConfig:
     refine_generations: int = 0
     refine_candidates: int = 4
     refine_seed: int = 0  # the search's own seed (`seed` is the fit's)
+    refine_drift_weight: float = 0.0  # `RefineConfig.drift_weight` (ramp checks only)
+    # PG-CPG duty generator the gaits are calibrated for ("wide" holds the fast gaits' duty factors,
+    # docs/cpg.md §2); the genome must be evaluated with the same (cpg-gru `duty_generator`)
+    duty_generator: str = DEFAULT_DUTY_GENERATOR
+    # also fit along a speed ramp (start, end) m/s over `seconds`: the pattern the controller meets there
+    # against the σ-blend of the two anchors' trajectories at the pattern's phase (`ramp.ramp_targets`);
+    # with refinement, the ramp and the slow anchor are then the walks checked (docs/cpg.md §7.5)
+    ramp: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -136,8 +145,9 @@ def cpg_genes(
     slow: FixedSpeedGait, fast: FixedSpeedGait, config: InitConfig
 ) -> tuple[np.ndarray, tuple[GaitCalibration, GaitCalibration]]:
     """The 42 PG-CPG genes: A1/A2 from the calibrated skew map, v_T midway, the configured rate."""
-    cal1 = calibrate_gait(slow.phase, slow.duty, slow.period)
-    cal2 = calibrate_gait(fast.phase, fast.duty, fast.period)
+    design = design_named(config.duty_generator)
+    cal1 = calibrate_gait(slow.phase, slow.duty, slow.period, design)
+    cal2 = calibrate_gait(fast.phase, fast.duty, fast.period, design)
     genes = np.concatenate(
         [cal1.phase12, cal1.duty8, cal2.phase12, cal2.duty8, [0.5 * (slow.speed + fast.speed)], [config.blend_rate]]
     )
@@ -267,7 +277,7 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     K = len(gaits)
     many = CPGParams(*(np.repeat(np.asarray(a), K, axis=0) for a in vars(params).values()))
     speeds = np.stack([np.full(n_steps, g.speed) for g in gaits])
-    patterns = generate_pattern(many, speeds, model).pattern
+    patterns = generate_pattern(many, speeds, model, design_named(config.duty_generator)).pattern
     if config.align_phase:  # settle: the square-wave start-up lasts three cycles
         gaits = [
             fixed_speed_gait(g43, horizon, pattern_lag(patterns[k], gait, min(horizon / 2, 4 * gait.period)))
@@ -275,6 +285,15 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
         ]
     slow, fast = gaits[0], gaits[1]
     targets = np.stack([g.joints for g in gaits])
+    if config.ramp is not None:
+        if config.stance_weight != 1.0:
+            raise ValueError("a ramp fit has no planned stance to weight; use stance_weight 1")
+        ramp_v = ramp_speeds(config.ramp[0], config.ramp[1], config.seconds, config.warmup)
+        ramp_trace = generate_pattern(params, ramp_v[None], model, design_named(config.duty_generator))
+        settle = int(np.ceil(3.0 * float(model.period(config.ramp[0])) / DT))  # the square-wave start-up
+        ramp_q = ramp_targets(slow43, fast43, ramp_trace.pattern[0], ramp_trace.meta["sigma"][0], settle)
+        patterns = np.concatenate([patterns, ramp_trace.pattern])
+        targets = np.concatenate([targets, ramp_q[None]])
     weight = None
     if config.stance_weight != 1.0:
         stance = np.stack([cast(np.ndarray, g.stance) for g in gaits])  # (K, n, 4)
@@ -288,10 +307,14 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     if config.refine_generations > 0:
         mid = float(fixed_genome.decode(0.5 * (slow43 + fast43)).speed)
         pm = {"speeds": list(model.speeds), "periods": list(model.periods)}
+        checks: list[float | tuple[float, float]] = [slow.speed, mid, fast.speed]
+        if config.ramp is not None:
+            checks = [slow.speed, (config.ramp[0], config.ramp[1])]
         refinement = refine_offsets(
-            genome, pm, [slow.speed, mid, fast.speed],
+            genome, pm, checks,
             RefineConfig(iterations=config.refine_generations, candidates=config.refine_candidates,
-                         seconds=config.seconds, seed=config.refine_seed),
+                         seconds=config.seconds, seed=config.refine_seed, drift_weight=config.refine_drift_weight),
+            duty_generator=config.duty_generator,
         )
         genome = refinement.genome
         weights = genome[cg.N_CPG:]
