@@ -10,15 +10,22 @@ few async Ray actors; a slot sleeps for the duration of a real measured rollout
 that rollout's objectives, constraints and metrics. 43 genes run the fixed-speed problem, 2407 the
 cpg-gru problem, each with its own measured distribution.
 
-Figures (over all generations of the run):
-- busy: Σ simulated rollout seconds / (workers × Σ generation wall seconds);
-- coord_frac: Σ (generation wall − time waiting for results) / Σ wall, i.e. ask, offspring insert,
+Figures (over all generations of the run; "span" = from the first generation's ask until the job
+completes, so every generation's commit and lease renewal is in it):
+- busy: Σ simulated rollout seconds / (workers × span);
+- coord_frac: (span − Σ time waiting for results) / span, i.e. ask, lease renewal, offspring insert,
   result hand-off, tell (survival), archive and commit, as a fraction of the wall time;
-- results_per_s: evaluations / Σ wall (what the coordinator sustained), and `capacity`: evaluations
+  `coord_frac_rows` is the same over the generations' recorded wall times, which end before their
+  own commit (what this benchmark printed as coord_frac before the commit could run behind the ask);
+- results_per_s: evaluations / span (what the coordinator sustained), and `capacity`: evaluations
   per second of the coordinator process's CPU time (what it could sustain if CPU-bound);
 - bytes_per_gen: live bytes of this job's rows in PostgreSQL (pg_column_size) / generations.
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
+
+`--node-dispatch` runs the evaluator's node-level dispatch instead: each slot host is a node whose
+slots are its rollout pool (`workers/simulated.py`), sent its share in one call, results streamed
+back in batches gathered over `--linger` seconds.
 """
 
 from __future__ import annotations
@@ -119,12 +126,14 @@ class ScaleResult:
     mode: str = "generational"
     busy_after_gen1: float = float("nan")
     wall_total_s: float = 0.0
+    coord_frac_rows: float = float("nan")
 
     def line(self) -> str:
         return (
             f"mode={self.mode} workers={self.workers} pop={self.pop} genes={self.genes} "
             f"generations={self.generations} busy={self.busy:.3f} coord_frac={self.coord_frac:.4f} "
-            f"results_per_s={self.results_per_s:.1f} bytes_per_gen={self.bytes_per_gen:.0f}"
+            f"results_per_s={self.results_per_s:.1f} bytes_per_gen={self.bytes_per_gen:.0f} "
+            f"coord_frac_rows={self.coord_frac_rows:.4f}"
         )
 
 
@@ -143,11 +152,14 @@ def run_scale(
     chunk: int = 1,
     profile: str | None = None,
     problem_config: dict[str, Any] | None = None,
+    node_dispatch: bool = False,
+    linger: float = 0.05,
 ) -> ScaleResult:
     """One simulated run on an already connected Ray (see the module docstring for the figures)."""
     import ray
 
-    from service.runner import algorithm, runner, steady
+    from catgait_core.problems.fixed_speed import FixedSpeedProblem
+    from service.runner import algorithm, context, runner, steady
     from service.storage import generations as gen_store
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
@@ -164,7 +176,7 @@ def run_scale(
         spec = job_spec(problem, pop, generations, seed, batch, problem_config)
         job_id = repo.create_job(s, job=validate_job(spec)).id
     evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None,
-                                      chunk_size=chunk)
+                                      chunk_size=chunk, node_dispatch=node_dispatch, linger_s=linger)
     evaluator.wait_for_workers(timeout_s=120)
     timers = Timers()
     undo = [
@@ -176,7 +188,32 @@ def run_scale(
         timers.wrap(gen_store, "store_offspring", "store_offspring"),
         timers.wrap(gen_store, "mark_dispatched", "mark_dispatched"),
         timers.wrap(gen_store, "commit_generation", "commit"),
+        timers.wrap(FixedSpeedProblem, "repair", "repair"),  # inside ask
+        timers.wrap(context.JobContext, "store", "handoff"),  # per result, between results
     ]
+    span: list[float] = []  # first generation's start, the job's completion
+
+    def starts(module: Any) -> Callable[[], None]:
+        original = module.run_generation
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            span[:1] = span[:1] or [time.perf_counter()]
+            return original(*args, **kwargs)
+
+        module.run_generation = timed
+        return lambda: setattr(module, "run_generation", original)
+
+    def completes() -> Callable[[], None]:
+        original = context.JobContext.complete
+
+        def timed(self: Any) -> Any:
+            span[1:] = [time.perf_counter()]
+            return original(self)
+
+        context.JobContext.complete = timed  # type: ignore[method-assign]
+        return lambda: setattr(context.JobContext, "complete", original)
+
+    undo += [starts(runner), starts(steady), completes()]
     try:
         job_runner = runner.JobRunner(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)
         prof = cProfile.Profile() if profile else None
@@ -203,13 +240,14 @@ def run_scale(
             select(EvaluationRow.gen, EvaluationRow.duration_s).where(EvaluationRow.job_id == job_id)
         ).all()
     durations = [e.duration_s for e in evs]
-    wall = sum(g.wall_s for g in gens)
-    coord = sum(g.wall_s - g.eval_s for g in gens)
+    rows_wall = sum(g.wall_s for g in gens)
+    wall = span[1] - span[0]
+    coord = wall - sum(g.eval_s for g in gens)
     busy = sum(durations) / (workers * wall)
     # after the initial population (the same barrier in both modes): what a long run sees
     wall2 = sum(g.wall_s for g in gens if g.gen > 1)
     busy2 = sum(e.duration_s for e in evs if e.gen > 1) / (workers * wall2) if wall2 > 0 else float("nan")
-    mode = "generational" if batch is None else f"steady/{batch}"
+    mode = ("generational" if batch is None else f"steady/{batch}") + ("+node" if node_dispatch else "")
     return ScaleResult(
         workers=workers,
         pop=pop,
@@ -217,6 +255,7 @@ def run_scale(
         generations=generations,
         busy=busy,
         coord_frac=coord / wall,
+        coord_frac_rows=sum(g.wall_s - g.eval_s for g in gens) / rows_wall,
         results_per_s=len(durations) / wall,
         capacity_per_s=len(durations) / cpu if cpu > 0 else float("inf"),
         bytes_per_gen=stored_bytes(sessions, job_id) / generations,
@@ -258,6 +297,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--db", default=None, help="PostgreSQL URL (default: a fresh database, dropped after)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--chunk", type=int, default=1, help="evaluations per actor call at most (RayEvaluator chunk_size)")
+    ap.add_argument("--node-dispatch", action="store_true",
+                    help="node-level dispatch: each slot host is a node, sent its share in one streaming call")
+    ap.add_argument("--linger", type=float, default=0.05,
+                    help="with --node-dispatch: seconds a node gathers finished results into one batch")
     ap.add_argument("--profile", default=None, metavar="PATH",
                     help="cProfile the runner thread (ask, tell, commit, dispatch) into PATH (pstats format)")
     ap.add_argument("--problem-config", default=None, metavar="JSON",
@@ -271,6 +314,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.chunk < 1:
         print("cluster_scale: --chunk must be at least 1", file=sys.stderr)
+        return 2
+    if args.node_dispatch and args.chunk > 1:
+        print("cluster_scale: --chunk and --node-dispatch exclude each other", file=sys.stderr)
+        return 2
+    if args.linger < 0:
+        print("cluster_scale: --linger must be at least 0", file=sys.stderr)
         return 2
     if args.batch is not None and not 1 <= args.batch <= args.pop:
         print("cluster_scale: --batch must be between 1 and --pop", file=sys.stderr)
@@ -298,6 +347,8 @@ def main(argv: list[str] | None = None) -> int:
             chunk=args.chunk,
             profile=args.profile,
             problem_config=problem_config,
+            node_dispatch=args.node_dispatch,
+            linger=args.linger,
         )
     steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "
