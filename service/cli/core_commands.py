@@ -46,7 +46,8 @@ def load_genome_file(path: str) -> tuple[str, np.ndarray]:
 
 
 def load_genome_file_config(path: str) -> tuple[str, np.ndarray, dict[str, Any]]:
-    """`load_genome_file` plus the problem config the file carries (a cpg-gru file's period model).
+    """`load_genome_file` plus the problem config the file carries (a cpg-gru file's period model, a
+    gait file's evaluation settings).
 
     A file with "kind": "cpg-gru" (what `catgait init-cpg` writes) must have the layout version this
     code reads; its optional "period_model" and "duty_generator" become the problem's options.
@@ -88,7 +89,11 @@ def load_genome_file_config(path: str) -> tuple[str, np.ndarray, dict[str, Any]]
             raise CLIError(f"genome file {path}: {str(exc).splitlines()[0]}") from None
         return "cpg-gru", vec, config
     if vec.size == genome.N_VAR:
-        return "fixed-speed", vec, {}
+        # a gait file (`catgait gaits NAME`) carries the settings it was evaluated under
+        fixed_config = data.get("problem_config", {})
+        if not isinstance(fixed_config, dict):
+            raise CLIError(f'genome file {path}: "problem_config" must be an object')
+        return "fixed-speed", vec, dict(fixed_config)
     from catgait_core.cpg.genome import N_PARAMS as CPG_N
     if vec.size == CPG_N:
         return "cpg-gru", vec, {}

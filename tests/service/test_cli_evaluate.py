@@ -37,6 +37,21 @@ def test_evaluate_genome_files_by_name_and_by_vector(tmp_path):
     assert outs[0]["objectives"] == outs[1]["objectives"]
 
 
+def test_a_gait_file_is_evaluated_under_its_own_settings(tmp_path):
+    """`catgait gaits NAME` writes the settings with the gait: evaluate uses them (--seconds still wins)."""
+    x = reference_genome().tolist()
+    plain, strict = tmp_path / "plain.json", tmp_path / "strict.json"
+    plain.write_text(json.dumps({"x": x, "problem_config": {"seconds": 0.5}}))
+    strict.write_text(json.dumps({"x": x, "problem_config": {"seconds": 0.5, "max_lateral_drift": 1e-6,
+                                                             "drift_per_metre": 0.0}}))
+    outs = [json.loads(run_cli("evaluate", "--genome", str(f), "--json").stdout) for f in (plain, strict)]
+    assert outs[0]["metrics"]["duration"] == 0.5 and outs[0]["feasible"] is True
+    assert outs[1]["objectives"] == outs[0]["objectives"] and outs[1]["feasible"] is False
+    assert outs[1]["constraints"]["lateral_drift"] > 0
+    longer = json.loads(run_cli("evaluate", "--genome", str(plain), "--seconds", "1", "--json").stdout)
+    assert longer["metrics"]["duration"] == 1.0
+
+
 def test_human_output_lists_objectives_and_metrics():
     r = run_cli("evaluate", "--reference", "--seconds", "0.5")
     assert r.returncode == 0 and "torque" in r.stdout and "mean_speed" in r.stdout
@@ -61,6 +76,9 @@ BAD_FILES = {
     "out_of_bounds": (json.dumps({"variables": _variables(speed=99.0)}), "outside its bounds"),
     "not_a_number": (json.dumps({"variables": _variables(speed="fast")}), "must be a number"),
     "wrong_shape": (json.dumps([1, 2, 3]), "must be an object"),
+    "config_not_object": (json.dumps({"x": reference_genome().tolist(), "problem_config": [1]}), "must be an object"),
+    "config_unknown_key": (json.dumps({"x": reference_genome().tolist(), "problem_config": {"nope": 1}}),
+                           "unknown fixed-speed option"),
 }
 
 
