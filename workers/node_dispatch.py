@@ -24,7 +24,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import ray
 from ray.exceptions import RayError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
@@ -165,17 +164,9 @@ class NodeStream:
         self._starved_since: float | None = None
 
     def submit(self, tasks: Sequence[EvalTask]) -> None:
-        from workers.ray_evaluator import _Attempt
+        from workers.ray_evaluator import enqueue
 
-        for task in tasks:
-            self.remaining += 1
-            try:
-                x = np.ascontiguousarray(task.x, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                self.ready.append(EvalOutcome(index=task.index, evaluation=None, error=f"GenomeError: {exc}",
-                                              attempts=0))
-                continue
-            self.queue.append(_Attempt(EvalTask(task.index, x), 1))
+        self.remaining += enqueue(tasks, self.queue, self.ready)
         self._dispatch()
 
     def _dispatch(self) -> None:

@@ -403,15 +403,7 @@ class RayStream:
         self._starved_since: float | None = None  # since when nothing has been in flight
 
     def submit(self, tasks: Sequence[EvalTask]) -> None:
-        for task in tasks:
-            self.remaining += 1
-            try:
-                x = np.ascontiguousarray(task.x, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                self.ready.append(EvalOutcome(index=task.index, evaluation=None, error=f"GenomeError: {exc}",
-                                              attempts=0))
-                continue
-            self.queue.append(_Attempt(EvalTask(task.index, x), 1))
+        self.remaining += enqueue(tasks, self.queue, self.ready)
         self.ev._dispatch(self.problem, self.queue, self.owner)
 
     def next(self) -> EvalOutcome:
@@ -465,6 +457,19 @@ class RayStream:
             w.inflight.clear()
         self.owner.clear()
         self.queue.clear()
+
+
+def enqueue(tasks: Sequence[EvalTask], queue: deque[_Attempt], ready: deque[EvalOutcome]) -> int:
+    """Queue each task's first attempt, its genome as contiguous float64; a genome that is no array
+    of numbers fails at once (no attempt). Returns how many tasks were taken."""
+    for task in tasks:
+        try:
+            x = np.ascontiguousarray(task.x, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            ready.append(EvalOutcome(index=task.index, evaluation=None, error=f"GenomeError: {exc}", attempts=0))
+            continue
+        queue.append(_Attempt(EvalTask(task.index, x), 1))
+    return len(tasks)
 
 
 def _first_line(exc: BaseException) -> str:
