@@ -45,12 +45,17 @@ def _serve(conn: Connection, parent: int) -> None:
         os._exit(0)
 
     threading.Thread(target=watch, daemon=True).start()
+    conn.send(_READY)  # the rollout clock starts after this: a fresh process's start-up is not its rollout's
     while True:
         try:
             spec, index, x = conn.recv()
         except (EOFError, OSError):
             return
         conn.send(run_task(unpack_spec(spec), index, unpack_genome(x)))
+
+
+_READY = "ready"
+_START_LIMIT_S = 120.0  # a pool process that has not started by then is killed and replaced
 
 
 @dataclass
@@ -68,6 +73,17 @@ class _Proc:
         self.proc = ctx.Process(target=_serve, args=(child, os.getpid()), daemon=True)
         self.proc.start()
         child.close()
+        self.started = False
+
+    def wait_started(self, limit_s: float = _START_LIMIT_S) -> bool:
+        """Wait for the process to say it is ready (once); False if it died or hung while starting."""
+        deadline = time.monotonic() + limit_s
+        while not self.started:
+            if self.conn.poll(0.2):
+                self.started = self.conn.recv() == _READY
+            elif not self.proc.is_alive() or time.monotonic() > deadline:
+                return False
+        return True
 
     @property
     def pid(self) -> int:
@@ -86,13 +102,14 @@ class _Proc:
 class NodeActor:
     """One per node: `run_share` streams batches of `TaskResult`s for the evaluations it was given."""
 
-    def __init__(self, processes: int, timeout_s: float | None, linger_s: float) -> None:
-        self.timeout_s, self.linger_s = timeout_s, linger_s
+    def __init__(self, processes: int, linger_s: float) -> None:
+        self.linger_s = linger_s
         self.ctx = mp.get_context("spawn")
         self.jobs: queue.Queue[_Job | None] = queue.Queue()
         self.results: dict[int, queue.Queue[TaskResult]] = {}
         self.cancelled: set[int] = set()
         self.spec: dict[int, bytes] = {}
+        self.timeout_s: dict[int, float | None] = {}  # per call: the coordinator's setting when it sent it
         self.lock = threading.Lock()
         self.procs = [_Proc(self.ctx) for _ in range(max(1, processes))]
         self.threads = [threading.Thread(target=self._feed, args=(i,), daemon=True) for i in range(len(self.procs))]
@@ -109,18 +126,21 @@ class NodeActor:
             job = self.jobs.get()
             if job is None:
                 return
-            out = self.results.get(job.call)
-            if out is None or job.call in self.cancelled:
+            # what the call needs is taken now: a cancelled call's entries go while this slot works
+            out, spec = self.results.get(job.call), self.spec.get(job.call)
+            if out is None or spec is None or job.call in self.cancelled:
                 continue
-            out.put(self._run(slot, job))
+            out.put(self._run(slot, job, spec, self.timeout_s.get(job.call)))
 
-    def _run(self, slot: int, job: _Job) -> TaskResult:
+    def _run(self, slot: int, job: _Job, spec: bytes, timeout_s: float | None) -> TaskResult:
         proc = self.procs[slot]
         name = f"{socket.gethostname()}:{proc.pid}"
-        t0 = time.monotonic()
-        error = None
+        error, t0 = None, time.monotonic()
         try:
-            proc.conn.send((self.spec[job.call], job.index, job.x))
+            if not proc.wait_started():
+                raise EOFError("did not start")
+            t0 = time.monotonic()
+            proc.conn.send((spec, job.index, job.x))
             while True:
                 if proc.conn.poll(0.2):
                     result = proc.conn.recv()
@@ -129,8 +149,8 @@ class NodeActor:
                 if not proc.proc.is_alive() and not proc.conn.poll(0):
                     error = f"rollout process died ({name}, exit code {proc.proc.exitcode})"
                     break
-                if self.timeout_s is not None and time.monotonic() - t0 > self.timeout_s:
-                    error = f"evaluation timed out after {self.timeout_s:g} s on {name}"
+                if timeout_s is not None and time.monotonic() - t0 > timeout_s:
+                    error = f"evaluation timed out after {timeout_s:g} s on {name}"
                     break
         except (EOFError, OSError) as exc:
             error = f"rollout process died ({name}): {type(exc).__name__}"
@@ -139,10 +159,12 @@ class NodeActor:
             self.procs[slot] = _Proc(self.ctx)
         return TaskResult(job.index, None, error, time.monotonic() - t0, name)
 
-    def run_share(self, spec: bytes, call: int, items: list[tuple[int, bytes]]) -> Iterator[list[TaskResult]]:
-        """Evaluate `items` on the pool; yield lists of results, each what finished within `linger_s`."""
+    def run_share(self, spec: bytes, call: int, items: list[tuple[int, bytes]],
+                  timeout_s: float | None) -> Iterator[list[TaskResult]]:
+        """Evaluate `items` on the pool, each rollout killed past `timeout_s`; yield lists of results,
+        each what finished within `linger_s`."""
         out: queue.Queue[TaskResult] = queue.Queue()
-        self.spec[call], self.results[call] = spec, out
+        self.spec[call], self.results[call], self.timeout_s[call] = spec, out, timeout_s
         try:
             for index, x in items:
                 self.jobs.put(_Job(call, index, x))
@@ -163,6 +185,7 @@ class NodeActor:
         finally:
             self.results.pop(call, None)
             self.spec.pop(call, None)
+            self.timeout_s.pop(call, None)
             self.cancelled.discard(call)
 
     def cancel(self, call: int) -> None:

@@ -89,7 +89,7 @@ class NodePool:
         return NodeActor.options(  # type: ignore[attr-defined]  # added by @ray.remote
             num_cpus=slots, max_concurrency=slots + 64,
             scheduling_strategy=NodeAffinitySchedulingStrategy(node_id=key, soft=False),
-        ).remote(slots, self.ev.timeout_s, self.ev.linger_s)
+        ).remote(slots, self.ev.linger_s)
 
     def kill(self, node: _Node) -> None:
         try:
@@ -192,7 +192,7 @@ class NodeStream:
         for i, items in shares.items():
             node, call = nodes[i], next(_calls)
             gen = node.actor.run_share.options(num_returns="streaming").remote(
-                self.problem, call, [(a.task.index, pack_genome(a.task.x)) for a in items])
+                self.problem, call, [(a.task.index, pack_genome(a.task.x)) for a in items], self.ev.timeout_s)
             by_index = {a.task.index: a for a in items}
             assert len(by_index) == len(items), "a task index twice in one call"
             self.shares[gen] = _Share(call, node, gen, by_index)

@@ -84,8 +84,10 @@ class SlotHost:
         ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
         return dt, TaskResult(index, ev, None, dt, f"{self.name}/node")
 
-    async def run_share(self, spec: Any, call: int, items: list[tuple[int, bytes]]) -> Any:
-        """A node's share on its slots; yields lists of results (see the module docstring)."""
+    async def run_share(self, spec: Any, call: int, items: list[tuple[int, bytes]],
+                        timeout_s: float | None = None) -> Any:
+        """A node's share on its slots; yields lists of results (see the module docstring). The
+        recorded durations are those of rollouts that finished, so `timeout_s` never fires here."""
         sem = self.sem
 
         async def run(index: int, x: bytes) -> TaskResult:
