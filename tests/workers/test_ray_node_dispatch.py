@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
-from service.jobs.spec import validate_job
 from tests.workers.helpers import (
     FIXED_SPEED,
     LocalCluster,
@@ -172,21 +171,17 @@ def test_consumer_stopping_early_leaves_the_evaluator_usable(cluster: LocalClust
 def test_runner_over_node_dispatch_commits_the_in_memory_populations(
         cluster: LocalCluster, tmp_path: Path) -> None:
     from service.runner.runner import JobRunner
-    from service.storage import repository as repo
     from service.storage.arrays import unpack
-    from service.storage.engine import get_engine, session_factory
     from service.storage.migrate import upgrade
     from service.storage.models import GenerationRow
-    from tests.service.helpers import reference_run
+    from tests.service.helpers import create_job_at, reference_run
 
     spec = {"problem": "zdt1", "pop_size": 16, "generations": 4, "seed": 11, "keep_every_k": 1,
             "problem_config": {"n_var": 8}}
     ref = reference_run(spec)
     url = f"sqlite:///{tmp_path / 'node.sqlite'}"
     upgrade(url)
-    sessions = session_factory(get_engine(url))
-    with sessions() as s:
-        job_id = repo.create_job(s, job=validate_job(spec)).id
+    sessions, job_id = create_job_at(url, spec)
     with RayEvaluator(node_dispatch=True) as ev:
         res = JobRunner(sessions=sessions, evaluator=ev, lease_seconds=60, heartbeat_seconds=5).run_forever(
             job_id=job_id, once=True)
@@ -206,17 +201,14 @@ def test_steady_state_runner_over_node_dispatch_equals_the_replay_of_its_record(
     steps equal the in-memory replay of the order in which the results were applied."""
     from service.runner.runner import JobRunner
     from service.runner.steady import replay
-    from service.storage import repository as repo
-    from service.storage.engine import get_engine, session_factory
     from service.storage.migrate import upgrade
+    from tests.service.helpers import create_job_at
     from tests.service.test_runner_steady import _assert_equal_run, _committed, _scorer, _spec, bookkeeping_of
 
     data = _spec(problem_config={"n_var": 5, "eval_delay": 0.05})
     url = f"sqlite:///{tmp_path / 'steady.sqlite'}"
     upgrade(url)
-    sessions = session_factory(get_engine(url))
-    with sessions() as s:
-        job_id = repo.create_job(s, job=validate_job(data)).id
+    sessions, job_id = create_job_at(url, data)
     with RayEvaluator(node_dispatch=True) as ev:
         (res,) = JobRunner(sessions=sessions, evaluator=ev, lease_seconds=60, heartbeat_seconds=5).run_forever(
             job_id=job_id, once=True)

@@ -33,6 +33,17 @@ def _wait_for_cpus(n: int, timeout_s: float = 60.0) -> None:
         time.sleep(0.2)
 
 
+def _wait_for_pool_without(ev: RayEvaluator, node_id: str, size: int, timeout_s: float = 60.0) -> list[dict]:
+    """The evaluator's workers once there are `size` of them and none on `node_id` (or at the timeout):
+    an actor of a dead node may be listed until the pool notices it is gone, so wait instead of racing it."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        now = ev.wait_for_workers()
+        if len(now) == size and node_id not in {w["node_id"] for w in now} or time.monotonic() > deadline:
+            return now
+        time.sleep(0.5)
+
+
 def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool_regrows() -> None:
     tasks = fixed_speed_batch()
     reference = serial_reference(FIXED_SPEED, tasks)
@@ -62,14 +73,8 @@ def test_node_lost_mid_generation_work_is_redone_on_the_remaining_node_then_pool
         _wait_for_cpus(1)
         cluster.add_worker_node()
         _wait_for_cpus(2)
-        # the pool grows back to one actor per CPU, on live nodes only; an actor of the dead node may be
-        # listed until the pool notices it is gone, so this waits for that instead of racing it
-        deadline = time.monotonic() + 60
-        while True:
-            now = ev.wait_for_workers()
-            if victim["node_id"] not in {w["node_id"] for w in now} or time.monotonic() > deadline:
-                break
-            time.sleep(0.5)
+        # the pool grows back to one actor per CPU, on live nodes only
+        now = _wait_for_pool_without(ev, victim["node_id"], size=2)
         assert len(now) == 2 and len({w["node_id"] for w in now}) == 2
         assert victim["node_id"] not in {w["node_id"] for w in now}
         again = list(ev.evaluate(FIXED_SPEED, tasks))
@@ -99,11 +104,6 @@ def test_node_lost_under_node_dispatch_its_share_reruns_on_the_other_node_unchar
         _wait_for_cpus(1)
         cluster.add_worker_node()
         _wait_for_cpus(2)
-        deadline = time.monotonic() + 60
-        while True:
-            now = ev.wait_for_workers()
-            if len(now) == 2 and victim["node_id"] not in {n["node_id"] for n in now} or time.monotonic() > deadline:
-                break
-            time.sleep(0.5)
+        now = _wait_for_pool_without(ev, victim["node_id"], size=2)
         assert len(now) == 2 and victim["node_id"] not in {n["node_id"] for n in now}
         assert_identical(list(ev.evaluate(FIXED_SPEED, tasks)), reference)
