@@ -12,7 +12,7 @@ import numpy as np
 import ray
 
 from workers.base import ProblemSpec, TaskResult
-from workers.local import run_task
+from workers.local import run_chunk, run_task
 
 
 def pack_spec(spec: ProblemSpec) -> bytes:
@@ -65,5 +65,4 @@ class EvaluationActor:
         self, spec: ProblemSpec | bytes, items: list[tuple[int, np.ndarray | bytes]]
     ) -> list[TaskResult]:
         """Several evaluations in one call, in order (one actor call's driver cost for all of them)."""
-        problem = _spec(spec)
-        return [run_task(problem, index, unpack_genome(x)) for index, x in items]
+        return run_chunk(_spec(spec), [(index, unpack_genome(x)) for index, x in items])

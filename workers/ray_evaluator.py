@@ -32,6 +32,7 @@ from ray.exceptions import RayError, RayTaskError
 
 from workers.base import EvalOutcome, EvalTask, EvaluatorUnavailable, ProblemSpec, TaskResult
 from workers.cluster import RayConnection, connect_ray
+from workers.local import batch_size_of
 from workers.ray_actor import EvaluationActor, pack_genome, pack_spec
 
 if TYPE_CHECKING:
@@ -93,7 +94,9 @@ class RayEvaluator:
     dispatch: a chunk's results are settled one by one, `timeout_s` applies per evaluation (a
     chunk may run `timeout_s` × its size), and when an actor dies under a chunk no attempt is
     charged to the chunk's evaluations, they are requeued to run alone, so a genome that crashes
-    its worker is still the only one that uses up its attempts.
+    its worker is still the only one that uses up its attempts. A problem whose evaluations share
+    work in a batch (`Problem.batch_size` > 1: cpg-gru's controller) is chunked up to that size even
+    when `chunk_size` is 1, since there a chunk saves worker time as well as coordinator time.
 
     `node_dispatch` replaces the actor per CPU by one actor per node, sent its share of the queue in
     one streaming call and running it on a local pool of rollout processes; results come back in
@@ -268,20 +271,21 @@ class RayEvaluator:
         out = [self._settle(a, r, queue) for a, r in zip(call.items, results, strict=True)]
         return [o for o in out if o is not None]
 
-    def _chunk(self, queue: deque[_Attempt], free_slots: int) -> int:
+    @staticmethod
+    def _chunk(queue: deque[_Attempt], free_slots: int, cap: int) -> int:
         """Evaluations per call for this dispatch: the queue shared equally over the free call slots,
-        at most `chunk_size` (so a short queue, the end of a generation, goes one per call)."""
-        if self.chunk_size == 1 or free_slots < 1:
+        at most `cap` (so a short queue, the end of a generation, goes one per call)."""
+        if cap == 1 or free_slots < 1:
             return 1
-        return max(1, min(self.chunk_size, -(-len(queue) // free_slots)))
+        return max(1, min(cap, -(-len(queue) // free_slots)))
 
-    def _dispatch(self, problem: Any, queue: deque[_Attempt], owner: dict[Any, _Worker]) -> None:
+    def _dispatch(self, problem: Any, queue: deque[_Attempt], owner: dict[Any, _Worker], cap: int = 1) -> None:
         """Top every started actor up to `tasks_per_worker` calls, least loaded first (in pool order
         among equals): one pass per load level, so a dispatch costs O(workers), not per task."""
         if not queue:
             return
         ready = [w for w in self._workers if w.ready]
-        size = self._chunk(queue, sum(max(0, self.tasks_per_worker - len(w.inflight)) for w in ready))
+        size = self._chunk(queue, sum(max(0, self.tasks_per_worker - len(w.inflight)) for w in ready), cap)
         for level in range(self.tasks_per_worker):
             for worker in ready:
                 if not queue:
@@ -396,6 +400,9 @@ class RayStream:
 
     def __init__(self, ev: RayEvaluator, problem: ProblemSpec) -> None:
         self.ev, self.problem = ev, pack_spec(problem)
+        # at most this many evaluations per call: the evaluator's chunk size, or more for a problem
+        # whose evaluations share work in a batch (cpg-gru's controller), where chunks save rollout time
+        self.chunk = max(ev.chunk_size, batch_size_of(problem))
         self.queue: deque[_Attempt] = deque()
         self.owner: dict[Any, _Worker] = {}  # in-flight ref -> worker
         self.ready: deque[EvalOutcome] = deque()
@@ -404,14 +411,14 @@ class RayStream:
 
     def submit(self, tasks: Sequence[EvalTask]) -> None:
         self.remaining += enqueue(tasks, self.queue, self.ready)
-        self.ev._dispatch(self.problem, self.queue, self.owner)
+        self.ev._dispatch(self.problem, self.queue, self.owner, self.chunk)
 
     def next(self) -> EvalOutcome:
         ev, queue, owner = self.ev, self.queue, self.owner
         if not self.remaining:
             raise RuntimeError("next() on a stream with nothing submitted")
         while not self.ready:
-            ev._dispatch(self.problem, queue, owner)
+            ev._dispatch(self.problem, queue, owner, self.chunk)
             if owner:
                 self._starved_since = None
             else:

@@ -3,13 +3,14 @@
 A problem is built from a plain JSON-able config (so a worker on another machine can rebuild it from
 the job spec), has box bounds, and evaluates *one* genome at a time into objectives (minimised),
 constraints (pymoo convention: feasible when every value is <= 0) and free-form metrics. Evaluation
-must be a pure function of (config, genome): bit-identical in any process, any number of times.
+must be a pure function of (config, genome): bit-identical in any process, any number of times, alone
+or in a batch (`evaluate_many`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sized
+from collections.abc import Iterator, Sequence, Sized
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -107,6 +108,9 @@ class Problem(Sizes):
     constraint_names: tuple[str, ...] = ()
     xl: np.ndarray
     xu: np.ndarray
+    # how many genomes an evaluator should hand `evaluate_many` at once: 1 for problems whose
+    # evaluations share nothing; more where a batch shares work (cpg-gru: one controller run)
+    batch_size: int = 1
 
     def __init__(self, **config: Any) -> None:
         self.config: dict[str, Any] = dict(config)
@@ -139,6 +143,13 @@ class Problem(Sizes):
     def evaluate(self, x: Any) -> Evaluation:
         """Evaluate one genome (validated first)."""
         return self._evaluate(self.check_genome(x))
+
+    def evaluate_many(self, X: Sequence[Any]) -> Iterator[Evaluation]:
+        """Evaluate genomes in order, yielding each one's result as soon as it is done. Each result
+        equals `evaluate` of that genome alone, bit for bit; a problem whose evaluations share work
+        overrides this (and raises before yielding anything if any genome is invalid)."""
+        for x in X:
+            yield self.evaluate(x)
 
     def _evaluate(self, x: np.ndarray) -> Evaluation:  # pragma: no cover - abstract
         raise NotImplementedError

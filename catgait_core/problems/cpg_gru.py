@@ -17,6 +17,7 @@ achieved speed trace (Fig. 16) and the fall time.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -108,6 +109,9 @@ class CpgGruProblem(RolloutProblem):
 
     name = "cpg-gru"
     objective_names = ("torque", "speed_error")
+    # a controller run for 16 genomes costs ≈ 1.2× one genome's (docs/cpg.md §8); 16 keeps a batch's
+    # joint targets (≈ 0.9 MB per genome for a 1 s warm-up + 8 s trial) small
+    batch_size = 16
 
     def __init__(
         self,
@@ -209,12 +213,18 @@ class CpgGruProblem(RolloutProblem):
     def _evaluate(self, x: np.ndarray) -> Evaluation:
         return self.evaluate_batch(x[None])[0]
 
+    def evaluate_many(self, X: Sequence[Any]) -> Iterator[Evaluation]:
+        """Controllers computed together (one PG-CPG and PT-RNN run for the batch costs about what one
+        genome's does: the time is in the 9000 sequential steps, not in the batch width), then one
+        rollout each, yielded as it finishes."""
+        checked = np.stack([self.check_genome(x) for x in X])
+        q, rhythmic = self.joint_targets(checked)
+        for b in range(checked.shape[0]):
+            yield self.rollout_targets(q[b], bool(rhythmic[b]))[0]
+
     def evaluate_batch(self, X: Any) -> list[Evaluation]:
         """Evaluate many genomes: controllers computed together, then one rollout each."""
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
-        X = np.stack([self.check_genome(x) for x in X])
-        q, rhythmic = self.joint_targets(X)
-        return [self.rollout_targets(q[b], bool(rhythmic[b]))[0] for b in range(X.shape[0])]
+        return list(self.evaluate_many(list(np.atleast_2d(np.asarray(X, dtype=np.float64)))))
 
     def rollout(self, x: np.ndarray, *, record: bool = False, render_every: int = 0) -> tuple[Evaluation, RolloutTrace]:
         q, rhythmic = self.joint_targets(self.check_genome(x)[None])

@@ -180,8 +180,8 @@ def test_chunked_calls_give_the_serial_results_and_share_the_queue(cluster: Loca
         ev.wait_for_workers()
         outcomes = list(ev.evaluate(FIXED_SPEED, tasks))
         # 9 tasks over 2 actors × 2 calls: chunks of ceil(9 / 4) = 3
-        assert ev._chunk(deque(range(9)), 4) == 3
-        assert ev._chunk(deque(range(3)), 4) == 1  # a short queue: one per call
+        assert ev._chunk(deque(range(9)), 4, ev.chunk_size) == 3
+        assert ev._chunk(deque(range(3)), 4, ev.chunk_size) == 1  # a short queue: one per call
     assert_identical(outcomes, reference)
     assert all(o.attempts == 1 for o in outcomes)
     with pytest.raises(ValueError, match="chunk_size"):
