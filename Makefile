@@ -12,6 +12,12 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 .PHONY: install demo test lint bench
+# one floating-point profile on every CPU type, set before any Python starts (catgait_core/numerics.py
+# says why; `import catgait_core` sets the same when they are unset)
+export NPY_DISABLE_CPU_FEATURES ?= X86_V4 AVX512_ICL AVX512_SPR
+export ATEN_CPU_CAPABILITY ?= avx2
+export MKL_CBWR ?= AVX2
+
 install: $(STAMP)
 
 demo: $(STAMP)

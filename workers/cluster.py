@@ -34,6 +34,8 @@ from typing import Any
 
 import ray
 
+from catgait_core.numerics import PINNED_ENV
+
 # Unix socket paths (temp_dir/session_*/sockets/...) must stay under ~107 characters.
 MAX_TEMP_DIR_LEN = 40
 _ENV_KEYS = ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN_PATH", "RAY_TMPDIR")
@@ -129,7 +131,9 @@ def connect_ray(
     if address is not None:
         if num_cpus is not None or worker_niceness is not None:
             raise ValueError("num_cpus and worker_niceness apply to a local Ray only; a cluster has its own")
-        ray.init(address=address, log_to_driver=log_to_driver, _temp_dir=temp_dir)
+        # the nodes' own environment may lack the floating-point profile: hand it to this job's workers
+        ray.init(address=address, log_to_driver=log_to_driver, _temp_dir=temp_dir,
+                 runtime_env={"env_vars": dict(PINNED_ENV)})
         return RayConnection(address=address, started_local=False, temp_dir=temp_dir)
 
     tmp, owned = _private_temp_dir(temp_dir)
