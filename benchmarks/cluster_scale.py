@@ -57,19 +57,23 @@ PHASES = {"early": ("early",), "mid": ("mid",), "late": ("late",), "all": ("earl
 
 @dataclass
 class Timers:
-    """Wall seconds spent in named coordinator steps (wrapping the real functions)."""
+    """Seconds spent in named coordinator steps (wrapping the real functions): wall, and the CPU time
+    of the thread that ran them. The two differ when the step waits: for the database, or for the
+    GIL held by the process's other threads (result writer, a commit running behind, Ray's)."""
 
     total: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    cpu: dict[str, float] = field(default_factory=lambda: defaultdict(float))
 
     def wrap(self, owner: Any, attr: str, name: str) -> Callable[[], None]:
         original = getattr(owner, attr)
 
         def timed(*args: Any, **kwargs: Any) -> Any:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             try:
                 return original(*args, **kwargs)
             finally:
                 self.total[name] += time.perf_counter() - t
+                self.cpu[name] += time.thread_time() - c
 
         setattr(owner, attr, timed)
         return lambda: setattr(owner, attr, original)
@@ -127,6 +131,7 @@ class ScaleResult:
     busy_after_gen1: float = float("nan")
     wall_total_s: float = 0.0
     coord_frac_rows: float = float("nan")
+    step_cpu: dict[str, float] = field(default_factory=dict)  # thread CPU seconds per generation
 
     def line(self) -> str:
         return (
@@ -190,6 +195,7 @@ def run_scale(
         timers.wrap(gen_store, "commit_generation", "commit"),
         timers.wrap(FixedSpeedProblem, "repair", "repair"),  # inside ask
         timers.wrap(context.JobContext, "store", "handoff"),  # per result, between results
+        timers.wrap(gen_store, "store_evaluations", "writer"),  # the result writer's thread
     ]
     span: list[float] = []  # first generation's start, the job's completion
 
@@ -260,6 +266,7 @@ def run_scale(
         capacity_per_s=len(durations) / cpu if cpu > 0 else float("inf"),
         bytes_per_gen=stored_bytes(sessions, job_id) / generations,
         steps={k: v / wall for k, v in timers.total.items()},
+        step_cpu={k: v / generations for k, v in timers.cpu.items()},
         wall_s=wall,
         n_results=len(durations),
         job_id=job_id,
@@ -354,6 +361,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "
           f"results={r.n_results} busy_after_gen1={r.busy_after_gen1:.3f} "
           f"capacity_per_cpu_s={r.capacity_per_s:.0f} step_fracs: {steps}")
+    cpu = " ".join(f"{k}={1000 * v:.1f}" for k, v in sorted(r.step_cpu.items()))
+    print(f"step_cpu_ms_per_gen: {cpu}")
     print(r.line())
     return 0
 

@@ -9,12 +9,15 @@ come from there.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import bindparam, delete, insert, select, tuple_, update
+from sqlalchemy import Integer, bindparam, delete, func, insert, literal, select, tuple_, update
+from sqlalchemy.dialects import postgresql
+from sqlalchemy.dialects.postgresql import ARRAY
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.exc import IntegrityError
@@ -83,21 +86,44 @@ def store_offspring(
 
 def mark_dispatched(session: Session, *, job_id: int, gen: int, indices: Iterable[int]) -> None:
     """Create (or count another dispatch of) pending evaluation rows, just before evaluation starts."""
-    rows = [
-        {"job_id": job_id, "gen": gen, "idx": int(i), "status": "pending", "attempts": 0, "dispatches": 1}
-        for i in indices
-    ]
-    if not rows:
+    idx = [int(i) for i in indices]
+    if not idx:
         return
-    dialect_insert = pg_insert if dialect(session) == "postgresql" else sqlite_insert
-    stmt = dialect_insert(EvaluationRow).values(dispatched_at=db_epoch())
-    stmt = stmt.on_conflict_do_update(
+    with transaction(session):
+        if dialect(session) == "postgresql":
+            # one statement over an array of indices: the same rows as the executemany below, without
+            # a parameter set (and its Python processing) per row
+            session.connection().execute(_MARK_DISPATCHED_PG, {"m_job": job_id, "m_gen": gen, "m_idx": idx})
+            return
+        rows = [
+            {"job_id": job_id, "gen": gen, "idx": i, "status": "pending", "attempts": 0, "dispatches": 1}
+            for i in idx
+        ]
+        session.execute(_MARK_DISPATCHED_SQLITE, rows)
+
+
+def _mark_dispatched(insert_of: Any, source: Any = None) -> Any:
+    """The upsert of pending rows: a new row counts one dispatch, a pending one another."""
+    stmt = insert_of(EvaluationRow)
+    if source is None:
+        stmt = stmt.values(dispatched_at=db_epoch())
+    else:
+        stmt = stmt.from_select(["job_id", "gen", "idx", "status", "attempts", "dispatches", "dispatched_at"], source)
+    return stmt.on_conflict_do_update(
         index_elements=["job_id", "gen", "idx"],
         set_={"dispatches": EvaluationRow.dispatches + 1, "dispatched_at": db_epoch()},
         where=EvaluationRow.status == "pending",
     )
-    with transaction(session):
-        session.execute(stmt, rows)
+
+
+_MARK_DISPATCHED_SQLITE = _mark_dispatched(sqlite_insert)
+_MARK_DISPATCHED_PG = _mark_dispatched(
+    pg_insert,
+    select(
+        bindparam("m_job", type_=Integer), bindparam("m_gen", type_=Integer),
+        func.unnest(bindparam("m_idx", type_=ARRAY(Integer))), literal("pending"), literal(0), literal(1), db_epoch(),
+    ),
+)
 
 
 _EV = EvaluationRow.__table__
@@ -169,6 +195,12 @@ def store_evaluations(session: Session, items: Sequence[dict[str, Any]]) -> list
     if not items:
         return []
     conn = session.connection()
+    if len(items) > 1 and conn.dialect.name == "postgresql":
+        with transaction(session):
+            if conn.exec_driver_sql(_STORE_RESULTS_PG, _result_arrays(items)).rowcount == len(items):
+                return ["stored"] * len(items)
+            raise Undo
+        return [store_evaluation(session, **it) for it in items]
     if len(items) > 1 and conn.dialect.supports_sane_multi_rowcount:
         params = []
         for it in items:
@@ -184,6 +216,39 @@ def store_evaluations(session: Session, items: Sequence[dict[str, Any]]) -> list
                 return ["stored"] * len(params)
             raise Undo
     return [store_evaluation(session, **it) for it in items]
+
+
+# The same conditional UPDATE as `_STORE_RESULT` for a whole batch in one statement, its rows given as
+# arrays (one parameter per column instead of a parameter set per result): PostgreSQL updates each
+# pending row once, so the row count says whether every result was a plain first store.
+_STORE_RESULTS_PG = (
+    "UPDATE evaluations AS e SET status = v.status, f = v.f, g = v.g, metrics = CAST(v.metrics AS JSON), "
+    "error = v.error, attempts = v.attempts, duration_s = v.duration_s, worker = v.worker, finished_at = "
+    + str(db_epoch().compile(dialect=postgresql.dialect()))
+    + " FROM unnest(%(job)b::INTEGER[], %(gen)b::INTEGER[], %(idx)b::INTEGER[], %(status)b::TEXT[], "
+    "%(f)b::BYTEA[], %(g)b::BYTEA[], %(metrics)b::TEXT[], %(error)b::TEXT[], %(attempts)b::INTEGER[], "
+    "%(duration_s)b::DOUBLE PRECISION[], %(worker)b::TEXT[]) "
+    "AS v(job_id, gen, idx, status, f, g, metrics, error, attempts, duration_s, worker) "
+    "WHERE e.job_id = v.job_id AND e.gen = v.gen AND e.idx = v.idx AND e.status = 'pending'"
+)
+
+
+def _result_arrays(items: Sequence[dict[str, Any]]) -> dict[str, list[Any]]:
+    """The batch's columns as lists, each value as `_STORE_RESULT` would bind it (metrics through the
+    column type's own JSON processing, so the stored text is the same)."""
+    return {
+        "job": [it["job_id"] for it in items],
+        "gen": [it["gen"] for it in items],
+        "idx": [it["index"] for it in items],
+        "status": ["failed" if it.get("failed") else "done" for it in items],
+        "f": [pack(np.asarray(it["f"], dtype=np.float64)) for it in items],
+        "g": [pack(np.asarray(it["g"], dtype=np.float64)) for it in items],
+        "metrics": [json.dumps(it.get("metrics")) for it in items],
+        "error": [it.get("error") for it in items],
+        "attempts": [it.get("attempts", 1) for it in items],
+        "duration_s": [it.get("duration_s") for it in items],
+        "worker": [it.get("worker") for it in items],
+    }
 
 
 def commit_generation(
