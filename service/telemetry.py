@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, disable_created_metrics, generate_latest
 
@@ -50,19 +51,33 @@ for _status in ("done", "failed", "pending"):
     RESULTS.labels(_status).set(0)
 
 
+# the labelled series the runner updates per result, looked up once each (a `labels()` call takes a
+# lock and builds a key: several per result add up at thousands of results per second)
+_STATUS = {status: RESULTS.labels(status) for status in ("done", "failed", "pending")}
+_BY_WORKER: dict[str, Any] = {}
+_BY_PROBLEM: dict[str, Any] = {}
+
+
 def set_inflight(n: int) -> None:
     """Evaluations dispatched by this runner and not yet back."""
-    RESULTS.labels("pending").set(n)
+    _STATUS["pending"].set(n)
 
 
 def result(*, problem: str, worker: str, failed: bool, duration_s: float | None) -> None:
     """One result handed to the writer (called once per outcome, on the runner thread)."""
-    RESULTS.labels("failed" if failed else "done").inc()
+    _STATUS["failed" if failed else "done"].inc()
     if failed:
         FAILURES.inc()
-    RESULTS_BY_WORKER.labels(worker or "?").inc()
+    key = worker or "?"
+    series = _BY_WORKER.get(key)
+    if series is None:
+        series = _BY_WORKER[key] = RESULTS_BY_WORKER.labels(key)
+    series.inc()
     if duration_s is not None and duration_s > 0:
-        EVAL_SECONDS.labels(problem).observe(duration_s)
+        hist = _BY_PROBLEM.get(problem)
+        if hist is None:
+            hist = _BY_PROBLEM[problem] = EVAL_SECONDS.labels(problem)
+        hist.observe(duration_s)
 
 
 @contextmanager

@@ -56,6 +56,17 @@ def jsonable(value: Any) -> Any:
         return [v if math.isfinite(v) else None for v in value]
     if kind is str or kind is bool or kind is int or value is None:
         return value
+    if kind is dict:  # a metrics dictionary: mostly plain scalars, converted in place of a call each
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            vk = type(v)
+            if vk is float:
+                out[str(k)] = v if math.isfinite(v) else None
+            elif vk is str or vk is int or vk is bool or v is None:
+                out[str(k)] = v
+            else:
+                out[str(k)] = jsonable(v)
+        return out
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

@@ -14,11 +14,12 @@ import threading
 import time
 from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
-from catgait_core.problems.base import Problem
+from catgait_core.problems.base import Problem, jsonable
 from service import telemetry
 from service.jobs.spec import JobSpec
 from service.jobs.state import AlgorithmState
@@ -146,9 +147,9 @@ class JobContext:
         failed = ev is None
         if ev is None:
             ev = failed_evaluation(problem.n_obj, problem.n_constr)
-            metrics = {"failed": True}
+            metrics: dict[str, Any] = {"failed": True}
         else:
-            metrics = ev.to_dict()["metrics"]
+            metrics = jsonable(ev.metrics)  # what `Evaluation.to_dict` gives as its metrics
         f = np.asarray(ev.objectives, dtype=np.float64)
         g = np.asarray(ev.constraints, dtype=np.float64)
         telemetry.result(problem=problem.name, worker=outcome.worker, failed=failed, duration_s=outcome.duration_s)
