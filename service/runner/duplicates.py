@@ -61,21 +61,28 @@ class SortedDuplicateElimination(DefaultDuplicateElimination):
         # the two sides compared last (the population and the offspring so far, alternately)
         self._kept: list[tuple[weakref.ref[Any], list[Any], _Rows]] = []
 
+    def _genomes(self, pop: Any) -> np.ndarray:
+        """`self.func(pop)`; for pymoo's own attribute read directly: `Population.get("X")` is the
+        array of the individuals' `X` (the same objects), through a generic per-key lookup each."""
+        if self.func is default_attr:
+            return np.asarray(np.array([ind.X for ind in pop]), dtype=np.float64)
+        return np.asarray(self.func(pop), dtype=np.float64)
+
     def _rows_of(self, other: Any) -> _Rows:
         if self.func is not default_attr:  # only pymoo's own attribute is known to be the genomes
-            return _Rows.of(np.asarray(self.func(other), dtype=np.float64))
+            return _Rows.of(self._genomes(other))
         arrays = [ind.X for ind in other]
         for k, (ref, kept_arrays, rows) in enumerate(self._kept):
             if (ref() is other and len(kept_arrays) == len(arrays)
                     and all(a is b for a, b in zip(kept_arrays, arrays, strict=True))):
                 self._kept.append(self._kept.pop(k))
                 return rows
-        rows = _Rows.of(np.asarray(self.func(other), dtype=np.float64))
+        rows = _Rows.of(np.asarray(np.array(arrays), dtype=np.float64))
         self._kept = [*self._kept[-1:], (weakref.ref(other), arrays, rows)]
         return rows
 
     def _do(self, pop: Any, other: Any, is_duplicate: np.ndarray) -> np.ndarray:
-        X = np.asarray(self.func(pop), dtype=np.float64)
+        X = self._genomes(pop)
         mine = _Rows.of(X)
         theirs = mine if other is None else self._rows_of(other)
         Y = theirs.Y
@@ -89,13 +96,39 @@ class SortedDuplicateElimination(DefaultDuplicateElimination):
         sorted_sy = theirs.sorted_sums
         lo = np.searchsorted(sorted_sy, sx - window, side="left")
         hi = np.searchsorted(sorted_sy, sx + window, side="right")
-        for i in np.flatnonzero(hi - lo > (1 if other is None else 0)):
-            cand = order[lo[i] : hi[i]]
-            if other is None:
-                cand = cand[cand < i]  # pymoo compares a row with the rows before it only
-            if len(cand):
-                d = cdist(X[i : i + 1], Y[cand])
-                d[np.isnan(d)] = np.inf
-                if np.any(d <= self.epsilon):
-                    is_duplicate[i] = True
+        count = hi - lo
+        rows = np.flatnonzero(count > (1 if other is None else 0))
+        if count[rows].sum() > 16 * len(X) + 4096:  # rows sharing their sums by the hundred: row by row
+            for i in rows:
+                self._check(X, Y, i, order[lo[i] : hi[i]], other is None, is_duplicate)
+            return is_duplicate
+
+        # every (row, candidate) pair at once; pymoo compares a row with the rows before it only
+        count = count[rows]
+        pair_row = np.repeat(rows, count)
+        first = np.repeat(lo[rows] - (np.cumsum(count) - count), count)
+        pair_cand = order[first + np.arange(len(pair_row))]
+        if other is None:
+            keep = pair_cand < pair_row
+            pair_row, pair_cand = pair_row[keep], pair_cand[keep]
+        # a candidate equal to the row in every gene is at distance 0 (finite rows, so exactly 0):
+        # a duplicate by pymoo's test without computing it; only the other candidates need cdist
+        equal = np.all(X[pair_row] == Y[pair_cand], axis=1)
+        is_duplicate[pair_row[equal]] = True
+        rest = ~equal & ~is_duplicate[pair_row]
+        pair_row, pair_cand = pair_row[rest], pair_cand[rest]  # still in order of rows
+        starts = np.flatnonzero(np.r_[True, pair_row[1:] != pair_row[:-1]])[: len(pair_row)]
+        for a, b in zip(starts, [*starts[1:], len(pair_row)][: len(starts)], strict=True):
+            self._check(X, Y, pair_row[a], pair_cand[a:b], False, is_duplicate)
         return is_duplicate
+
+    def _check(self, X: np.ndarray, Y: np.ndarray, i: int, cand: np.ndarray, earlier_only: bool,
+               is_duplicate: np.ndarray) -> None:
+        """pymoo's test of row `i` against its candidates: the distance, NaN as infinite, `<= epsilon`."""
+        if earlier_only:
+            cand = cand[cand < i]  # pymoo compares a row with the rows before it only
+        if len(cand):
+            d = cdist(X[i : i + 1], Y[cand])
+            d[np.isnan(d)] = np.inf
+            if np.any(d <= self.epsilon):
+                is_duplicate[i] = True

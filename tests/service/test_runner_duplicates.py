@@ -74,3 +74,19 @@ def test_what_is_kept_of_a_population_follows_its_individuals() -> None:
             assert np.array_equal(a, fast._do(pop, o, np.full(len(X), False)))
         oth[step] = pop[10 + step]  # the same population object now holds a copy of an offspring
         assert ref._do(pop, oth, np.full(len(X), False))[10 + step]
+
+
+@pytest.mark.parametrize("n", [40, 400])
+def test_rows_with_equal_sums_are_compared_as_pymoo_does(n: int) -> None:
+    """Permutations of one genome share their row sums: every row is a candidate of every other
+    (at 400 rows more pairs than are gathered at once, so the row-by-row path answers)."""
+    rng = np.random.default_rng(11)
+    base = rng.random(6)
+    X = np.array([rng.permutation(base) for _ in range(n)])
+    X[rng.integers(0, n, n // 5), rng.integers(0, 6, n // 5)] += 1e-17  # a few near misses
+    other = np.vstack([X[rng.integers(0, n, 10)], [rng.permutation(base) for _ in range(30)]])
+    pop, oth = Population.new("X", X), Population.new("X", other)
+    ref, fast = DefaultDuplicateElimination(), SortedDuplicateElimination()
+    for o in (None, oth):
+        a = ref._do(pop, o, np.full(n, False))
+        assert a.any() and np.array_equal(a, fast._do(pop, o, np.full(n, False)))
