@@ -23,6 +23,7 @@ from service.jobs.spec import JobSpec
 from service.jobs.state import AlgorithmState
 from service.runner.crossover import KeptSBX
 from service.runner.duplicates import SortedDuplicateElimination
+from service.runner.tournament import tournament_selection
 
 
 class DeterminismError(RuntimeError):
@@ -54,6 +55,7 @@ class Nsga2Driver:
         self._shape = _Shape(problem)
         self.algorithm = NSGA2(
             pop_size=spec.pop_size,
+            selection=tournament_selection(),  # pymoo's binary tournament, decided on arrays
             crossover=KeptSBX(prob=spec.crossover_prob, eta=15),  # pymoo's SBX, children of kept matings only
             mutation=PM(prob=spec.mutation_prob, eta=20),
             eliminate_duplicates=SortedDuplicateElimination(),  # pymoo's answers, far fewer distances
