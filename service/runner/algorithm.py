@@ -46,6 +46,18 @@ class _Shape(PymooProblem):
         raise RuntimeError("evaluation goes through the evaluator seam, not pymoo")
 
 
+class _NSGA2(NSGA2):  # type: ignore[misc]  # pymoo has no type hints
+    """pymoo's NSGA-II, its optimum after each tell found by reading each individual once:
+    `NSGA2._set_optimum` goes through `Population.get`'s generic per-key lookup (same arrays)."""
+
+    def _set_optimum(self, **kwargs: Any) -> None:
+        pop = self.pop
+        if not np.any(np.array([ind.FEAS for ind in pop])):  # `has_feasible(pop)`
+            self.opt = pop[[np.argmin(np.array([ind.CV for ind in pop]))]]
+        else:
+            self.opt = pop[np.array([ind.get("rank") for ind in pop]) == 0]
+
+
 class Nsga2Driver:
     """Ask for offspring X, tell their F and G, capture/restore the state between generations."""
 
@@ -53,7 +65,7 @@ class Nsga2Driver:
         self.spec = spec
         self.problem = problem
         self._shape = _Shape(problem)
-        self.algorithm = NSGA2(
+        self.algorithm = _NSGA2(
             pop_size=spec.pop_size,
             selection=tournament_selection(),  # pymoo's binary tournament, decided on arrays
             crossover=KeptSBX(prob=spec.crossover_prob, eta=15),  # pymoo's SBX, children of kept matings only
