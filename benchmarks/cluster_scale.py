@@ -164,7 +164,7 @@ def run_scale(
     import ray
 
     from catgait_core.problems.fixed_speed import FixedSpeedProblem
-    from service.runner import algorithm, context, runner, steady
+    from service.runner import algorithm, context, runner, steady, writer
     from service.storage import generations as gen_store
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
@@ -196,6 +196,10 @@ def run_scale(
         timers.wrap(FixedSpeedProblem, "repair", "repair"),  # inside ask
         timers.wrap(context.JobContext, "store", "handoff"),  # per result, between results
         timers.wrap(gen_store, "store_evaluations", "writer"),  # the result writer's thread
+        # the runner thread waiting: for the writer's last results, a commit behind, the lease
+        timers.wrap(writer.ResultWriter, "flush", "flush"),
+        timers.wrap(context.JobContext, "settle", "settle"),
+        timers.wrap(context.JobContext, "renew", "renew"),
     ]
     span: list[float] = []  # first generation's start, the job's completion
 
