@@ -183,6 +183,41 @@ def test_evaluation_results_are_idempotent(sessions) -> None:  # type: ignore[no
         assert reads.load_results(s, job_id=job_id, gen=1)[5].status == "failed"
 
 
+def test_a_batch_of_results_stores_what_one_by_one_stores(sessions) -> None:  # type: ignore[no-untyped-def]
+    """`store_evaluations` (one statement for the batch on PostgreSQL) writes the rows, metrics text
+    included, that `store_evaluation` writes one at a time; a batch with a stored result in it falls
+    back to exact verdicts."""
+    def items(job_id: int) -> list[dict]:  # type: ignore[type-arg]
+        return [
+            {"job_id": job_id, "gen": 1, "index": i, "f": np.array([0.1 * i, 2.0]), "g": np.empty(0),
+             "failed": i == 2, "metrics": None if i == 3 else {"speed": 1.5, "trace": [0.5, None], "fell": i == 1},
+             "error": "boom" if i == 2 else None, "attempts": 1 + i % 2, "duration_s": None if i == 4 else 0.25 * i,
+             "worker": f"w{i}"}
+            for i in range(6)
+        ]
+
+    cols = "idx, status, f, g, CAST(metrics AS TEXT), error, attempts, duration_s, worker, dispatches"
+    rows = {}
+    with sessions() as s:
+        for batched in (False, True):
+            job_id = _claimed(s)
+            gen_store.store_offspring(s, job_id=job_id, owner="A", gen=1, x=np.zeros((6, 4)), keep_genomes=True)
+            gen_store.mark_dispatched(s, job_id=job_id, gen=1, indices=range(6))
+            if batched:
+                assert gen_store.store_evaluations(s, items(job_id)) == ["stored"] * 6
+            else:
+                assert [gen_store.store_evaluation(s, **it) for it in items(job_id)] == ["stored"] * 6
+            rows[batched] = [tuple(r) for r in s.execute(
+                text(f"SELECT {cols} FROM evaluations WHERE job_id = :j ORDER BY idx"), {"j": job_id})]
+            assert all(r[0] for r in s.execute(
+                text("SELECT finished_at IS NOT NULL FROM evaluations WHERE job_id = :j"), {"j": job_id}))
+        assert rows[True] == rows[False]
+        again = items(job_id)[:3]
+        again[1] = dict(again[1], f=again[1]["f"] + 1)
+        assert gen_store.store_evaluations(s, again) == ["duplicate", "conflict", "duplicate"]
+        gen_store.mark_dispatched(s, job_id=job_id, gen=1, indices=[])  # nothing to mark: no statement
+
+
 def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type: ignore[no-untyped-def]
     with sessions() as s:
         job_id = _claimed(s)
