@@ -19,7 +19,12 @@ completes, so every generation's commit and lease renewal is in it):
   own commit (what this benchmark printed as coord_frac before the commit could run behind the ask);
 - results_per_s: evaluations / span (what the coordinator sustained), and `capacity`: evaluations
   per second of the coordinator process's CPU time (what it could sustain if CPU-bound);
-- bytes_per_gen: live bytes of this job's rows in PostgreSQL (pg_column_size) / generations.
+- bytes_per_gen: live bytes of this job's rows in PostgreSQL (pg_column_size) / generations;
+- step_fracs: wall seconds in each coordinator step / span, and `step_cpu_ms_per_gen`: the CPU
+  time of the thread that ran it, per generation. Wall minus CPU is waiting: for the database, or for
+  the GIL the process's other threads hold (result writer, the commit behind the ask, Ray's).
+  `flush`, `settle` and `renew` are the runner thread's waits (the writer's last results, the commit
+  behind the ask, the lease); `writer` is the result writer's thread.
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
 
