@@ -100,7 +100,7 @@ class SortedDuplicateElimination(DefaultDuplicateElimination):
         rows = np.flatnonzero(count > (1 if other is None else 0))
         if count[rows].sum() > 16 * len(X) + 4096:  # rows sharing their sums by the hundred: row by row
             for i in rows:
-                self._check(X, Y, i, order[lo[i] : hi[i]], other is None, is_duplicate)
+                self._check(X, Y, int(i), order[lo[i] : hi[i]], other is None, is_duplicate)
             return is_duplicate
 
         # every (row, candidate) pair at once; pymoo compares a row with the rows before it only
@@ -119,7 +119,7 @@ class SortedDuplicateElimination(DefaultDuplicateElimination):
         pair_row, pair_cand = pair_row[rest], pair_cand[rest]  # still in order of rows
         starts = np.flatnonzero(np.r_[True, pair_row[1:] != pair_row[:-1]])[: len(pair_row)]
         for a, b in zip(starts, [*starts[1:], len(pair_row)][: len(starts)], strict=True):
-            self._check(X, Y, pair_row[a], pair_cand[a:b], False, is_duplicate)
+            self._check(X, Y, int(pair_row[a]), pair_cand[a:b], False, is_duplicate)
         return is_duplicate
 
     def _check(self, X: np.ndarray, Y: np.ndarray, i: int, cand: np.ndarray, earlier_only: bool,
