@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import bindparam, delete, insert, select, tuple_, update
+from sqlalchemy import bindparam, case, delete, func, insert, select, tuple_, update
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.exc import IntegrityError
@@ -25,6 +25,7 @@ from service.storage.arrays import pack, rng_state_to_json, unpack
 from service.storage.models import (
     ArchiveRow,
     EvaluationRow,
+    EvaluationWorkerRow,
     FrontGenomeRow,
     GenerationRow,
     JobRow,
@@ -280,6 +281,7 @@ def _commit_generation(
         .values(pop_x=None)
     )
     _keep_front_genomes(session, job_id=job_id, state=state)
+    _add_final_evaluations(session, job_id=job_id, gen=gen, in_flight=keep_offspring_of)
     if archive is not None:
         if archive.remove:
             session.execute(
@@ -332,3 +334,77 @@ def _keep_front_genomes(session: Session, *, job_id: int, state: AlgorithmState)
     ]
     if new:
         session.execute(insert(FrontGenomeRow), new)
+
+
+def _add_final_evaluations(session: Session, *, job_id: int, gen: int, in_flight: Collection[int] | None) -> None:
+    """Add the evaluations that became final with this commit to the job's `evaluation_workers` totals
+    and advance `evaluations_final_gen` over them, in the commit's transaction. A generation is final
+    once it is committed and holds one result per offspring, none pending: those rows never change
+    again (a result is stored once; a dispatch only counts on a pending row). In steady-state mode
+    nothing older than the oldest generation still `in_flight` can be (it is not final yet)."""
+    upto = int(session.execute(select(JobRow.evaluations_final_gen).where(JobRow.id == job_id)).scalar_one())
+    hi = gen if not in_flight else min(gen, min(int(g) for g in in_flight) - 1)
+    if hi <= upto:
+        return
+    e = EvaluationRow
+    sizes = dict(session.execute(select(GenerationRow.gen, GenerationRow.n_offspring).where(
+        GenerationRow.job_id == job_id, GenerationRow.gen > upto, GenerationRow.gen <= hi,
+        GenerationRow.state == "committed")).all())
+    rows = session.execute(
+        select(e.gen, e.worker, func.count(), func.sum(case((e.status == "pending", 1), else_=0)),
+               func.sum(case((e.status == "failed", 1), else_=0)), func.sum(e.duration_s),
+               func.min(e.finished_at), func.max(e.finished_at))
+        .where(e.job_id == job_id, e.gen > upto, e.gen <= hi)
+        .group_by(e.gen, e.worker)
+        .order_by(e.gen)
+    ).all()
+    per_gen: dict[int, list[int]] = {}
+    for r in rows:
+        acc = per_gen.setdefault(int(r[0]), [0, 0])
+        acc[0] += int(r[2])
+        acc[1] += int(r[3] or 0)
+    final = upto
+    while final < hi and per_gen.get(final + 1, [0, 1]) == [sizes.get(final + 1, -1), 0]:
+        final += 1
+    if final == upto:
+        return
+    totals: dict[str | None, list[Any]] = {}
+    for g, worker, n, _pending, failed, busy, first, last in rows:
+        if g > final:
+            break
+        acc = totals.setdefault(worker, [0, 0, 0.0, None, None])
+        acc[0] += int(n)
+        acc[1] += int(failed or 0)
+        acc[2] += float(busy or 0.0)
+        acc[3] = first if acc[3] is None else (acc[3] if first is None else min(acc[3], first))
+        acc[4] = last if acc[4] is None else (acc[4] if last is None else max(acc[4], last))
+    if totals:
+        session.execute(_ADD_WORKER_TOTALS[dialect(session)], [
+            {"job_id": job_id, "no_worker": w is None, "worker": w or "", "evaluations": n, "failed": nf,
+             "busy_s": busy, "first_at": first, "last_at": last}
+            for w, (n, nf, busy, first, last) in totals.items()
+        ])
+    session.execute(update(JobRow).where(JobRow.id == job_id).values(evaluations_final_gen=final))
+
+
+def _add_worker_totals(dialect_insert: Any) -> Any:
+    """INSERT ... ON CONFLICT that adds a worker's new final evaluations to its stored totals."""
+    t = EvaluationWorkerRow
+    stmt = dialect_insert(t)
+    new = stmt.excluded
+
+    def earliest(a: Any, b: Any) -> Any:
+        return case((a.is_(None), b), (b.is_(None), a), (b < a, b), else_=a)
+
+    def latest(a: Any, b: Any) -> Any:
+        return case((a.is_(None), b), (b.is_(None), a), (b > a, b), else_=a)
+
+    return stmt.on_conflict_do_update(
+        index_elements=["job_id", "no_worker", "worker"],
+        set_={"evaluations": t.evaluations + new.evaluations, "failed": t.failed + new.failed,
+              "busy_s": t.busy_s + new.busy_s, "first_at": earliest(t.first_at, new.first_at),
+              "last_at": latest(t.last_at, new.last_at)},
+    )
+
+
+_ADD_WORKER_TOTALS = {"postgresql": _add_worker_totals(pg_insert), "sqlite": _add_worker_totals(sqlite_insert)}

@@ -22,6 +22,7 @@ from sqlalchemy import (
     String,
     Text,
     select,
+    text,
 )
 from sqlalchemy.ext.compiler import compiles
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column
@@ -86,6 +87,8 @@ class JobRow(Base):
     evaluations_done: Mapped[int] = mapped_column(Integer, default=0)
     claims: Mapped[int] = mapped_column(Integer, default=0)
     error: Mapped[str | None] = mapped_column(Text)
+    # generations 1..this have only final evaluations, summed in `evaluation_workers` (migration 0005)
+    evaluations_final_gen: Mapped[int] = mapped_column(Integer, default=0)
 
     __table_args__ = (Index("ix_jobs_claimable", "status", "lease_expires_at"),)
 
@@ -124,6 +127,14 @@ class GenerationRow(Base):
     overhead_s: Mapped[float | None] = mapped_column(Float)
 
 
+def problem_evaluation() -> Any:
+    """An evaluation that failed after the evaluator's retries or was dispatched more than once, as
+    SQL with literals: the partial index `ix_evaluations_problems` holds exactly these rows, and a
+    query uses it only if it states this same condition (SQLite does not match a bound parameter
+    against the index's literal). The index holds both columns too, so SQLite can answer from it alone."""
+    return text("(status = 'failed' OR dispatches > 1)")  # parenthesised: it is ANDed into queries
+
+
 class EvaluationRow(Base):
     """One offspring's evaluation, keyed by (job, generation, index). Written pending when sent to an
     evaluator, completed once; a completed result is never overwritten."""
@@ -144,6 +155,30 @@ class EvaluationRow(Base):
     worker: Mapped[str | None] = mapped_column(String(200))
     dispatched_at: Mapped[float | None] = mapped_column(Float)
     finished_at: Mapped[float | None] = mapped_column(Float)
+
+    __table_args__ = (
+        Index("ix_evaluations_problems", "job_id", "gen", "idx", "status", "dispatches",
+              sqlite_where=problem_evaluation(), postgresql_where=problem_evaluation()),
+    )
+
+
+class EvaluationWorkerRow(Base):
+    """Per job and worker, the throughput over the job's final generations (1..`evaluations_final_gen`
+    of the job; added by migration 0005): what the evaluations card would otherwise sum over every
+    evaluation row. Added to in the transaction that commits a generation, so it never disagrees with
+    the evaluation rows it sums. `worker` is '' and `no_worker` true for evaluations without a worker
+    (a key column cannot be NULL)."""
+
+    __tablename__ = "evaluation_workers"
+
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    no_worker: Mapped[bool] = mapped_column(Boolean, primary_key=True)
+    worker: Mapped[str] = mapped_column(String(200), primary_key=True)
+    evaluations: Mapped[int] = mapped_column(Integer)
+    failed: Mapped[int] = mapped_column(Integer)
+    busy_s: Mapped[float] = mapped_column(Float)
+    first_at: Mapped[float | None] = mapped_column(Float)
+    last_at: Mapped[float | None] = mapped_column(Float)
 
 
 class ArchiveRow(Base):

@@ -24,7 +24,15 @@ from service.storage.errors import IllegalTransition as IllegalTransition
 from service.storage.errors import JobNotFound as JobNotFound
 from service.storage.errors import LeaseLost as LeaseLost
 from service.storage.errors import StorageError as StorageError
-from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow, JobRow, db_epoch
+from service.storage.models import (
+    ArchiveRow,
+    EvaluationRow,
+    EvaluationWorkerRow,
+    FrontGenomeRow,
+    GenerationRow,
+    JobRow,
+    db_epoch,
+)
 from service.storage.models import db_now as db_now
 from service.storage.reads.jobs import JobView, get_job
 
@@ -128,7 +136,7 @@ def delete_job(session: Session, *, job_id: int) -> None:
     if job.status not in TERMINAL_STATUSES + ("paused", "queued") or job.lease_owner is not None:
         raise IllegalTransition(f"cannot delete job {job_id}: it is {job.status}")
     with transaction(session):
-        for model in (FrontGenomeRow, ArchiveRow, EvaluationRow, GenerationRow):
+        for model in (FrontGenomeRow, ArchiveRow, EvaluationWorkerRow, EvaluationRow, GenerationRow):
             session.execute(delete(model).where(model.job_id == job_id))
         session.execute(delete(JobRow).where(JobRow.id == job_id))
 

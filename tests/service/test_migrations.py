@@ -37,7 +37,7 @@ def test_upgrade_empty_database_matches_models(blank_db_url: str) -> None:
         with pytest.raises(SchemaNotCurrent, match="catgait db upgrade"):
             ensure_current(engine)
         upgrade(blank_db_url)
-        assert current_revision(engine) == head_revision() == "0004"
+        assert current_revision(engine) == head_revision() == "0005"
         with engine.connect() as conn:
             diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
         assert diff == [], diff
@@ -137,7 +137,7 @@ def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
         with engine.connect() as conn:
             assert "archive" not in inspect(conn).get_table_names()
         upgrade(blank_db_url)
-        assert current_revision(engine) == "0004"
+        assert current_revision(engine) == "0005"
     finally:
         engine.dispose()
 
@@ -147,6 +147,6 @@ def test_cli_db_upgrade_works_from_any_directory(tmp_path) -> None:  # type: ign
     out = subprocess.run(catgait_cmd("db", "upgrade", "--db", url), cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     cur = subprocess.run(catgait_cmd("db", "current", "--db", url), cwd="/", capture_output=True, text=True)
-    assert "current 0004 head 0004" in cur.stdout
+    assert "current 0005 head 0005" in cur.stdout
     bad = subprocess.run(catgait_cmd("db", "upgrade", "--db", "mysql://x/y"), cwd=REPO, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "db upgrade failed" in bad.stderr

@@ -165,10 +165,10 @@ def get_generation_members(
 
 
 @router.get("/evaluations", response_model=EvaluationsOut, responses=READ)
-def get_evaluations(job_id: JobId, session: SessionDep, ns: CacheNs) -> EvaluationsOut:
+def get_evaluations(job_id: JobId, session: SessionDep) -> EvaluationsOut:
     """Failed evaluations and those dispatched more than once (lost worker, quarantine), and per-worker
     throughput over the whole job."""
-    return evaluations_out(session, job_id, ns)
+    return evaluations_out(session, job_id)
 
 
 @router.get("/fig16", response_model=Fig16Out, responses={**READ, **R409_FIG16})

@@ -1,15 +1,13 @@
 """One individual, and the evaluations card: counts by status, problem evaluations and
-per-worker throughput (final generations' aggregates cached)."""
+per-worker throughput (final generations' totals as the commits stored them)."""
 
 from __future__ import annotations
 
-import threading
 from typing import Any
 
 import numpy as np
 from sqlalchemy.orm import Session
 
-from service.api import hypervolume as hvmod
 from service.api.schemas import (
     EvaluationsOut,
     FailedEvaluationOut,
@@ -18,7 +16,6 @@ from service.api.schemas import (
 )
 from service.api.views.common import retention_note
 from service.storage import reads
-from service.storage.reads import JobView
 
 
 def individual_out(session: Session, job_id: int, gen: int, index: int) -> IndividualOut:
@@ -49,13 +46,6 @@ def individual_out(session: Session, job_id: int, gen: int, index: int) -> Indiv
     )
 
 
-# Evaluations of generations before the oldest one with a pending evaluation are final (committed:
-# status, dispatches, worker and duration never change again), so their aggregates are kept per job
-# and only newer rows are read per request: the dashboard's evaluations card on a 2000-generation
-# job (2 million rows) then reads the last generation or two, not the whole table.
-EVALUATION_SUMMARIES = hvmod.LRUCache(maxsize=256)
-
-
 def _merge_workers(into: dict[Any, list[Any]], rows: list[reads.WorkerThroughput]) -> None:
     for w in rows:
         n, nf, busy, first, last = w.evaluations, w.failed, w.busy_s, w.first_at, w.last_at
@@ -67,48 +57,31 @@ def _merge_workers(into: dict[Any, list[Any]], rows: list[reads.WorkerThroughput
         acc[4] = last if acc[4] is None else (acc[4] if last is None else max(acc[4], last))
 
 
-def _evaluation_summary(session: Session, job: JobView, cache_ns: str) -> dict[str, Any]:
-    """The cached aggregates of the job's final evaluations, brought up to date: `upto` (generations
-    <= upto are final), `counts`, `problems` (newest 200), `workers` (worker -> [n, failed, busy_s,
-    first_at, last_at])."""
-    key = ("evaluations", cache_ns, job.id, job.created_at)
-    summary: dict[str, Any] = EVALUATION_SUMMARIES.get_or_compute(
-        key, lambda: {"upto": 0, "counts": {}, "problems": [], "workers": {}, "lock": threading.Lock()})
-    with summary["lock"]:
-        lo, hi = summary["upto"], int(job.generations_done)
-        if hi > lo:
-            pending = reads.oldest_pending_gen(session, job_id=job.id, gen_lo=lo, gen_hi=hi)
-            hi = hi if pending is None else pending - 1
-        if hi > lo:
-            for k, v in reads.evaluation_counts(session, job_id=job.id, gen_lo=lo, gen_hi=hi).items():
-                summary["counts"][k] = summary["counts"].get(k, 0) + v
-            new = [_problem_out(r) for r in reads.failed_evaluations(session, job_id=job.id, gen_lo=lo, gen_hi=hi)]
-            summary["problems"] = (new + summary["problems"])[:200]
-            rows = reads.worker_throughput(session, job_id=job.id, gen_lo=lo, gen_hi=hi)
-            _merge_workers(summary["workers"], rows)
-            summary["upto"] = hi
-        return {"upto": summary["upto"], "counts": dict(summary["counts"]), "problems": list(summary["problems"]),
-                "workers": {w: list(v) for w, v in summary["workers"].items()}}
-
-
 def _problem_out(r: reads.ProblemEvaluation) -> FailedEvaluationOut:
     return FailedEvaluationOut(generation=r.gen, index=r.idx, status=r.status, attempts=r.attempts,
                                dispatches=r.dispatches, error=(r.error or "").splitlines()[0] if r.error else None,
                                worker=r.worker)
 
 
-def evaluations_out(session: Session, job_id: int, cache_ns: str = "") -> EvaluationsOut:
+def evaluations_out(session: Session, job_id: int) -> EvaluationsOut:
     """Counts by status, problem evaluations (newest 200) and per-worker throughput over the whole
-    job: the cached final part plus the rows of generations not final yet, read now."""
+    job. The final generations' part (1..`evaluations_final_gen`, none pending) is what the commits
+    stored per worker; only the rows of newer generations are read, so the first request of a
+    server process costs what every other one does (a 2000-generation job has 2 million rows)."""
     job = reads.get_job(session, job_id=job_id)
-    base = _evaluation_summary(session, job, cache_ns)
-    upto = base["upto"]
-    counts = base["counts"]
+    upto = job.evaluations_final_gen
+    final = reads.final_worker_throughput(session, job_id=job_id)
+    merged: dict[Any, list[Any]] = {}
+    _merge_workers(merged, final)
+    counts: dict[str, int] = {}
+    n_failed = sum(w.failed for w in final)
+    n_done = sum(w.evaluations for w in final) - n_failed
+    for k, v in (("done", n_done), ("failed", n_failed)):
+        if v:
+            counts[k] = v
     for k, v in reads.evaluation_counts(session, job_id=job_id, gen_lo=upto).items():
         counts[k] = counts.get(k, 0) + v
-    live = [_problem_out(r) for r in reads.failed_evaluations(session, job_id=job_id, gen_lo=upto)]
-    problems = (live + base["problems"])[:200]
-    merged = base["workers"]
+    problems = [_problem_out(r) for r in reads.failed_evaluations(session, job_id=job_id)]
     _merge_workers(merged, reads.worker_throughput(session, job_id=job_id, gen_lo=upto))
     workers = []
     for name in sorted(merged, key=lambda w: (w is None, w or "")):

@@ -16,7 +16,8 @@ progress of the pending generation (`job_progress`).
     resume        StoredResult, load_results, load_latest_generation, load_archive_objectives,
                   load_offspring_genomes (what the lease holder reads to go on)
     evaluations   Individual, get_individual, has_evaluation, evaluations_by_key, failed_evaluations,
-                  evaluation_counts, oldest_pending_gen, worker_throughput, storage_stats
+                  evaluation_counts, worker_throughput, final_worker_throughput (the
+                  committed totals of final generations), storage_stats
     metrics       pick_metrics (the definition), picked_metrics (the same, extracted by the database)
 """
 
@@ -28,9 +29,9 @@ from service.storage.reads.evaluations import (
     evaluation_counts,
     evaluations_by_key,
     failed_evaluations,
+    final_worker_throughput,
     get_individual,
     has_evaluation,
-    oldest_pending_gen,
     storage_stats,
     worker_throughput,
 )
@@ -72,10 +73,11 @@ __all__ = [
     "ArchiveMembers", "GenerationSummary", "Individual", "JobProgress", "JobView", "MemberEvaluation",
     "Population", "ProblemEvaluation", "StoredResult", "load_archive_objectives", "load_latest_generation",
     "load_offspring_genomes", "load_results", "WorkerThroughput", "archive", "count_jobs", "evaluation_counts",
-    "evaluations_by_key", "export_arrays", "failed_evaluations", "find_genome", "first_feasible_objectives",
+    "evaluations_by_key", "export_arrays", "failed_evaluations", "final_worker_throughput", "find_genome",
+    "first_feasible_objectives",
     "front_genomes", "front_genomes_stored", "generation_counters", "generation_objectives", "genome_rows",
     "get_individual", "get_job", "get_population", "has_evaluation", "history", "iter_populations", "job_progress",
-    "job_totals", "jobs_by_status", "list_jobs", "oldest_pending_gen", "pareto_front", "pick_metrics", "picked_metrics",
+    "job_totals", "jobs_by_status", "list_jobs", "pareto_front", "pick_metrics", "picked_metrics",
     "storage_stats",
     "worker_throughput",
 ]

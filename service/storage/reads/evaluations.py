@@ -16,7 +16,14 @@ from sqlalchemy.orm import Session
 
 from service.storage.arrays import unpack
 from service.storage.errors import JobNotFound
-from service.storage.models import ArchiveRow, EvaluationRow, FrontGenomeRow, GenerationRow
+from service.storage.models import (
+    ArchiveRow,
+    EvaluationRow,
+    EvaluationWorkerRow,
+    FrontGenomeRow,
+    GenerationRow,
+    problem_evaluation,
+)
 from service.storage.reads.genomes import find_genome
 from service.storage.reads.jobs import get_job
 from service.storage.reads.metrics import idx_in, picked_metrics
@@ -143,11 +150,17 @@ def _gens(lo: int | None, hi: int | None) -> list[Any]:
 def failed_evaluations(session: Session, *, job_id: int, limit: int = 200, gen_lo: int | None = None,
                        gen_hi: int | None = None) -> list[ProblemEvaluation]:
     """Evaluations of a job that failed after the evaluator's retries, or were dispatched more than
-    once (a lost worker, a quarantined genome), newest first."""
+    once (a lost worker, a quarantined genome), newest first. Read from the partial index of exactly
+    these rows: first the generation of the `limit`-th newest (index entries only), then the rows
+    from that generation on, so a job with many of them costs about `limit` rows, not all of them."""
     e = EvaluationRow
+    where = (e.job_id == job_id, *_gens(gen_lo, gen_hi), problem_evaluation())
+    oldest = session.execute(
+        select(e.gen).where(*where).order_by(e.gen.desc()).offset(limit - 1).limit(1)
+    ).scalar_one_or_none() if limit > 0 else None
     rows = session.execute(
         select(e.gen, e.idx, e.status, e.attempts, e.dispatches, e.error, e.worker)
-        .where(e.job_id == job_id, *_gens(gen_lo, gen_hi), (e.status == "failed") | (e.dispatches > 1))
+        .where(*where, *(() if oldest is None else (e.gen >= oldest,)))
         .order_by(e.gen.desc(), e.idx)
         .limit(limit)
     )
@@ -164,15 +177,6 @@ def evaluation_counts(session: Session, *, job_id: int, gen_lo: int | None = Non
         .group_by(EvaluationRow.status)
     ).all()
     return {str(k): int(v) for k, v in rows}
-
-
-def oldest_pending_gen(session: Session, *, job_id: int, gen_lo: int | None, gen_hi: int | None) -> int | None:
-    """The oldest generation in the range with an evaluation still pending, if any."""
-    got = session.execute(
-        select(func.min(EvaluationRow.gen)).where(
-            EvaluationRow.job_id == job_id, *_gens(gen_lo, gen_hi), EvaluationRow.status == "pending")
-    ).scalar_one_or_none()
-    return None if got is None else int(got)
 
 
 def worker_throughput(session: Session, *, job_id: int, gen_lo: int | None = None,
@@ -194,6 +198,19 @@ def worker_throughput(session: Session, *, job_id: int, gen_lo: int | None = Non
     ).all()
     return [WorkerThroughput(worker=w, evaluations=int(n), failed=int(nf or 0), busy_s=float(busy or 0.0),
                              first_at=first, last_at=last) for w, n, nf, busy, first, last in rows]
+
+
+def final_worker_throughput(session: Session, *, job_id: int) -> list[WorkerThroughput]:
+    """`worker_throughput` over generations 1..the job's `evaluations_final_gen`, as the commits
+    stored it (a row per worker, whatever the number of evaluations)."""
+    t = EvaluationWorkerRow
+    rows = session.execute(
+        select(t.no_worker, t.worker, t.evaluations, t.failed, t.busy_s, t.first_at, t.last_at)
+        .where(t.job_id == job_id).order_by(t.no_worker, t.worker)
+    ).all()
+    return [WorkerThroughput(worker=None if r.no_worker else r.worker, evaluations=int(r.evaluations),
+                             failed=int(r.failed), busy_s=float(r.busy_s), first_at=r.first_at, last_at=r.last_at)
+            for r in rows]
 
 
 def storage_stats(session: Session, *, job_id: int) -> dict[str, int]:

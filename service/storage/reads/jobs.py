@@ -37,6 +37,7 @@ class JobView:
     evaluations_done: int
     claims: int
     error: str | None
+    evaluations_final_gen: int = 0  # generations 1..this have only final evaluations (`evaluation_workers`)
 
     @classmethod
     def from_row(cls, row: JobRow) -> JobView:
@@ -48,6 +49,7 @@ class JobView:
             created_at=row.created_at, started_at=row.started_at, finished_at=row.finished_at,
             updated_at=row.updated_at, generations_done=int(row.generations_done or 0),
             evaluations_done=int(row.evaluations_done or 0), claims=int(row.claims or 0), error=row.error,
+            evaluations_final_gen=int(row.evaluations_final_gen or 0),
         )
 
     @property
