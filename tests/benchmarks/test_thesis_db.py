@@ -107,11 +107,13 @@ def test_a_resumed_build_writes_what_an_uninterrupted_one_writes(db_url: str) ->
         assert reads.get_job(s, job_id=part).status == "completed"
 
 
-def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str) -> None:
-    """The API's evaluations summary (counts, problem evaluations, per-worker throughput) keeps the
-    aggregates of final generations between requests; at every stage of a growing job, with a
-    pending generation holding a failure and a re-dispatch, it equals one computed from scratch."""
+def test_evaluations_summary_at_every_stage_equals_its_definition(db_url: str) -> None:
+    """The API's evaluations summary (counts, problem evaluations, per-worker throughput), whose
+    final generations' part is the totals the commits stored: at every stage of a growing job, with
+    a pending generation holding a failure and a re-dispatch, it equals the summary computed from
+    every evaluation row."""
     from service.api.views import evaluations_out
+    from tests.service.evaluation_jobs import assert_card_exact
 
     b = _builder()
     job_id = b.build(db_url, generations=9, pop=6, keep_every_k=5, seed=8, budget_s=None, until=3)
@@ -119,12 +121,9 @@ def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str
 
     def same(stage: str) -> None:
         with sessions() as s:
-            warm = evaluations_out(s, job_id, "kept").model_dump()
-        with sessions() as s:
-            cold = evaluations_out(s, job_id, f"fresh-{stage}").model_dump()
-        assert warm == cold, stage
-        assert sum(cold["counts"].values()) == sum(w["evaluations"] for w in cold["workers"]) + cold["counts"].get(
-            "pending", 0)
+            card = assert_card_exact(s, job_id)
+        assert sum(card["counts"].values()) == sum(w["evaluations"] for w in card["workers"]) + card["counts"].get(
+            "pending", 0), stage
 
     same("3 committed")
     b.build(db_url, generations=1, pop=4, keep_every_k=1, seed=0, budget_s=None, resume=job_id, until=5)
@@ -146,7 +145,7 @@ def test_evaluations_summary_kept_across_requests_equals_a_fresh_one(db_url: str
         ])
     same("6 in flight")
     with sessions() as s:
-        ev = evaluations_out(s, job_id, "kept")
+        ev = evaluations_out(s, job_id)
     assert ev.counts["pending"] == 4 and ev.counts["failed"] == 1
     assert [(p.generation, p.index) for p in ev.problems] == [(6, 1), (6, 4)]
     assert any(w.worker == "node9:1" and w.evaluations == 2 and w.failed == 1 for w in ev.workers)

@@ -17,7 +17,7 @@ from service.runner.runner import JobRunner
 from service.storage import reads
 from service.storage import repository as repo
 from service.storage.arrays import pack
-from service.storage.engine import create_db_engine, get_engine, session_factory
+from service.storage.engine import create_db_engine, dispose_engines, get_engine, session_factory
 from service.storage.migrate import (
     SchemaNotCurrent,
     current_revision,
@@ -27,6 +27,7 @@ from service.storage.migrate import (
     upgrade,
 )
 from service.storage.models import Base
+from tests.service import evaluation_jobs as ev_jobs
 from tests.service.helpers import REPO, catgait_cmd
 from workers.local import SerialEvaluator
 
@@ -126,6 +127,46 @@ def test_old_trial_length_spelling_is_rewritten_and_the_job_runs_as_before(blank
     with sessions() as s:
         old, new = (reads.get_population(s, job_id=j, gen=2) for j in (old_id, new_id))
         assert old.F.tobytes() == new.F.tobytes() and old.G.tobytes() == new.G.tobytes()
+
+
+def test_evaluation_totals_are_backfilled_from_an_old_database(blank_db_url: str) -> None:
+    """A 0004 database (made by downgrading one holding a job: failures, re-dispatches, worker-less
+    evaluations, a generation committed with a result missing, one in flight) gets, on upgrade, the
+    per-worker totals and final generation the commits would have stored, and the same card."""
+    upgrade(blank_db_url)
+    sessions = session_factory(get_engine(blank_db_url))
+    n = 10
+    with sessions() as s:
+        job_id = ev_jobs.new_job(s, n)
+        for gen in (1, 2, 3):
+            ev_jobs.offspring(s, job_id, gen, n, twice=(4,) if gen == 2 else ())
+            ev_jobs.results(s, job_id, gen, range(n), failed=(3,) if gen == 1 else ())
+            ev_jobs.commit(s, job_id, gen, n)
+        ev_jobs.offspring(s, job_id, 4, n)
+        ev_jobs.results(s, job_id, 4, range(n - 1))
+        ev_jobs.commit(s, job_id, 4, n)  # one result missing: generation 4 is not final
+        ev_jobs.results(s, job_id, 4, [n - 1])  # ... until it arrives, after the commit
+        ev_jobs.offspring(s, job_id, 5, n)
+        ev_jobs.results(s, job_id, 5, range(3))
+        card = ev_jobs.assert_card_exact(s, job_id)
+        assert reads.get_job(s, job_id=job_id).evaluations_final_gen == 3
+    dispose_engines()
+    downgrade(blank_db_url, "0004")
+    engine = create_db_engine(blank_db_url)
+    with engine.connect() as conn:
+        assert "evaluation_workers" not in inspect(conn).get_table_names()
+        assert "evaluations_final_gen" not in {c["name"] for c in inspect(conn).get_columns("jobs")}
+        assert conn.execute(text("SELECT count(*) FROM evaluations")).scalar_one() == 5 * n  # nothing lost
+    engine.dispose()
+    upgrade(blank_db_url)
+    sessions = session_factory(get_engine(blank_db_url))
+    with sessions() as s:
+        assert reads.get_job(s, job_id=job_id).evaluations_final_gen == 4  # generation 4 is complete by now
+        assert ev_jobs.assert_card_exact(s, job_id) == card
+        ev_jobs.results(s, job_id, 5, range(3, n))
+        ev_jobs.commit(s, job_id, 5, n)
+        assert reads.get_job(s, job_id=job_id).evaluations_final_gen == 5
+        ev_jobs.assert_card_exact(s, job_id)
 
 
 def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
