@@ -104,19 +104,12 @@ class GenerationRow(Base):
 
     __tablename__ = "generations"
 
+    # Column order matters on SQLite (migration 0006): a column after a large blob is read by walking
+    # the blob's overflow pages, so the scalars and small arrays come first and the genomes last.
     job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
     gen: Mapped[int] = mapped_column(Integer, primary_key=True)
     state: Mapped[str] = mapped_column(String(16))  # pending | committed
     n_offspring: Mapped[int] = mapped_column(Integer)
-    offspring_x: Mapped[bytes | None] = mapped_column(LargeBinary)
-    pop_x: Mapped[bytes | None] = mapped_column(LargeBinary)
-    pop_f: Mapped[bytes | None] = mapped_column(LargeBinary)
-    pop_g: Mapped[bytes | None] = mapped_column(LargeBinary)
-    pop_cv: Mapped[bytes | None] = mapped_column(LargeBinary)
-    pop_rank: Mapped[bytes | None] = mapped_column(LargeBinary)
-    pop_crowding: Mapped[bytes | None] = mapped_column(LargeBinary)
-    pop_origin: Mapped[bytes | None] = mapped_column(LargeBinary)
-    rng_state: Mapped[str | None] = mapped_column(Text)
     n_iter: Mapped[int | None] = mapped_column(Integer)
     n_eval: Mapped[int | None] = mapped_column(Integer)
     keep_genomes: Mapped[bool] = mapped_column(Boolean, default=False)
@@ -125,6 +118,15 @@ class GenerationRow(Base):
     wall_s: Mapped[float | None] = mapped_column(Float)
     eval_s: Mapped[float | None] = mapped_column(Float)
     overhead_s: Mapped[float | None] = mapped_column(Float)
+    rng_state: Mapped[str | None] = mapped_column(Text)
+    pop_f: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_cv: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_rank: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_g: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_crowding: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_origin: Mapped[bytes | None] = mapped_column(LargeBinary)
+    offspring_x: Mapped[bytes | None] = mapped_column(LargeBinary)
+    pop_x: Mapped[bytes | None] = mapped_column(LargeBinary)
 
 
 def problem_evaluation() -> Any:

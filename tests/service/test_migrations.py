@@ -38,7 +38,7 @@ def test_upgrade_empty_database_matches_models(blank_db_url: str) -> None:
         with pytest.raises(SchemaNotCurrent, match="catgait db upgrade"):
             ensure_current(engine)
         upgrade(blank_db_url)
-        assert current_revision(engine) == head_revision() == "0005"
+        assert current_revision(engine) == head_revision() == "0006"
         with engine.connect() as conn:
             diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
         assert diff == [], diff
@@ -169,6 +169,45 @@ def test_evaluation_totals_are_backfilled_from_an_old_database(blank_db_url: str
         ev_jobs.assert_card_exact(s, job_id)
 
 
+def test_generations_rebuilt_with_genomes_last_keep_every_value(blank_db_url: str) -> None:
+    """Revision 0006 (SQLite: the genome blobs become the last columns of `generations`) keeps every
+    stored value, and the job goes on afterwards."""
+    upgrade(blank_db_url, "0005")
+    sessions = session_factory(get_engine(blank_db_url))
+    n = 6
+    with sessions() as s:
+        job_id = ev_jobs.new_job(s, n)
+        for gen in (1, 2):
+            ev_jobs.offspring(s, job_id, gen, n)
+            ev_jobs.results(s, job_id, gen, range(n))
+            ev_jobs.commit(s, job_id, gen, n)
+        ev_jobs.offspring(s, job_id, 3, n)
+    everything = "SELECT * FROM generations ORDER BY job_id, gen"
+
+    def rows() -> list[dict]:
+        with create_db_engine(blank_db_url).connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(text(everything))]
+
+    before = rows()
+    assert any(r["offspring_x"] is not None for r in before) and any(r["pop_x"] is not None for r in before)
+    dispose_engines()
+    upgrade(blank_db_url)
+    assert rows() == before
+    engine = create_db_engine(blank_db_url)
+    with engine.connect() as conn:
+        names = [c["name"] for c in inspect(conn).get_columns("generations")]
+    engine.dispose()
+    if blank_db_url.startswith("sqlite"):
+        assert names[-2:] == ["offspring_x", "pop_x"] and names[:2] == ["job_id", "gen"]
+    sessions = session_factory(get_engine(blank_db_url))
+    with sessions() as s:
+        ev_jobs.results(s, job_id, 3, range(n))
+        ev_jobs.commit(s, job_id, 3, n)
+        assert reads.get_job(s, job_id=job_id).generations_done == 3
+        assert len(reads.history(s, job_id=job_id)) == 3
+        ev_jobs.assert_card_exact(s, job_id)
+
+
 def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
     upgrade(blank_db_url)
     downgrade(blank_db_url, "0001")
@@ -178,7 +217,7 @@ def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
         with engine.connect() as conn:
             assert "archive" not in inspect(conn).get_table_names()
         upgrade(blank_db_url)
-        assert current_revision(engine) == "0005"
+        assert current_revision(engine) == "0006"
     finally:
         engine.dispose()
 
@@ -188,6 +227,6 @@ def test_cli_db_upgrade_works_from_any_directory(tmp_path) -> None:  # type: ign
     out = subprocess.run(catgait_cmd("db", "upgrade", "--db", url), cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     cur = subprocess.run(catgait_cmd("db", "current", "--db", url), cwd="/", capture_output=True, text=True)
-    assert "current 0005 head 0005" in cur.stdout
+    assert "current 0006 head 0006" in cur.stdout
     bad = subprocess.run(catgait_cmd("db", "upgrade", "--db", "mysql://x/y"), cwd=REPO, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "db upgrade failed" in bad.stderr
