@@ -21,6 +21,7 @@ from sqlalchemy import (
     MetaData,
     String,
     Text,
+    func,
     select,
     text,
 )
@@ -127,6 +128,13 @@ class GenerationRow(Base):
     pop_origin: Mapped[bytes | None] = mapped_column(LargeBinary)
     offspring_x: Mapped[bytes | None] = mapped_column(LargeBinary)
     pop_x: Mapped[bytes | None] = mapped_column(LargeBinary)
+
+
+def stored(blob: Any) -> Any:
+    """SQL: the blob column is not NULL. Asked through its length, which both databases know without
+    reading the value: SQLite evaluates `x IS NOT NULL` by loading x, i.e. walking every overflow
+    page of a 19 MB genome blob (0.37 s for 11 kept genomes, against 0.1 ms this way)."""
+    return func.length(blob).is_not(None)
 
 
 def problem_evaluation() -> Any:

@@ -23,6 +23,7 @@ from service.storage.models import (
     FrontGenomeRow,
     GenerationRow,
     problem_evaluation,
+    stored,
 )
 from service.storage.reads.genomes import find_genome
 from service.storage.reads.jobs import get_job
@@ -227,8 +228,8 @@ def storage_stats(session: Session, *, job_id: int) -> dict[str, int]:
     gen_cols = (g.offspring_x, g.pop_x, g.pop_f, g.pop_g, g.pop_cv, g.pop_rank, g.pop_crowding, g.pop_origin)
     return {
         "generations": count(g),
-        "generations_with_x": count(g, g.pop_x.is_not(None)),
-        "offspring_with_x": count(g, g.offspring_x.is_not(None)),
+        "generations_with_x": count(g, stored(g.pop_x)),
+        "offspring_with_x": count(g, stored(g.offspring_x)),
         "evaluations": count(e),
         "archive": count(a),
         "genome_bytes": total(g.offspring_x, g.pop_x),

@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from service.storage.arrays import MAX_HEADER, parse_header, unpack, unpack_kept
-from service.storage.models import ArchiveRow, FrontGenomeRow, GenerationRow
+from service.storage.models import ArchiveRow, FrontGenomeRow, GenerationRow, stored
 from service.storage.reads.populations import COMMITTED
 
 
@@ -71,7 +71,7 @@ def find_genome(session: Session, *, job_id: int, gen: int, index: int) -> np.nd
     # origins first (16 B per member), the genomes (19 MB for pop 1000 x 2407) only of the one that holds it
     for row in session.execute(
         select(GenerationRow.gen, GenerationRow.pop_origin)
-        .where(GenerationRow.job_id == job_id, GenerationRow.gen >= gen, GenerationRow.pop_x.is_not(None))
+        .where(GenerationRow.job_id == job_id, GenerationRow.gen >= gen, stored(GenerationRow.pop_x))
         .order_by(GenerationRow.gen)
     ):
         origin = unpack_kept(row.pop_origin)

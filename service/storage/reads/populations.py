@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session, defer
 
 from service.storage.arrays import unpack, unpack_kept
 from service.storage.errors import JobNotFound
-from service.storage.models import POPULATION_COLUMNS, ArchiveRow, GenerationRow
+from service.storage.models import POPULATION_COLUMNS, ArchiveRow, GenerationRow, stored
 from service.storage.reads.jobs import get_job
 
 COMMITTED = GenerationRow.state == "committed"
@@ -80,7 +80,7 @@ def get_population(session: Session, *, job_id: int, gen: int | None = None, wit
     JobNotFound if there is none such."""
     deferred = [defer(GenerationRow.offspring_x)] + ([] if with_x else [defer(GenerationRow.pop_x)])
     q = (
-        select(GenerationRow, GenerationRow.pop_x.is_not(None).label("has_x"))
+        select(GenerationRow, stored(GenerationRow.pop_x).label("has_x"))
         .options(*deferred)
         .where(GenerationRow.job_id == job_id, COMMITTED)
     )
@@ -153,7 +153,7 @@ def history(
     g = GenerationRow
     rows = session.execute(
         select(g.gen, g.n_eval, g.committed_at, g.wall_s, g.eval_s, g.overhead_s, g.pop_f, g.pop_cv, g.pop_rank,
-               g.pop_x.is_not(None).label("has_x"))
+               stored(g.pop_x).label("has_x"))
         .where(*where)
         .order_by(g.gen)
     ).all()
