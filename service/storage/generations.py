@@ -336,28 +336,37 @@ def _keep_front_genomes(session: Session, *, job_id: int, state: AlgorithmState)
         session.execute(insert(FrontGenomeRow), new)
 
 
+_JOB, _LO, _HI = bindparam("job"), bindparam("lo"), bindparam("hi")
+# built once, like the per-result statements: building them on each commit cost more than running them
+_FINAL_GEN = select(JobRow.evaluations_final_gen).where(JobRow.id == _JOB)
+_SIZES = select(GenerationRow.gen, GenerationRow.n_offspring).where(
+    GenerationRow.job_id == _JOB, GenerationRow.gen > _LO, GenerationRow.gen <= _HI, GenerationRow.state == "committed")
+_E = EvaluationRow
+_PER_GEN_AND_WORKER = (
+    select(_E.gen, _E.worker, func.count(), func.sum(case((_E.status == "pending", 1), else_=0)),
+           func.sum(case((_E.status == "failed", 1), else_=0)), func.sum(_E.duration_s),
+           func.min(_E.finished_at), func.max(_E.finished_at))
+    .where(_E.job_id == _JOB, _E.gen > _LO, _E.gen <= _HI)
+    .group_by(_E.gen, _E.worker)
+    .order_by(_E.gen)
+)
+_SET_FINAL_GEN = update(JobRow).where(JobRow.id == _JOB).values(evaluations_final_gen=bindparam("final"))
+
+
 def _add_final_evaluations(session: Session, *, job_id: int, gen: int, in_flight: Collection[int] | None) -> None:
     """Add the evaluations that became final with this commit to the job's `evaluation_workers` totals
     and advance `evaluations_final_gen` over them, in the commit's transaction. A generation is final
     once it is committed and holds one result per offspring, none pending: those rows never change
     again (a result is stored once; a dispatch only counts on a pending row). In steady-state mode
     nothing older than the oldest generation still `in_flight` can be (it is not final yet)."""
-    upto = int(session.execute(select(JobRow.evaluations_final_gen).where(JobRow.id == job_id)).scalar_one())
+    conn = session.connection()
+    upto = int(conn.execute(_FINAL_GEN, {"job": job_id}).scalar_one())
     hi = gen if not in_flight else min(gen, min(int(g) for g in in_flight) - 1)
     if hi <= upto:
         return
-    e = EvaluationRow
-    sizes = dict(session.execute(select(GenerationRow.gen, GenerationRow.n_offspring).where(
-        GenerationRow.job_id == job_id, GenerationRow.gen > upto, GenerationRow.gen <= hi,
-        GenerationRow.state == "committed")).all())
-    rows = session.execute(
-        select(e.gen, e.worker, func.count(), func.sum(case((e.status == "pending", 1), else_=0)),
-               func.sum(case((e.status == "failed", 1), else_=0)), func.sum(e.duration_s),
-               func.min(e.finished_at), func.max(e.finished_at))
-        .where(e.job_id == job_id, e.gen > upto, e.gen <= hi)
-        .group_by(e.gen, e.worker)
-        .order_by(e.gen)
-    ).all()
+    span = {"job": job_id, "lo": upto, "hi": hi}
+    sizes = {int(g): int(n) for g, n in conn.execute(_SIZES, span)}
+    rows = conn.execute(_PER_GEN_AND_WORKER, span).all()
     per_gen: dict[int, list[int]] = {}
     for r in rows:
         acc = per_gen.setdefault(int(r[0]), [0, 0])
@@ -379,12 +388,12 @@ def _add_final_evaluations(session: Session, *, job_id: int, gen: int, in_flight
         acc[3] = first if acc[3] is None else (acc[3] if first is None else min(acc[3], first))
         acc[4] = last if acc[4] is None else (acc[4] if last is None else max(acc[4], last))
     if totals:
-        session.execute(_ADD_WORKER_TOTALS[dialect(session)], [
+        conn.execute(_ADD_WORKER_TOTALS[dialect(session)], [
             {"job_id": job_id, "no_worker": w is None, "worker": w or "", "evaluations": n, "failed": nf,
              "busy_s": busy, "first_at": first, "last_at": last}
             for w, (n, nf, busy, first, last) in totals.items()
         ])
-    session.execute(update(JobRow).where(JobRow.id == job_id).values(evaluations_final_gen=final))
+    conn.execute(_SET_FINAL_GEN, {"job": job_id, "final": final})
 
 
 def _add_worker_totals(dialect_insert: Any) -> Any:

@@ -56,9 +56,9 @@ def downsample(gens: list[int], max_points: int) -> list[int]:
     return [gens[i] for i in picks]
 
 
-# (gen, n_eval) of committed generations never change: kept per job, only newer ones read. On SQLite
-# a generation row's scalars lie after its genome blobs, so reading n_eval of all 2000 rows of a
-# thesis-sized job walks every kept 19 MB blob (1.1 s per request); the new rows are a key range.
+# (gen, n_eval) of committed generations never change: kept per job, only newer ones read (a poll
+# then reads a key range, not 2000 rows). The first read of a process is cheap too: on SQLite the
+# scalars come before the genome blobs in a row (migration 0006; it was 1.1 s on a thesis-sized job).
 GENERATION_COUNTERS = hvmod.LRUCache(maxsize=256)
 
 
