@@ -16,14 +16,26 @@ target_metadata = Base.metadata
 
 
 def _run(connection) -> None:  # type: ignore[no-untyped-def]
+    sqlite = connection.dialect.name == "sqlite"
+    if sqlite:
+        # SQLite's ALTER is a table copy whose last step drops the old table; with foreign keys on,
+        # that drop cascades into every row referencing it (dropping a column of `jobs` would delete
+        # every job's generations and evaluations). So migrations run with them off (the pragma takes
+        # effect here, before the migration's first write opens SQLite's transaction) and the result
+        # is checked before it is committed; the engine turns them on again for each new connection.
+        connection.exec_driver_sql("PRAGMA foreign_keys = OFF")
     context.configure(
         connection=connection,
         target_metadata=target_metadata,
-        render_as_batch=connection.dialect.name == "sqlite",  # SQLite ALTER goes through table copies
+        render_as_batch=sqlite,  # SQLite ALTER goes through table copies
         compare_type=True,
     )
     with context.begin_transaction():
         context.run_migrations()
+        if sqlite:
+            broken = connection.exec_driver_sql("PRAGMA foreign_key_check").all()
+            if broken:
+                raise RuntimeError(f"migration left rows whose references are gone: {broken[:5]}")
 
 
 def run_migrations_offline() -> None:

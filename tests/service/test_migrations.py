@@ -222,6 +222,42 @@ def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
         engine.dispose()
 
 
+def test_downgrade_to_the_first_revision_keeps_every_job_and_its_rows(blank_db_url: str) -> None:
+    """Dropping a column on SQLite copies the table; with foreign keys on, dropping the old `jobs` copy
+    would cascade into every job's generations and evaluations. A downgrade loses only what the older
+    schema has no place for."""
+    upgrade(blank_db_url)
+    sessions = session_factory(get_engine(blank_db_url))
+    n = 5
+    with sessions() as s:
+        job_id = ev_jobs.new_job(s, n)
+        for gen in (1, 2):
+            ev_jobs.offspring(s, job_id, gen, n)
+            ev_jobs.results(s, job_id, gen, range(n))
+            ev_jobs.commit(s, job_id, gen, n)
+    dispose_engines()
+    counts = ("SELECT (SELECT count(*) FROM jobs), (SELECT count(*) FROM generations), "
+              "(SELECT count(*) FROM evaluations)")
+    engine = create_db_engine(blank_db_url)
+    with engine.connect() as conn:
+        before = tuple(conn.execute(text(counts)).one())
+    engine.dispose()
+    assert before == (1, 2, 2 * n)
+    downgrade(blank_db_url, "0001")
+    engine = create_db_engine(blank_db_url)
+    try:
+        with engine.connect() as conn:
+            assert tuple(conn.execute(text(counts)).one()) == before
+            if blank_db_url.startswith("sqlite"):
+                assert conn.execute(text("PRAGMA foreign_keys")).scalar_one() == 1  # back on for the app
+                assert conn.execute(text("PRAGMA foreign_key_check")).all() == []
+        upgrade(blank_db_url)
+        with engine.connect() as conn:
+            assert tuple(conn.execute(text(counts)).one()) == before
+    finally:
+        engine.dispose()
+
+
 def test_cli_db_upgrade_works_from_any_directory(tmp_path) -> None:  # type: ignore[no-untyped-def]
     url = f"sqlite:///{tmp_path / 'cli.sqlite'}"
     out = subprocess.run(catgait_cmd("db", "upgrade", "--db", url), cwd=tmp_path, capture_output=True, text=True)
