@@ -60,6 +60,16 @@ def commit(s, job_id: int, gen: int, n: int, in_flight: set[int] | None = None) 
     gen_store.commit_generation(s, job_id=job_id, owner=OWNER, state=state, keep_offspring_of=in_flight)
 
 
+def committed_job(s, pop: int, generations: int) -> int:  # type: ignore[no-untyped-def]
+    """A new job with `generations` generations stored, evaluated and committed."""
+    job_id = new_job(s, pop)
+    for gen in range(1, generations + 1):
+        offspring(s, job_id, gen, pop)
+        results(s, job_id, gen, range(pop))
+        commit(s, job_id, gen, pop)
+    return job_id
+
+
 def from_every_row(s, job_id: int) -> dict[str, Any]:  # type: ignore[no-untyped-def]
     """The card's definition, over every evaluation row of the job (what the card once computed)."""
     e = EvaluationRow

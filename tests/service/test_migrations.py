@@ -176,11 +176,7 @@ def test_generations_rebuilt_with_genomes_last_keep_every_value(blank_db_url: st
     sessions = session_factory(get_engine(blank_db_url))
     n = 6
     with sessions() as s:
-        job_id = ev_jobs.new_job(s, n)
-        for gen in (1, 2):
-            ev_jobs.offspring(s, job_id, gen, n)
-            ev_jobs.results(s, job_id, gen, range(n))
-            ev_jobs.commit(s, job_id, gen, n)
+        job_id = ev_jobs.committed_job(s, n, 2)
         ev_jobs.offspring(s, job_id, 3, n)
     everything = "SELECT * FROM generations ORDER BY job_id, gen"
 
@@ -230,11 +226,7 @@ def test_downgrade_to_the_first_revision_keeps_every_job_and_its_rows(blank_db_u
     sessions = session_factory(get_engine(blank_db_url))
     n = 5
     with sessions() as s:
-        job_id = ev_jobs.new_job(s, n)
-        for gen in (1, 2):
-            ev_jobs.offspring(s, job_id, gen, n)
-            ev_jobs.results(s, job_id, gen, range(n))
-            ev_jobs.commit(s, job_id, gen, n)
+        ev_jobs.committed_job(s, n, 2)
     dispose_engines()
     counts = ("SELECT (SELECT count(*) FROM jobs), (SELECT count(*) FROM generations), "
               "(SELECT count(*) FROM evaluations)")
