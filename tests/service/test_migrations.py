@@ -17,7 +17,7 @@ from service.runner.runner import JobRunner
 from service.storage import reads
 from service.storage import repository as repo
 from service.storage.arrays import pack
-from service.storage.engine import create_db_engine, get_engine, session_factory
+from service.storage.engine import create_db_engine, dispose_engines, get_engine, session_factory
 from service.storage.migrate import (
     SchemaNotCurrent,
     current_revision,
@@ -27,6 +27,7 @@ from service.storage.migrate import (
     upgrade,
 )
 from service.storage.models import Base
+from tests.service import evaluation_jobs as ev_jobs
 from tests.service.helpers import REPO, catgait_cmd
 from workers.local import SerialEvaluator
 
@@ -37,7 +38,7 @@ def test_upgrade_empty_database_matches_models(blank_db_url: str) -> None:
         with pytest.raises(SchemaNotCurrent, match="catgait db upgrade"):
             ensure_current(engine)
         upgrade(blank_db_url)
-        assert current_revision(engine) == head_revision() == "0004"
+        assert current_revision(engine) == head_revision() == "0006"
         with engine.connect() as conn:
             diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
         assert diff == [], diff
@@ -128,6 +129,81 @@ def test_old_trial_length_spelling_is_rewritten_and_the_job_runs_as_before(blank
         assert old.F.tobytes() == new.F.tobytes() and old.G.tobytes() == new.G.tobytes()
 
 
+def test_evaluation_totals_are_backfilled_from_an_old_database(blank_db_url: str) -> None:
+    """A 0004 database (made by downgrading one holding a job: failures, re-dispatches, worker-less
+    evaluations, a generation committed with a result missing, one in flight) gets, on upgrade, the
+    per-worker totals and final generation the commits would have stored, and the same card."""
+    upgrade(blank_db_url)
+    sessions = session_factory(get_engine(blank_db_url))
+    n = 10
+    with sessions() as s:
+        job_id = ev_jobs.new_job(s, n)
+        for gen in (1, 2, 3):
+            ev_jobs.offspring(s, job_id, gen, n, twice=(4,) if gen == 2 else ())
+            ev_jobs.results(s, job_id, gen, range(n), failed=(3,) if gen == 1 else ())
+            ev_jobs.commit(s, job_id, gen, n)
+        ev_jobs.offspring(s, job_id, 4, n)
+        ev_jobs.results(s, job_id, 4, range(n - 1))
+        ev_jobs.commit(s, job_id, 4, n)  # one result missing: generation 4 is not final
+        ev_jobs.results(s, job_id, 4, [n - 1])  # ... until it arrives, after the commit
+        ev_jobs.offspring(s, job_id, 5, n)
+        ev_jobs.results(s, job_id, 5, range(3))
+        card = ev_jobs.assert_card_exact(s, job_id)
+        assert reads.get_job(s, job_id=job_id).evaluations_final_gen == 3
+    dispose_engines()
+    downgrade(blank_db_url, "0004")
+    engine = create_db_engine(blank_db_url)
+    with engine.connect() as conn:
+        assert "evaluation_workers" not in inspect(conn).get_table_names()
+        assert "evaluations_final_gen" not in {c["name"] for c in inspect(conn).get_columns("jobs")}
+        assert conn.execute(text("SELECT count(*) FROM evaluations")).scalar_one() == 5 * n  # nothing lost
+    engine.dispose()
+    upgrade(blank_db_url)
+    sessions = session_factory(get_engine(blank_db_url))
+    with sessions() as s:
+        assert reads.get_job(s, job_id=job_id).evaluations_final_gen == 4  # generation 4 is complete by now
+        assert ev_jobs.assert_card_exact(s, job_id) == card
+        ev_jobs.results(s, job_id, 5, range(3, n))
+        ev_jobs.commit(s, job_id, 5, n)
+        assert reads.get_job(s, job_id=job_id).evaluations_final_gen == 5
+        ev_jobs.assert_card_exact(s, job_id)
+
+
+def test_generations_rebuilt_with_genomes_last_keep_every_value(blank_db_url: str) -> None:
+    """Revision 0006 (SQLite: the genome blobs become the last columns of `generations`) keeps every
+    stored value, and the job goes on afterwards."""
+    upgrade(blank_db_url, "0005")
+    sessions = session_factory(get_engine(blank_db_url))
+    n = 6
+    with sessions() as s:
+        job_id = ev_jobs.committed_job(s, n, 2)
+        ev_jobs.offspring(s, job_id, 3, n)
+    everything = "SELECT * FROM generations ORDER BY job_id, gen"
+
+    def rows() -> list[dict]:
+        with create_db_engine(blank_db_url).connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(text(everything))]
+
+    before = rows()
+    assert any(r["offspring_x"] is not None for r in before) and any(r["pop_x"] is not None for r in before)
+    dispose_engines()
+    upgrade(blank_db_url)
+    assert rows() == before
+    engine = create_db_engine(blank_db_url)
+    with engine.connect() as conn:
+        names = [c["name"] for c in inspect(conn).get_columns("generations")]
+    engine.dispose()
+    if blank_db_url.startswith("sqlite"):
+        assert names[-2:] == ["offspring_x", "pop_x"] and names[:2] == ["job_id", "gen"]
+    sessions = session_factory(get_engine(blank_db_url))
+    with sessions() as s:
+        ev_jobs.results(s, job_id, 3, range(n))
+        ev_jobs.commit(s, job_id, 3, n)
+        assert reads.get_job(s, job_id=job_id).generations_done == 3
+        assert len(reads.history(s, job_id=job_id)) == 3
+        ev_jobs.assert_card_exact(s, job_id)
+
+
 def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
     upgrade(blank_db_url)
     downgrade(blank_db_url, "0001")
@@ -137,7 +213,39 @@ def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
         with engine.connect() as conn:
             assert "archive" not in inspect(conn).get_table_names()
         upgrade(blank_db_url)
-        assert current_revision(engine) == "0004"
+        assert current_revision(engine) == "0006"
+    finally:
+        engine.dispose()
+
+
+def test_downgrade_to_the_first_revision_keeps_every_job_and_its_rows(blank_db_url: str) -> None:
+    """Dropping a column on SQLite copies the table; with foreign keys on, dropping the old `jobs` copy
+    would cascade into every job's generations and evaluations. A downgrade loses only what the older
+    schema has no place for."""
+    upgrade(blank_db_url)
+    sessions = session_factory(get_engine(blank_db_url))
+    n = 5
+    with sessions() as s:
+        ev_jobs.committed_job(s, n, 2)
+    dispose_engines()
+    counts = ("SELECT (SELECT count(*) FROM jobs), (SELECT count(*) FROM generations), "
+              "(SELECT count(*) FROM evaluations)")
+    engine = create_db_engine(blank_db_url)
+    with engine.connect() as conn:
+        before = tuple(conn.execute(text(counts)).one())
+    engine.dispose()
+    assert before == (1, 2, 2 * n)
+    downgrade(blank_db_url, "0001")
+    engine = create_db_engine(blank_db_url)
+    try:
+        with engine.connect() as conn:
+            assert tuple(conn.execute(text(counts)).one()) == before
+            if blank_db_url.startswith("sqlite"):
+                assert conn.execute(text("PRAGMA foreign_keys")).scalar_one() == 1  # back on for the app
+                assert conn.execute(text("PRAGMA foreign_key_check")).all() == []
+        upgrade(blank_db_url)
+        with engine.connect() as conn:
+            assert tuple(conn.execute(text(counts)).one()) == before
     finally:
         engine.dispose()
 
@@ -147,6 +255,6 @@ def test_cli_db_upgrade_works_from_any_directory(tmp_path) -> None:  # type: ign
     out = subprocess.run(catgait_cmd("db", "upgrade", "--db", url), cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     cur = subprocess.run(catgait_cmd("db", "current", "--db", url), cwd="/", capture_output=True, text=True)
-    assert "current 0004 head 0004" in cur.stdout
+    assert "current 0006 head 0006" in cur.stdout
     bad = subprocess.run(catgait_cmd("db", "upgrade", "--db", "mysql://x/y"), cwd=REPO, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "db upgrade failed" in bad.stderr
