@@ -10,6 +10,10 @@ when no bin's gait is as fast: it is the speed record and the seed the next pinn
 
     python scripts/build_gait_library.py job1.npz job2.npz ... --out catgait_core/data/gaits/library.json
     python scripts/build_gait_library.py --library catgait_core/data/gaits/library.json job7.npz --out new.json
+    python scripts/build_gait_library.py --library old.json job1.npz --note job1.npz="seeded with v2.00" --out new.json
+
+`--note EXPORT=TEXT` appends TEXT to the source line of the gaits taken from that export (what the job's
+seeds were, why it was run), so a gait's provenance says more than the job's spec can.
 """
 
 from __future__ import annotations
@@ -92,7 +96,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--max-speed", type=float, default=3.5)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--note", action="append", default=[], metavar="EXPORT=TEXT",
+                    help="append TEXT to the source of gaits taken from EXPORT (matched by file name; repeatable)")
     args = ap.parse_args(argv)
+    notes = dict(n.split("=", 1) for n in args.note)
+    unknown = set(notes) - {p.name for p in args.exports}
+    if unknown:
+        ap.error(f"--note for an export not given: {sorted(unknown)}")
     if not args.exports and not args.library:
         ap.error("give job exports, --library files, or both")
     pool_X, pool_F, pool_src = [], [], []
@@ -103,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         pool_src += sources
     for path in args.exports:
         X, F, src = candidates(path)
+        if path.name in notes:
+            src = f"{src}; {notes[path.name]}"
         pool_X.append(X)
         pool_F.append(F)
         pool_src += [src] * len(X)
