@@ -13,7 +13,9 @@ when no bin's gait is as fast: it is the speed record and the seed the next pinn
     python scripts/build_gait_library.py --library old.json job1.npz --note job1.npz="seeded with v2.00" --out new.json
 
 `--note EXPORT=TEXT` appends TEXT to the source line of the gaits taken from that export (what the job's
-seeds were, why it was run), so a gait's provenance says more than the job's spec can.
+seeds were, why it was run), so a gait's provenance says more than the job's spec can. `--min-duty
+2.00=0.40` admits to bin 2.00 only genomes planning a duty factor of at least 0.40 on every leg: the
+range of the wide CPG duty generator, since v1.25 / v2.00 anchor the CPG initialisation (docs/cpg.md).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from catgait_core import genome
 from catgait_core.problems.fixed_speed import FixedSpeedProblem
 
 BIN_WIDTH = 0.25
@@ -98,7 +101,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--note", action="append", default=[], metavar="EXPORT=TEXT",
                     help="append TEXT to the source of gaits taken from EXPORT (matched by file name; repeatable)")
+    ap.add_argument("--min-duty", action="append", default=[], metavar="BIN=DUTY",
+                    help="bin BIN (its centre, e.g. 2.00) takes only genomes planning duty >= DUTY on every leg")
     args = ap.parse_args(argv)
+    min_duty = {round(float(b), 2): float(d) for b, d in (m.split("=", 1) for m in args.min_duty)}
     notes = dict(n.split("=", 1) for n in args.note)
     unknown = set(notes) - {p.name for p in args.exports}
     if unknown:
@@ -129,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(args.workers) as pool:
         for c in centres:
             idx = np.flatnonzero(np.abs(speed - c) <= BIN_WIDTH / 2)
+            if round(float(c), 2) in min_duty:
+                idx = np.array([i for i in idx if min(genome.decode(X[i]).duty) >= min_duty[round(float(c), 2)]],
+                               dtype=int)
             idx = idx[np.argsort(F[idx, 0], kind="stable")][:TRIES_PER_BIN]
             if not len(idx):
                 continue
