@@ -5,7 +5,9 @@
 
 writes library_front.png and library_trends.png. The measured stride (mean speed / stride frequency
 from the toe contacts) is drawn beside the planned one (the genome's), so the figure shows where the
-gait slips or its contacts do not follow the plan (docs/science.md).
+gait slips or its contacts do not follow the plan (docs/science.md). `--table` prints the library's
+table of docs/science.md §6 instead (speed, Γ_T, Γ_T / 12, the thesis's Fig. 10c at that speed,
+realised duty, measured and planned stride).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 
 from catgait_core import genome
 from catgait_core.gaits import gait_library
-from catgait_core.thesis import figure, figure_points
+from catgait_core.thesis import fig10c_points, fig10c_torque_at, figure, figure_points
 from service.cli.front_figure import plot_front
 
 
@@ -57,10 +59,28 @@ def plot_trends(out: Path) -> Path:
     return path
 
 
+def table() -> str:
+    """The library as a markdown table: what each gait stored, beside the thesis's Fig. 10c."""
+    i_stride = genome.VAR_NAMES.index("stride_length")
+    fastest_point = fig10c_points()[-1]
+    rows = ["| name | speed m/s | Γ_T | Γ_T / 12 | thesis Fig. 10c | realised duty | measured stride m (planned) |",
+            "|---|---|---|---|---|---|---|"]
+    for g in gait_library():
+        thesis = fig10c_torque_at(g.speed)
+        ref = f"{thesis:.2f}" if thesis is not None else f"{fastest_point[1]:.2f} (its fastest point)"
+        rows.append(f"| {g.name} | {g.speed:.3f} | {g.torque:.1f} | {g.torque / 12:.2f} | {ref} | "
+                    f"{g.metrics['duty_mean']:.2f} | {g.metrics['stride_length']:.3f} ({g.x[i_stride]:.3f}) |")
+    return "\n".join(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
+    ap.add_argument("--table", action="store_true", help="print the library's table and draw nothing")
     args = ap.parse_args()
+    if args.table:
+        print(table())
+        return
     args.out.mkdir(parents=True, exist_ok=True)
     gaits = gait_library()
     front = plot_front(np.array([g.torque for g in gaits]), np.array([g.speed for g in gaits]), args.out,
