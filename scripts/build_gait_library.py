@@ -10,6 +10,12 @@ when no bin's gait is as fast: it is the speed record and the seed the next pinn
 
     python scripts/build_gait_library.py job1.npz job2.npz ... --out catgait_core/data/gaits/library.json
     python scripts/build_gait_library.py --library catgait_core/data/gaits/library.json job7.npz --out new.json
+    python scripts/build_gait_library.py --library old.json job1.npz --note job1.npz="seeded with v2.00" --out new.json
+
+`--note EXPORT=TEXT` appends TEXT to the source line of the gaits taken from that export (what the job's
+seeds were, why it was run), so a gait's provenance says more than the job's spec can. `--min-duty
+2.00=0.40` admits to bin 2.00 only genomes planning a duty factor of at least 0.40 on every leg: the
+range of the wide CPG duty generator, since v1.25 / v2.00 anchor the CPG initialisation (docs/cpg.md).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from catgait_core import genome
 from catgait_core.problems.fixed_speed import FixedSpeedProblem
 
 BIN_WIDTH = 0.25
@@ -92,7 +99,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--max-speed", type=float, default=3.5)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--note", action="append", default=[], metavar="EXPORT=TEXT",
+                    help="append TEXT to the source of gaits taken from EXPORT (matched by file name; repeatable)")
+    ap.add_argument("--min-duty", action="append", default=[], metavar="BIN=DUTY",
+                    help="bin BIN (its centre, e.g. 2.00) takes only genomes planning duty >= DUTY on every leg")
     args = ap.parse_args(argv)
+    min_duty = {round(float(b), 2): float(d) for b, d in (m.split("=", 1) for m in args.min_duty)}
+    notes = dict(n.split("=", 1) for n in args.note)
+    unknown = set(notes) - {p.name for p in args.exports}
+    if unknown:
+        ap.error(f"--note for an export not given: {sorted(unknown)}")
     if not args.exports and not args.library:
         ap.error("give job exports, --library files, or both")
     pool_X, pool_F, pool_src = [], [], []
@@ -103,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         pool_src += sources
     for path in args.exports:
         X, F, src = candidates(path)
+        if path.name in notes:
+            src = f"{src}; {notes[path.name]}"
         pool_X.append(X)
         pool_F.append(F)
         pool_src += [src] * len(X)
@@ -117,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(args.workers) as pool:
         for c in centres:
             idx = np.flatnonzero(np.abs(speed - c) <= BIN_WIDTH / 2)
+            if round(float(c), 2) in min_duty:
+                idx = np.array([i for i in idx if min(genome.decode(X[i]).duty) >= min_duty[round(float(c), 2)]],
+                               dtype=int)
             idx = idx[np.argsort(F[idx, 0], kind="stable")][:TRIES_PER_BIN]
             if not len(idx):
                 continue
