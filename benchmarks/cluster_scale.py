@@ -19,7 +19,12 @@ completes, so every generation's commit and lease renewal is in it):
   own commit (what this benchmark printed as coord_frac before the commit could run behind the ask);
 - results_per_s: evaluations / span (what the coordinator sustained), and `capacity`: evaluations
   per second of the coordinator process's CPU time (what it could sustain if CPU-bound);
-- bytes_per_gen: live bytes of this job's rows in PostgreSQL (pg_column_size) / generations.
+- bytes_per_gen: live bytes of this job's rows in PostgreSQL (pg_column_size) / generations;
+- step_fracs: wall seconds in each coordinator step / span, and `step_cpu_ms_per_gen`: the CPU
+  time of the thread that ran it, per generation. Wall minus CPU is waiting: for the database, or for
+  the GIL the process's other threads hold (result writer, the commit behind the ask, Ray's).
+  `flush`, `settle` and `renew` are the runner thread's waits (the writer's last results, the commit
+  behind the ask, the lease); `writer` is the result writer's thread.
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
 
@@ -57,19 +62,23 @@ PHASES = {"early": ("early",), "mid": ("mid",), "late": ("late",), "all": ("earl
 
 @dataclass
 class Timers:
-    """Wall seconds spent in named coordinator steps (wrapping the real functions)."""
+    """Seconds spent in named coordinator steps (wrapping the real functions): wall, and the CPU time
+    of the thread that ran them. The two differ when the step waits: for the database, or for the
+    GIL held by the process's other threads (result writer, a commit running behind, Ray's)."""
 
     total: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    cpu: dict[str, float] = field(default_factory=lambda: defaultdict(float))
 
     def wrap(self, owner: Any, attr: str, name: str) -> Callable[[], None]:
         original = getattr(owner, attr)
 
         def timed(*args: Any, **kwargs: Any) -> Any:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             try:
                 return original(*args, **kwargs)
             finally:
                 self.total[name] += time.perf_counter() - t
+                self.cpu[name] += time.thread_time() - c
 
         setattr(owner, attr, timed)
         return lambda: setattr(owner, attr, original)
@@ -127,6 +136,7 @@ class ScaleResult:
     busy_after_gen1: float = float("nan")
     wall_total_s: float = 0.0
     coord_frac_rows: float = float("nan")
+    step_cpu: dict[str, float] = field(default_factory=dict)  # thread CPU seconds per generation
 
     def line(self) -> str:
         return (
@@ -159,7 +169,7 @@ def run_scale(
     import ray
 
     from catgait_core.problems.fixed_speed import FixedSpeedProblem
-    from service.runner import algorithm, context, runner, steady
+    from service.runner import algorithm, context, runner, steady, writer
     from service.storage import generations as gen_store
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
@@ -190,6 +200,11 @@ def run_scale(
         timers.wrap(gen_store, "commit_generation", "commit"),
         timers.wrap(FixedSpeedProblem, "repair", "repair"),  # inside ask
         timers.wrap(context.JobContext, "store", "handoff"),  # per result, between results
+        timers.wrap(gen_store, "store_evaluations", "writer"),  # the result writer's thread
+        # the runner thread waiting: for the writer's last results, a commit behind, the lease
+        timers.wrap(writer.ResultWriter, "flush", "flush"),
+        timers.wrap(context.JobContext, "settle", "settle"),
+        timers.wrap(context.JobContext, "renew", "renew"),
     ]
     span: list[float] = []  # first generation's start, the job's completion
 
@@ -260,6 +275,7 @@ def run_scale(
         capacity_per_s=len(durations) / cpu if cpu > 0 else float("inf"),
         bytes_per_gen=stored_bytes(sessions, job_id) / generations,
         steps={k: v / wall for k, v in timers.total.items()},
+        step_cpu={k: v / generations for k, v in timers.cpu.items()},
         wall_s=wall,
         n_results=len(durations),
         job_id=job_id,
@@ -354,6 +370,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "
           f"results={r.n_results} busy_after_gen1={r.busy_after_gen1:.3f} "
           f"capacity_per_cpu_s={r.capacity_per_s:.0f} step_fracs: {steps}")
+    cpu = " ".join(f"{k}={1000 * v:.1f}" for k, v in sorted(r.step_cpu.items()))
+    print(f"step_cpu_ms_per_gen: {cpu}")
     print(r.line())
     return 0
 
