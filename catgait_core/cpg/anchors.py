@@ -8,7 +8,7 @@ initialised and refined from the library gaits v0.25 / v0.50 (`init_refined_v0.2
 with the best member NSGA-II found from it on the 0.2 -> 0.45 m/s ramp (`optimised_ramp_0.20_0.45.json`,
 §5.1), and a genome initialised from the fast library gaits v1.25 / v2.00 with the wide duty generator,
 a fit along the 1 -> 2 m/s ramp and the refinement on that ramp (`init_refined_v1.25_v2.00.json`,
-§7.5) with the best feasible member NSGA-II found from it on that ramp (`optimised_ramp_1.00_2.00.json`,
+§7.5) with the best member NSGA-II found from it on that ramp (`optimised_ramp_1.00_2.00.json`,
 §7.5). They let
 tests and users check the initialised controller without the minutes-long fit; docs/cpg.md §7 has
 what it does and does not do.
