@@ -27,7 +27,7 @@ SLOW, FAST, INITIALISED = "walk_0.30.json", "walk_0.50.json", "init_0.30_0.50.js
 # the best feasible member of a 24 × 12 cpg-gru job seeded with INITIALISED on the 0.3 -> 0.5 m/s ramp
 OPTIMISED_RAMP = "optimised_ramp_0.30_0.50.json"
 # initialised from the gait library's two most error-tolerant gaits, with the rollout refinement of its
-# output offsets (`catgait init-cpg --genomes v0.25 v0.50 --epochs 2000 --between 0.5 --seed 2 --refine 10`)
+# output offsets (`catgait init-cpg --genomes v0.25 v0.50 --epochs 2000 --between 0.5 --seed 1 --refine 10`)
 LIBRARY_PAIR = ("v0.25", "v0.50")
 REFINED = "init_refined_v0.25_v0.50.json"
 # the best feasible member of a 24 × 12 cpg-gru job seeded with REFINED on the 0.2 -> 0.45 m/s ramp

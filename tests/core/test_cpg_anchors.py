@@ -106,19 +106,18 @@ def test_refined_genome_is_the_library_pairs_calibration(library_pair) -> None:
     assert period_model == {"speeds": [slow.speed, fast.speed], "periods": [slow.period, fast.period]}
 
 
-@pytest.mark.parametrize(("at", "rel"), [(0, 0.25), (2, 0.10)], ids=["slow anchor", "fast anchor"])
-def test_refined_genome_walks_both_anchors(library_pair, at: int, rel: float) -> None:
-    """8 s without a fall at the constant speed, mean speed near the source's (measured −22 % and −4 %;
-    the slow walk is feasible, the fast one drifts). Not asserted because not true on the pinned
-    floating-point profile (docs/cpg.md §7.4): the midway walk (it falls at 1.07 s), the slow anchor's
-    speed within 10 %, and Γ_T within 25 % of the source's (it is ≈ 5–9 times the source's)."""
+@pytest.mark.parametrize("at", [0, 1, 2], ids=["slow anchor", "midway", "fast anchor"])
+def test_refined_genome_walks_both_anchors_and_midway(library_pair, at: int) -> None:
+    """8 s without a fall at the constant speed, mean speed within 10 % of the source's (measured on the
+    pinned floating-point profile, fit seed 1: +0 %, −1 %, −4 %). Not asserted because not true yet
+    (docs/cpg.md §7.4): Γ_T within 25 % of the source's (it is ≈ 5–7 times the source's)."""
     x, period_model = anchors.initialised(anchors.REFINED)
     src = library_pair[at]
     problem = make_problem("cpg-gru", speed_start=src["v"], speed_end=src["v"], seconds=SECONDS,
                            period_model=period_model)
     ev = problem.evaluate(x)
     assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
-    assert ev.metrics["mean_speed"] == pytest.approx(src["speed"], rel=rel)
+    assert ev.metrics["mean_speed"] == pytest.approx(src["speed"], rel=0.10)
 
 
 def test_fast_genome_is_the_fast_pairs_wide_calibration() -> None:
