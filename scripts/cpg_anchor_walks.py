@@ -23,7 +23,7 @@ import numpy as np
 from catgait_core import genome as fixed_genome
 from catgait_core import make_problem
 from catgait_core.cpg import genome as cg
-from catgait_core.cpg.init import InitConfig, initialise
+from catgait_core.cpg.init import InitConfig, initialise, source_torques
 from catgait_core.cpg.refine import RefineConfig, refine_offsets
 
 SECONDS = 8.0
@@ -83,6 +83,9 @@ def main() -> None:
     ap.add_argument("--refine-sigma", type=float, default=1.0, help="initial ES step, degrees")
     ap.add_argument("--refine-seed", type=int, default=0)
     ap.add_argument("--refine-gain", type=float, default=0.0, help="relative step of the per-joint output gains")
+    ap.add_argument("--refine-torque-weight", type=float, default=0.0,
+                    help="hold each anchor's Γ_T near its source's (RefineConfig.torque_weight; 0: off)")
+    ap.add_argument("--refine-torque-tolerance", type=float, default=0.2)
     ap.add_argument("--refine-out", help="write the refined genome here")
     args = ap.parse_args()
     slow43, fast43 = load43(args.slow), load43(args.fast)
@@ -115,8 +118,14 @@ def main() -> None:
     if args.refine:
         speeds = [float(fixed_genome.decode(g).speed) for g in (slow43, 0.5 * (slow43 + fast43), fast43)]
         t0 = time.process_time()
+        targets: tuple[float | None, ...] = ()
+        if args.refine_torque_weight > 0:
+            slow_t, fast_t = source_torques([slow43, fast43], SECONDS)
+            targets = (slow_t, None, fast_t)
         refine = RefineConfig(iterations=args.refine, candidates=args.refine_candidates, sigma_deg=args.refine_sigma,
-                              seed=args.refine_seed, gain_sigma=args.refine_gain)
+                              seed=args.refine_seed, gain_sigma=args.refine_gain, torque_targets=targets,
+                              torque_weight=args.refine_torque_weight,
+                              torque_tolerance=args.refine_torque_tolerance)
         result = refine_offsets(x, pm, speeds, refine, duty_generator=dg)
         print(f"refine: {args.refine} x {args.refine_candidates} candidates, {result.rollouts} rollouts, "
               f"score {result.start_score:.3f} -> {result.score:.3f}, offsets (deg) "
@@ -127,7 +136,9 @@ def main() -> None:
             Path(args.refine_out).write_text(json.dumps({**cg.to_dict(result.genome, duty_generator=dg),
                                                          "period_model": pm,
                                                          "refine": {"iterations": args.refine,
-                                                                    "candidates": args.refine_candidates}}) + "\n")
+                                                                    "candidates": args.refine_candidates,
+                                                                    "torque_weight": args.refine_torque_weight}})
+                                              + "\n")
         check(result.genome, pm, slow43, fast43, dg)
 
 

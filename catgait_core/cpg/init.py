@@ -59,6 +59,11 @@ class InitConfig:
     refine_candidates: int = 4
     refine_seed: int = 0  # the search's own seed (`seed` is the fit's)
     refine_drift_weight: float = 0.0  # `RefineConfig.drift_weight` (ramp checks only)
+    # `RefineConfig.torque_weight` / `torque_tolerance`: with a weight > 0 each anchor's constant-speed
+    # check also scores its Γ_T against its source gait's own fixed-speed rollout over `seconds`
+    # (`source_torques`; midway and ramp checks have no target). 0: off (docs/cpg.md §7.6)
+    refine_torque_weight: float = 0.0
+    refine_torque_tolerance: float = 0.2
     # PG-CPG duty generator the gaits are calibrated for ("wide" holds the fast gaits' duty factors,
     # docs/cpg.md §2); the genome must be evaluated with the same (cpg-gru `duty_generator`)
     duty_generator: str = DEFAULT_DUTY_GENERATOR
@@ -256,6 +261,15 @@ def _fold_input_scaling(model: PTRNN, mean: torch.Tensor, std: torch.Tensor) -> 
         cast(torch.Tensor, model.gru1.bias_ih_l0).sub_(w @ mean)
 
 
+def source_torques(genomes43: list[np.ndarray], seconds: float) -> list[float]:
+    """Γ_T (objectives[0]) of each fixed-speed gait's own rollout over `seconds` (the fixed-speed
+    problem's defaults): the reference an initialised genome's walk at that gait's speed is held to."""
+    from catgait_core import make_problem
+
+    problem = make_problem("fixed-speed", seconds=seconds)
+    return [float(problem.evaluate(np.asarray(g, dtype=np.float64)).objectives[0]) for g in genomes43]
+
+
 def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = InitConfig()) -> InitResult:
     """A 2407-gene genome reproducing two fixed-speed gaits (43-vectors) at their speeds.
 
@@ -310,10 +324,16 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
         checks: list[float | tuple[float, float]] = [slow.speed, mid, fast.speed]
         if config.ramp is not None:
             checks = [slow.speed, (config.ramp[0], config.ramp[1])]
+        torque_targets: tuple[float | None, ...] = ()
+        if config.refine_torque_weight > 0:
+            slow_t, fast_t = source_torques([slow43, fast43], config.seconds)
+            torque_targets = (slow_t, None) if config.ramp is not None else (slow_t, None, fast_t)
         refinement = refine_offsets(
             genome, pm, checks,
             RefineConfig(iterations=config.refine_generations, candidates=config.refine_candidates,
-                         seconds=config.seconds, seed=config.refine_seed, drift_weight=config.refine_drift_weight),
+                         seconds=config.seconds, seed=config.refine_seed, drift_weight=config.refine_drift_weight,
+                         torque_targets=torque_targets, torque_weight=config.refine_torque_weight,
+                         torque_tolerance=config.refine_torque_tolerance),
             duty_generator=config.duty_generator,
         )
         genome = refinement.genome
@@ -336,4 +356,5 @@ def initialise(genome_a: np.ndarray, genome_b: np.ndarray, config: InitConfig = 
     )
 
 
-__all__ = ["DT", "FixedSpeedGait", "InitConfig", "InitResult", "fixed_speed_gait", "initialise", "trajectory_loss"]
+__all__ = ["DT", "FixedSpeedGait", "InitConfig", "InitResult", "fixed_speed_gait", "initialise", "source_torques",
+           "trajectory_loss"]

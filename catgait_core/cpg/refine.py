@@ -39,6 +39,13 @@ class RefineConfig:
     # on a ramp check, add this × (lateral drift beyond the cpg-gru limit) / limit to the score (0: off),
     # so the search can trade tracking for a feasible walk (docs/cpg.md §7.5)
     drift_weight: float = 0.0
+    # per check (same order as the speeds), the Γ_T (objectives[0]) to hold, or None for none; with
+    # torque_weight > 0 a check's Γ_T costs torque_weight × max(0, |ln(Γ_T / target)| − ln(1 +
+    # torque_tolerance)), so the search can trade a little speed for a walk that pushes no harder than
+    # its source gait (docs/cpg.md §7.6). Empty / 0: off, the score is as before.
+    torque_targets: tuple[float | None, ...] = ()
+    torque_weight: float = 0.0
+    torque_tolerance: float = 0.2
 
 
 @dataclass
@@ -52,11 +59,13 @@ class RefineResult:
     history: list[dict[str, Any]] = field(default_factory=list)
 
 
-def walk_score(rows: list[dict[str, Any]], drift_weight: float = 0.0) -> float:
+def walk_score(rows: list[dict[str, Any]], drift_weight: float = 0.0, torque_weight: float = 0.0,
+               torque_tolerance: float = 0.2) -> float:
     """Lower is better: 10 per fraction of a trial not walked, plus the relative mean-speed error (on a
     ramp: the RMS tracking error over the mean target speed), plus 0.1 ln Γ_T (scale-free across
     speeds), summed over the checks; with `drift_weight`, a ramp's sideways drift beyond its limit costs
-    drift_weight per limit's worth."""
+    drift_weight per limit's worth; with `torque_weight`, a row's Γ_T further than a factor 1 +
+    `torque_tolerance` from its `torque_target` costs torque_weight per unit of |ln ratio| beyond it."""
     total = 0.0
     for r in rows:
         walked = (r["fall_time"] if r["fall_time"] is not None else r["seconds"]) / r["seconds"]
@@ -67,16 +76,26 @@ def walk_score(rows: list[dict[str, Any]], drift_weight: float = 0.0) -> float:
         total += 10.0 * (1.0 - walked) + speed_error + 0.1 * math.log(max(r["torque"], 1e-9))
         if drift_weight > 0 and "drift_limit" in r:
             total += drift_weight * max(0.0, r["lateral_drift"] - r["drift_limit"]) / r["drift_limit"]
+        if torque_weight > 0 and r.get("torque_target") is not None:
+            ratio = abs(math.log(max(r["torque"], 1e-9) / r["torque_target"]))
+            total += torque_weight * max(0.0, ratio - math.log(1.0 + torque_tolerance))
     return total
+
+
+def _score(rows: list[dict[str, Any]], config: RefineConfig) -> float:
+    return walk_score(rows, config.drift_weight, config.torque_weight, config.torque_tolerance)
 
 
 Check = float | tuple[float, float]  # a constant speed, or a ramp (start, end) over the trial
 
 
-def _rows(X: np.ndarray, problems: list[tuple[Check, Any]], seconds: float) -> list[list[dict[str, Any]]]:
-    """Per genome of X, one row per check (one batched controller call per check)."""
+def _rows(X: np.ndarray, problems: list[tuple[Check, Any]], seconds: float,
+          torque_targets: tuple[float | None, ...] = ()) -> list[list[dict[str, Any]]]:
+    """Per genome of X, one row per check (one batched controller call per check); a check with a
+    torque target carries it in its row."""
     out: list[list[dict[str, Any]]] = [[] for _ in range(X.shape[0])]
-    for v, problem in problems:
+    for c, (v, problem) in enumerate(problems):
+        target = torque_targets[c] if c < len(torque_targets) else None
         for k, ev in enumerate(problem.evaluate_batch(X)):
             row = {"speed": v, "seconds": seconds, "fall_time": ev.metrics["fall_time"],
                    "mean_speed": float(ev.metrics["mean_speed"]), "torque": float(ev.objectives[0])}
@@ -84,6 +103,8 @@ def _rows(X: np.ndarray, problems: list[tuple[Check, Any]], seconds: float) -> l
                 row.update(speed=0.5 * (v[0] + v[1]), ramp=list(v), tracking_error=float(ev.objectives[1]),
                            lateral_drift=float(ev.metrics["lateral_drift"]),
                            drift_limit=float(problem.config["max_lateral_drift"]))
+            if target is not None:
+                row["torque_target"] = float(target)
             out[k].append(row)
     return out
 
@@ -97,6 +118,9 @@ def refine_offsets(
     kept if nothing beats it."""
     from catgait_core import make_problem
 
+    if len(config.torque_targets) not in (0, len(speeds)):
+        raise ValueError(f"torque_targets has {len(config.torque_targets)} entries for {len(speeds)} checks")
+
     def ends(v: Check) -> tuple[float, float]:
         return (v[0], v[1]) if isinstance(v, tuple) else (v, v)
 
@@ -105,8 +129,8 @@ def refine_offsets(
                                  **({"sim": sim} if sim else {}))) for v in speeds]
     rng = np.random.default_rng(config.seed)
     parent = np.asarray(genome, dtype=np.float64).copy()
-    (rows,) = _rows(parent[None], problems, config.seconds)
-    best = walk_score(rows, config.drift_weight)
+    (rows,) = _rows(parent[None], problems, config.seconds, config.torque_targets)
+    best = _score(rows, config)
     start = best
     sigma = math.radians(config.sigma_deg)
     history: list[dict[str, Any]] = [{"generation": 0, "score": best, "sigma": sigma, "rows": rows}]
@@ -123,7 +147,8 @@ def refine_offsets(
             w = X[:, out_rows].reshape(-1, N_OFFSETS, N_DENSE) * scale[:, :, None]
             X[:, out_rows] = w.reshape(config.candidates, -1)
         X = np.clip(X, lo, hi)
-        scored = [(walk_score(r, config.drift_weight), k, r) for k, r in enumerate(_rows(X, problems, config.seconds))]
+        candidates = _rows(X, problems, config.seconds, config.torque_targets)
+        scored = [(_score(r, config), k, r) for k, r in enumerate(candidates)]
         rollouts += config.candidates * len(speeds)
         score, k, candidate_rows = min(scored, key=lambda s: (s[0], s[1]))
         if score < best:

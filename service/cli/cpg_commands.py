@@ -56,6 +56,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refine-drift-weight", type=float, default=0.0, metavar="W",
                    help="with --ramp and --refine: add W per limit's worth of sideways drift beyond the cpg-gru limit "
                         "to the ramp's score (default 0: off)")
+    p.add_argument("--refine-torque-weight", type=float, default=0.0, metavar="W",
+                   help="with --refine: also hold each anchor's torque objective (Γ_T) near its source gait's own "
+                        "fixed-speed rollout over the trial: add W x max(0, |ln(Γ_T / source's)| - ln(1 + TOL)) per "
+                        "anchor to the score (default 0: off; docs/cpg.md §7.6)")
+    p.add_argument("--refine-torque-tolerance", type=float, default=0.2, metavar="TOL",
+                   help="with --refine-torque-weight: the relative Γ_T difference that costs nothing (default 0.2)")
     p.add_argument("--blend-rate", type=float, default=20.0, metavar="S",
                    help="s of eq. 16, the steepness of the gait blend around v_T, per m/s (default 20)")
     p.add_argument("--duty-generator", choices=("narrow", "wide"), default="narrow",
@@ -137,6 +143,10 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
         raise CLIError("--ramp cannot be combined with --stance-weight")
     if not (math.isfinite(args.refine_drift_weight) and args.refine_drift_weight >= 0):
         raise CLIError(f"--refine-drift-weight must be a number >= 0, got {args.refine_drift_weight}")
+    for name, value in (("--refine-torque-weight", args.refine_torque_weight),
+                        ("--refine-torque-tolerance", args.refine_torque_tolerance)):
+        if not (math.isfinite(value) and value >= 0):
+            raise CLIError(f"{name} must be a number >= 0, got {value}")
     if args.refine < 0:
         raise CLIError(f"--refine must be 0 or more generations, got {args.refine}")
     if not all(math.isfinite(v) and v > 0 for v in args.speeds):
@@ -152,6 +162,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
                         stance_weight=args.stance_weight, between=tuple(args.between),
                         refine_generations=args.refine, seed=args.seed, duty_generator=args.duty_generator,
                         blend_rate=args.blend_rate, refine_drift_weight=args.refine_drift_weight,
+                        refine_torque_weight=args.refine_torque_weight,
+                        refine_torque_tolerance=args.refine_torque_tolerance,
                         ramp=None if args.ramp is None else (args.ramp[0], args.ramp[1]))
     started_wall, started_cpu = time.monotonic(), time.process_time()
     try:
@@ -176,7 +188,8 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
     ref = result.refinement
     if ref is not None:
         summary["refine"] = {"rollouts": ref.rollouts, "score_start": ref.start_score, "score": ref.score,
-                             "offsets_deg": [math.degrees(v) for v in ref.offsets]}
+                             "offsets_deg": [math.degrees(v) for v in ref.offsets],
+                             "checks": ref.history[-1]["rows"]}
     if args.json:
         print(json.dumps(summary))
     else:
@@ -189,4 +202,9 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
             print(f"  refined        12 output offsets over {ref.rollouts} rollouts: walk score "
                   f"{ref.start_score:.3f} -> {ref.score:.3f} (largest offset "
                   f"{max(abs(math.degrees(v)) for v in ref.offsets):.2f} deg)")
+            for row in ref.history[-1]["rows"]:
+                fall = "walks" if row["fall_time"] is None else f"falls at {row['fall_time']:.2f} s"
+                target = f" (source {row['torque_target']:.4g})" if "torque_target" in row else ""
+                print(f"    at {row['speed']:.4g} m/s: {fall}, mean speed {row['mean_speed']:.4g} m/s, "
+                      f"Γ_T {row['torque']:.4g}{target}")
     return 0

@@ -145,3 +145,20 @@ def test_refinement_runs_after_the_fit_and_only_moves_the_output_offsets() -> No
     # the reported reproduction and loss are the refined genome's own
     again = batched_forward(np.repeat(refined.genome[None, cg.N_CPG:], 2, axis=0), refined.patterns).double().numpy()
     np.testing.assert_array_equal(again, refined.reproduced)
+
+
+def test_refinement_torque_weight_holds_the_anchors_to_their_sources() -> None:
+    """With `refine_torque_weight` the anchors' checks carry their source gaits' fixed-speed Γ_T (the
+    midway check none) and the score counts it; the fit itself is the same as without."""
+    slow = replace(reference_params(), speed=0.3)
+    fast = replace(slow, speed=0.5, stride_length=0.4, duty=np.full(4, 0.7))
+    a, b = fixed_genome.encode(slow), fixed_genome.encode(fast)
+    base = init.InitConfig(seconds=1.0, max_epochs=3, time_budget=60.0, refine_generations=1, refine_candidates=2)
+    held = init.initialise(a, b, replace(base, refine_torque_weight=2.0))
+    plain = init.initialise(a, b, base)
+    assert held.refinement is not None and plain.refinement is not None
+    first = held.refinement.history[0]["rows"]
+    assert [r.get("torque_target") for r in first] == [*init.source_torques([a], 1.0), None,
+                                                         *init.source_torques([b], 1.0)]
+    assert "torque_target" not in plain.refinement.history[0]["rows"][0]
+    np.testing.assert_array_equal(held.genome[:-12], plain.genome[:-12])
