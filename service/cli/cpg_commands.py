@@ -56,6 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refine-drift-weight", type=float, default=0.0, metavar="W",
                    help="with --ramp and --refine: add W per limit's worth of sideways drift beyond the cpg-gru limit "
                         "to the ramp's score (default 0: off)")
+    p.add_argument("--refine-seed", type=int, default=0,
+                   help="seed of the refinement's own search (its candidate offsets; default 0)")
     p.add_argument("--refine-torque-weight", type=float, default=0.0, metavar="W",
                    help="with --refine: also hold each anchor's torque objective (Γ_T) near its source gait's own "
                         "fixed-speed rollout over the trial: add W x max(0, |ln(Γ_T / source's)| - ln(1 + TOL)) per "
@@ -162,7 +164,7 @@ def cmd_init_cpg(args: argparse.Namespace) -> int:
                         stance_weight=args.stance_weight, between=tuple(args.between),
                         refine_generations=args.refine, seed=args.seed, duty_generator=args.duty_generator,
                         blend_rate=args.blend_rate, refine_drift_weight=args.refine_drift_weight,
-                        refine_torque_weight=args.refine_torque_weight,
+                        refine_seed=args.refine_seed, refine_torque_weight=args.refine_torque_weight,
                         refine_torque_tolerance=args.refine_torque_tolerance,
                         ramp=None if args.ramp is None else (args.ramp[0], args.ramp[1]))
     started_wall, started_cpu = time.monotonic(), time.process_time()

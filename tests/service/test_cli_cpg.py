@@ -153,6 +153,10 @@ def test_init_cpg_bad_inputs_are_one_line_exit_2(gait_files, init_file, tmp_path
     one_line_error(capsys, ["init-cpg", "--genomes", a, a, "--epochs", "1", "--out", out], "different speeds")
     one_line_error(capsys, ["init-cpg", "--genomes", a, b, "--out", str(tmp_path / "no" / "o.json")], "does not exist")
     one_line_error(capsys, ["init-cpg", "--genomes", a, b, "--refine", "-1", "--out", out], "--refine")
+    one_line_error(capsys, ["init-cpg", "--genomes", a, b, "--refine-torque-weight", "-1", "--out", out],
+                   "--refine-torque-weight")
+    one_line_error(capsys, ["init-cpg", "--genomes", a, b, "--refine-torque-tolerance", "nan", "--out", out],
+                   "--refine-torque-tolerance")
     no_db = f"sqlite:///{tmp_path / 'none.sqlite'}"
     one_line_error(capsys, ["init-cpg", "--from-job", "7", "--db", no_db, "--out", out], "job 7")
     assert not Path(out).exists()
