@@ -9,7 +9,9 @@ with the best member NSGA-II found from it on the 0.2 -> 0.45 m/s ramp (`optimis
 §5.1), and a genome initialised from the fast library gaits v1.25 / v2.00 with the wide duty generator,
 a fit along the 1 -> 2 m/s ramp and the refinement on that ramp (`init_refined_v1.25_v2.00.json`,
 §7.5) with the best feasible member NSGA-II found from it on that ramp (`optimised_ramp_1.00_2.00.json`,
-§7.5). They let
+§7.5), and a genome initialised from the library gaits v1.25 / v1.50 (wide duty generator) whose
+refinement also held each anchor's torque objective near its source gait's (`init_refined_v1.25_v1.50.json`,
+§7.6: it walks both anchors' constant speeds like its sources, speed and Γ_T, and midway). They let
 tests and users check the initialised controller without the minutes-long fit; docs/cpg.md §7 has
 what it does and does not do.
 """
@@ -38,6 +40,11 @@ FAST_PAIR = ("v1.25", "v2.00")
 FAST_REFINED = "init_refined_v1.25_v2.00.json"
 # the best feasible member of a 24 × 12 cpg-gru job seeded with FAST_REFINED on the 1 -> 2 m/s ramp
 OPTIMISED_FAST_RAMP = "optimised_ramp_1.00_2.00.json"
+# initialised from v1.25 / v1.50 with the refinement scoring each anchor's Γ_T against its source's
+# (`catgait init-cpg --genomes v1.25 v1.50 --epochs 2000 --between 0.5 --duty-generator wide --refine 15
+# --refine-seed 1 --refine-torque-weight 3`)
+TORQUE_PAIR = ("v1.25", "v1.50")
+TORQUE_REFINED = "init_refined_v1.25_v1.50.json"
 
 
 def load(name: str) -> dict[str, Any]:

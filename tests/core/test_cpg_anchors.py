@@ -1,8 +1,10 @@
 """The shipped CPG+GRU anchors: two feasible fixed-speed gaits and the genome initialised from them.
 
-What the initialised controller does under the default settings (docs/cpg.md §7): it walks the slow
-anchor's 8 s at that anchor's speed. Known not to hold yet, so not asserted: the fast anchor and the
-speed midway (it falls), and Γ_T within 25 % of the source (it is ≈ 4 times the source's).
+What the first initialised controller does under the default settings (docs/cpg.md §7): it walks the
+slow anchor's 8 s at that anchor's speed. Known not to hold for it, so not asserted: the fast anchor and
+the speed midway (it falls), and Γ_T within 25 % of the source (it is ≈ 4 times the source's). The
+genome refined with its anchors' torque held (§7.6) meets all of it: both anchors and midway for 8 s,
+speed within 10 % and Γ_T within 25 % of its sources'.
 """
 
 from __future__ import annotations
@@ -155,3 +157,54 @@ def test_optimised_fast_genome_tracks_the_thesis_ramp_feasibly() -> None:
     ev = make_problem("cpg-gru", speed_start=1.0, speed_end=2.0, seconds=SECONDS, **config).evaluate(x)
     assert ev.feasible and not ev.metrics["fell"]
     assert ev.objectives[1] < 0.15
+
+
+@pytest.fixture(scope="module")
+def torque_sources() -> list[dict]:
+    """The torque-held genome's two library gaits as fixed-speed walks over 8 s (the acceptance's
+    reference: each source's own speed and Γ_T), and the speed midway between them."""
+    problem = make_problem("fixed-speed", seconds=SECONDS)
+    slow, fast = (library_gait(name).x for name in anchors.TORQUE_PAIR)
+    out = []
+    for x in (slow, fast):
+        ev = problem.evaluate(x)
+        out.append({"x": x, "v": fixed_genome.decode(x).speed, "speed": -ev.objectives[1], "torque": ev.objectives[0]})
+    return out
+
+
+def test_torque_genome_is_the_pairs_wide_calibration(torque_sources) -> None:
+    """Its CPG genes are the library pair calibrated for the wide duty generator, and its file says so."""
+    data = anchors.load(anchors.TORQUE_REFINED)
+    config = anchors.problem_config(anchors.TORQUE_REFINED)
+    assert config["duty_generator"] == "wide"
+    slow, fast = (fixed_speed_gait(s["x"], 1.0) for s in torque_sources)
+    genes, _ = cpg_genes(slow, fast, InitConfig(duty_generator="wide"))
+    np.testing.assert_array_equal(cg.from_dict(data)[: cg.N_CPG], genes)
+    assert config["period_model"] == {"speeds": [slow.speed, fast.speed], "periods": [slow.period, fast.period]}
+    assert data["init_config"]["refine_torque_weight"] > 0
+
+
+def _torque_walk(v: float):  # type: ignore[no-untyped-def]
+    x = cg.from_dict(anchors.load(anchors.TORQUE_REFINED))
+    problem = make_problem("cpg-gru", speed_start=v, speed_end=v, seconds=SECONDS,
+                           **anchors.problem_config(anchors.TORQUE_REFINED))
+    return problem.evaluate(x)
+
+
+@pytest.mark.parametrize("at", [0, 1], ids=["slow anchor", "fast anchor"])
+def test_torque_genome_walks_each_anchor_like_its_source(torque_sources, at: int) -> None:
+    """The whole acceptance at each anchor's constant speed: 8 s without a fall, mean speed within 10 %
+    and Γ_T (objectives[0]) within 25 % of the source gait's own fixed-speed walk (docs/cpg.md §7.6).
+    Not asserted because not true: feasibility (these fast walks drift sideways beyond the limit, as
+    the sources themselves do over 8 s)."""
+    src = torque_sources[at]
+    ev = _torque_walk(src["v"])
+    assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
+    assert ev.metrics["mean_speed"] == pytest.approx(src["speed"], rel=0.10)
+    assert ev.objectives[0] == pytest.approx(src["torque"], rel=0.25)
+
+
+def test_torque_genome_walks_midway(torque_sources) -> None:
+    """At the constant speed halfway between the anchors it walks the 8 s too."""
+    ev = _torque_walk(0.5 * (torque_sources[0]["v"] + torque_sources[1]["v"]))
+    assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
