@@ -45,6 +45,9 @@ OPTIMISED_FAST_RAMP = "optimised_ramp_1.00_2.00.json"
 # --refine-seed 1 --refine-torque-weight 3`)
 TORQUE_PAIR = ("v1.25", "v1.50")
 TORQUE_REFINED = "init_refined_v1.25_v1.50.json"
+# its two sources as `catgait gaits v1.25 / v1.50` gave them when it was made (the library has been
+# regenerated since, and v1.50 changed): the genome's reference, kept with it
+TORQUE_SOURCES = ("source_v1.25.json", "source_v1.50.json")
 
 
 def load(name: str) -> dict[str, Any]:
@@ -56,6 +59,12 @@ def load(name: str) -> dict[str, Any]:
 def anchor_gaits() -> tuple[np.ndarray, np.ndarray]:
     """The two fixed-speed 43-vectors, slower first."""
     slow, fast = (np.asarray(load(n)["x"], dtype=np.float64) for n in (SLOW, FAST))
+    return slow, fast
+
+
+def torque_sources() -> tuple[np.ndarray, np.ndarray]:
+    """The torque-held genome's two source gaits (43-vectors), slower first."""
+    slow, fast = (np.asarray(load(n)["x"], dtype=np.float64) for n in TORQUE_SOURCES)
     return slow, fast
 
 

@@ -161,12 +161,11 @@ def test_optimised_fast_genome_tracks_the_thesis_ramp_feasibly() -> None:
 
 @pytest.fixture(scope="module")
 def torque_sources() -> list[dict]:
-    """The torque-held genome's two library gaits as fixed-speed walks over 8 s (the acceptance's
-    reference: each source's own speed and Γ_T), and the speed midway between them."""
+    """The torque-held genome's two source gaits (library v1.25 / v1.50 as shipped with it) as
+    fixed-speed walks over 8 s: the acceptance's reference, each source's own speed and Γ_T."""
     problem = make_problem("fixed-speed", seconds=SECONDS)
-    slow, fast = (library_gait(name).x for name in anchors.TORQUE_PAIR)
     out = []
-    for x in (slow, fast):
+    for x in anchors.torque_sources():
         ev = problem.evaluate(x)
         out.append({"x": x, "v": fixed_genome.decode(x).speed, "speed": -ev.objectives[1], "torque": ev.objectives[0]})
     return out
