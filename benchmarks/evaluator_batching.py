@@ -2,7 +2,7 @@
 
 A cpg-gru evaluation is the open-loop controller (PG-CPG + PT-RNN over 1 s warm-up + the trial, 9000
 sequential steps at 1 kHz) and then the PyBullet rollout. The controller's cost is in its sequential
-steps, not in the batch width, so one genome alone costs about what a batch of 16 does. This evaluates
+steps, not in the batch width: a batch of 16 costs ≈ 1.3× one genome alone. This evaluates
 the same genomes (copies of a shipped initialised genome, perturbed by `--spread` × the bound width, so
 they walk or fall like a real population) through `SerialEvaluator` and a 2-process
 `ProcessPoolEvaluator`, one genome per call (`batch_size=1`, what the evaluators did before) and in the

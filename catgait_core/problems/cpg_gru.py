@@ -109,7 +109,8 @@ class CpgGruProblem(RolloutProblem):
 
     name = "cpg-gru"
     objective_names = ("torque", "speed_error")
-    # a controller run for 16 genomes costs ≈ 1.2× one genome's (docs/cpg.md §8); 16 keeps a batch's
+    # a controller run for 16 genomes costs ≈ 1.3× one genome's (1.68 against 1.26 CPU-s, medians of
+    # 3, 1 s warm-up + 8 s trial; docs/cpg.md §8); 16 keeps a batch's
     # joint targets (≈ 0.9 MB per genome for a 1 s warm-up + 8 s trial) small
     batch_size = 16
 
@@ -214,9 +215,9 @@ class CpgGruProblem(RolloutProblem):
         return self.evaluate_batch(x[None])[0]
 
     def evaluate_many(self, X: Sequence[Any]) -> Iterator[Evaluation]:
-        """Controllers computed together (one PG-CPG and PT-RNN run for the batch costs about what one
-        genome's does: the time is in the 9000 sequential steps, not in the batch width), then one
-        rollout each, yielded as it finishes."""
+        """Controllers computed together (one PG-CPG and PT-RNN run for a batch of 16 costs ≈ 1.3× one
+        genome's: the time is in the 9000 sequential steps, not in the batch width), then one rollout
+        each, yielded as it finishes."""
         checked = np.stack([self.check_genome(x) for x in X])
         q, rhythmic = self.joint_targets(checked)
         for b in range(checked.shape[0]):
