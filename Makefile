@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml
 export NPY_DISABLE_CPU_FEATURES ?= X86_V4 AVX512_ICL AVX512_SPR
 export ATEN_CPU_CAPABILITY ?= avx2
 export MKL_CBWR ?= AVX2
+export OPENBLAS_CORETYPE ?= Haswell
 
 install: $(STAMP)
 

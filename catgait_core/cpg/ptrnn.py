@@ -10,7 +10,8 @@ and hip, knee, ankle within a leg.
 
 `PTRNN` is the reference module (used for gradient fitting); `batched_forward` evaluates many genomes,
 each with its own weights, over a whole sequence: the GRU recurrences are written out with one
-batched matmul per step over genomes, the input projections done for all steps at once.
+batched product and sum per step over genomes, the input projections done for many steps at once,
+and no BLAS call anywhere, so a genome's joint targets are the same bits on every x86-64 CPU.
 """
 
 from __future__ import annotations
@@ -110,15 +111,37 @@ def _pad_gates(w: torch.Tensor, cols: int | None = None) -> torch.Tensor:
     return out
 
 
+def ordered_affine(bias: torch.Tensor, x: torch.Tensor, w_t: torch.Tensor, n_used: int) -> torch.Tensor:
+    """bias + x @ w_t for batched (G, L, K) x and (G, K, N) w_t, summed over k = 0 … n_used − 1 in
+    that order by elementwise torch kernels (the columns from n_used on must be 0).
+
+    Not `baddbmm`: a matmul goes to MKL, whose kernels (and so the last bits) depend on the CPU's
+    vendor and generation even in its conditional-reproducibility modes, and an open-loop gait turns
+    one ulp into a fall. Elementwise multiplies and adds are correctly rounded on every CPU, and
+    ATen's own vector code is the same wherever its capability is pinned. For the same reason tanh
+    is computed as 2 σ(2a) − 1: torch.tanh is MKL's vector math on x86, torch.sigmoid is ATen's own.
+    """
+    acc = bias.expand(x.shape[0], x.shape[1], w_t.shape[2]).clone()
+    for k in range(n_used):
+        acc.addcmul_(x[:, :, k, None], w_t[:, None, k, :])
+    return acc
+
+
 def _gru_sequence(
-    inputs: torch.Tensor, w_ih: torch.Tensor, w_hh: torch.Tensor, b_ih: torch.Tensor, b_hh: torch.Tensor
+    inputs: torch.Tensor,
+    w_ih: torch.Tensor,
+    w_hh: torch.Tensor,
+    b_ih: torch.Tensor,
+    b_hh: torch.Tensor,
+    n_used: int,
 ) -> torch.Tensor:
     """One GRU layer over a whole sequence for G genomes: inputs (G, L, I) -> states (G, L, H_PAD).
 
     Same equations and gate order as torch.nn.GRU (r, z, n; n = tanh(W_in x + b_in + r (W_hn h + b_hn)),
-    h' = n + z (h − n)); padded units stay exactly 0. Per step: one batched matmul over genomes
-    gives [W_hr h + W_ir x + b_r, W_hz h + W_iz x + b_z, W_hn h + b_hn], then three fused elementwise
-    ops; the input projections are computed for a chunk of steps at once.
+    h' = n + z (h − n)); padded units stay exactly 0. Per step: a product and a sum over the hidden
+    units give [W_hr h + W_ir x + b_r, W_hz h + W_iz x + b_z, W_hn h + b_hn] for all genomes, then
+    three fused elementwise ops; the input projections (over the first `n_used` inputs) are computed
+    for a chunk of steps at once. No BLAS call: see `ordered_affine`.
     """
     G, L, _ = inputs.shape
     w_ih_p = _pad_gates(w_ih)  # (G, 48, I)
@@ -135,19 +158,32 @@ def _gru_sequence(
     w_in_rz[:, new] = 0.0
     h = inputs.new_zeros(G, H_PAD)
     out = inputs.new_empty(L, G, H_PAD)
-    gates = inputs.new_empty(G, 1, 3 * H_PAD)
+    gates = inputs.new_empty(G, 3 * H_PAD)
     r_z = inputs.new_empty(G, 2 * H_PAD)
     n = inputs.new_empty(G, H_PAD)
+    # the n gate's pre-activation a is carried doubled (×2 is exact) for tanh a = 2 σ(2a) − 1
+    w_hh_p[:, :, new] *= 2.0
+    base_bias[:, new] *= 2.0
+    w_ih_p[:, new] *= 2.0
+    b_ih_p[:, new] *= 2.0
+    minus_one = inputs.new_full((G, H_PAD), -1.0)
+    two = inputs.new_full((G, H_PAD), 2.0)
+    w_hh_rows = w_hh_p[:, :N_HIDDEN]  # padded units are 0 and contribute nothing
+    w_rz_t = w_in_rz.transpose(1, 2)
+    w_new_t = w_ih_p[:, new].transpose(1, 2)
+    product = inputs.new_empty(G, N_HIDDEN, 3 * H_PAD)
     for start in range(0, L, TIME_CHUNK):
         chunk = inputs[:, start : start + TIME_CHUNK]
-        add = torch.baddbmm(base_bias[:, None, :], chunk, w_in_rz.transpose(1, 2))
+        add = ordered_affine(base_bias[:, None, :], chunk, w_rz_t, n_used)
         add = add.transpose(0, 1).contiguous()  # (C, G, 48), time-major
-        gi_new = torch.baddbmm(b_ih_p[:, None, new], chunk, w_ih_p[:, new].transpose(1, 2))
+        gi_new = ordered_affine(b_ih_p[:, None, new], chunk, w_new_t, n_used)
         gi_new = gi_new.transpose(0, 1).contiguous()  # (C, G, H_PAD)
         for t in range(add.shape[0]):
-            torch.baddbmm(add[t][:, None, :], h[:, None, :], w_hh_p, out=gates)  # (G, 1, 48)
-            torch.sigmoid(gates[:, 0, rz], out=r_z)
-            torch.addcmul(gi_new[t], r_z[:, :H_PAD], gates[:, 0, new], out=n).tanh_()
+            torch.mul(h[:, :N_HIDDEN, None], w_hh_rows, out=product)
+            torch.sum(product, dim=1, out=gates).add_(add[t])  # (G, 48)
+            torch.sigmoid(gates[:, rz], out=r_z)
+            torch.addcmul(gi_new[t], r_z[:, :H_PAD], gates[:, new], out=n).sigmoid_()  # σ(2a)
+            torch.addcmul(minus_one, n, two, out=n)  # tanh a = 2 σ(2a) − 1
             h = torch.lerp(n, h, r_z[:, H_PAD:], out=out[start + t])
     return out.transpose(0, 1)
 
@@ -187,7 +223,7 @@ def batched_forward(
             x = torch.cat([x, x.new_zeros(padded - G, *x.shape[1:])])
         p = unflatten(w)
         h1 = _gru_sequence(
-            x, p["gru1.weight_ih_l0"], p["gru1.weight_hh_l0"], p["gru1.bias_ih_l0"], p["gru1.bias_hh_l0"]
+            x, p["gru1.weight_ih_l0"], p["gru1.weight_hh_l0"], p["gru1.bias_ih_l0"], p["gru1.bias_hh_l0"], N_INPUT
         )
         h2 = _gru_sequence(
             h1,
@@ -195,14 +231,16 @@ def batched_forward(
             p["gru2.weight_hh_l0"],
             p["gru2.bias_ih_l0"],
             p["gru2.bias_hh_l0"],
+            N_HIDDEN,
         )
         dense_w = w.new_zeros(padded, DENSE_PAD, H_PAD)
         dense_w[:, :N_DENSE, :N_HIDDEN] = p["dense.weight"]
         dense_b = w.new_zeros(padded, 1, DENSE_PAD)
         dense_b[:, 0, :N_DENSE] = p["dense.bias"]
-        hidden = torch.baddbmm(dense_b, h2, dense_w.transpose(1, 2)).tanh_()
+        hidden = ordered_affine(2.0 * dense_b, h2, 2.0 * dense_w.transpose(1, 2), N_HIDDEN)
+        hidden.sigmoid_().mul_(2.0).sub_(1.0)  # tanh, without MKL (see `ordered_affine`)
         out_w = _pad_columns(p["out.weight"], DENSE_PAD)
-        return torch.baddbmm(p["out.bias"][:, None, :], hidden, out_w.transpose(1, 2))[:G]
+        return ordered_affine(p["out.bias"][:, None, :], hidden, out_w.transpose(1, 2), N_DENSE)[:G]
 
 
 @contextlib.contextmanager

@@ -36,3 +36,34 @@ def test_a_users_own_setting_is_kept() -> None:
     seen = _probe(env)
     assert seen["env"]["ATEN_CPU_CAPABILITY"] == "default" and seen["torch"] == "DEFAULT"
     assert seen["env"]["MKL_CBWR"] == PINNED_ENV["MKL_CBWR"]
+
+
+# The controller's joint targets as bits, computed in a fresh process under a given environment.
+TARGETS_PROBE = (
+    "import catgait_core, hashlib, numpy as np; "
+    "from catgait_core.cpg.ptrnn import WeightInit, batched_forward; "
+    "rng = np.random.default_rng(3); "
+    "w = np.stack([WeightInit(seed=s).sample() for s in (0, 1, 2)]); "
+    "q = batched_forward(w, rng.normal(size=(600, 8))); "
+    "print(hashlib.sha256(q.numpy().tobytes()).hexdigest())"
+)
+
+
+def _targets_digest(**overrides: str) -> str:
+    env = {**os.environ, **PINNED_ENV, **overrides}
+    out = subprocess.run([sys.executable, "-c", TARGETS_PROBE], env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    return out.stdout.strip().splitlines()[-1]
+
+
+def test_the_controllers_joint_targets_do_not_depend_on_mkl() -> None:
+    """MKL's kernels differ between CPU vendors even in its reproducibility modes, so the CPG+GRU
+    controller must make no MKL call: its targets are the same bits whatever code path MKL is told to
+    take (on this machine the modes below round differently for a matmul or a tanh)."""
+    digests = {mode: _targets_digest(MKL_CBWR=mode) for mode in ("AVX2", "COMPATIBLE", "AUTO", "SSE4_2")}
+    assert len(set(digests.values())) == 1, digests
+
+
+def test_the_controllers_joint_targets_do_not_depend_on_openblas() -> None:
+    """numpy's OpenBLAS picks kernels by CPU model; the rollout path must not depend on it either."""
+    assert _targets_digest(OPENBLAS_CORETYPE="Haswell") == _targets_digest(OPENBLAS_CORETYPE="Prescott")
