@@ -67,3 +67,15 @@ def test_the_controllers_joint_targets_do_not_depend_on_mkl() -> None:
 def test_the_controllers_joint_targets_do_not_depend_on_openblas() -> None:
     """numpy's OpenBLAS picks kernels by CPU model; the rollout path must not depend on it either."""
     assert _targets_digest(OPENBLAS_CORETYPE="Haswell") == _targets_digest(OPENBLAS_CORETYPE="Prescott")
+
+
+def test_the_command_line_and_the_workers_pin_the_profile_first() -> None:
+    """`catgait` (service.cli) and a Ray worker (workers) load numpy before any catgait_core import
+    of theirs would; their packages import catgait_core first, so the profile is in force."""
+    env = {k: v for k, v in os.environ.items() if k not in PINNED_ENV}
+    for package in ("service.cli", "workers"):
+        probe = (f"import warnings; warnings.simplefilter('error'); import {package}, json, os; "
+                 f"print(json.dumps({{k: os.environ.get(k) for k in {KEYS!r}}}))")
+        out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True,
+                             timeout=120, check=True)
+        assert json.loads(out.stdout.strip().splitlines()[-1]) == PINNED_ENV, package
