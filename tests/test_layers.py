@@ -24,7 +24,9 @@ ALLOWED: dict[str, set[str]] = {
     "service.runner": {"service.storage", "service.jobs", "service.settings", "service.telemetry", "workers",
                        "catgait_core"},
     "service.api": {"service.storage", "service.jobs", "service.settings", "service.telemetry", "catgait_core"},
-    "db.migrations": {"service.storage.models", "service.storage.engine"},
+    # a backfill stores what the commits store, so it may use their pure definitions and array format
+    "db.migrations": {"service.storage.models", "service.storage.engine", "service.storage.arrays",
+                      "service.jobs.convergence", "service.jobs.description"},
     "service.storage": {"service.jobs", "service.settings", "catgait_core"},
     "service.jobs": {"catgait_core"},
     "service.settings": set(),

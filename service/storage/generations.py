@@ -23,6 +23,7 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from service.jobs import convergence
 from service.jobs.state import AlgorithmState
 from service.storage.arrays import pack, rng_state_to_json, unpack
 from service.storage.models import (
@@ -35,6 +36,7 @@ from service.storage.models import (
     db_epoch,
     population_values,
 )
+from service.storage.reads.populations import commit_reference
 from service.storage.repository import LeaseLost, StorageError, Undo, db_now, dialect, fence, reading, transaction
 
 
@@ -299,6 +301,9 @@ def _commit_generation(
     if not ok:
         raise LeaseLost(f"job {job_id}: cannot commit generation {gen} (lease lost or already committed)")
     overhead = None if wall_s is None or eval_s is None else max(0.0, wall_s - eval_s)
+    # scored now, so that no history read has to (F and CV of a committed generation never change)
+    F = np.asarray(state.F, dtype=np.float64).reshape(len(np.asarray(state.CV).reshape(-1)), -1)
+    point = convergence.score_generation(F, state.CV, commit_reference(session, job_id=job_id, gen=gen, F=F, CV=state.CV))
     res = session.execute(
         update(GenerationRow)
         .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.state == "pending")
@@ -312,6 +317,7 @@ def _commit_generation(
             wall_s=wall_s,
             eval_s=eval_s,
             overhead_s=overhead,
+            history_point=point,
         )
     )
     if res.rowcount != 1:

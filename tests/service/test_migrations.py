@@ -38,7 +38,7 @@ def test_upgrade_empty_database_matches_models(blank_db_url: str) -> None:
         with pytest.raises(SchemaNotCurrent, match="catgait db upgrade"):
             ensure_current(engine)
         upgrade(blank_db_url)
-        assert current_revision(engine) == head_revision() == "0006"
+        assert current_revision(engine) == head_revision() == "0007"
         with engine.connect() as conn:
             diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
         assert diff == [], diff
@@ -187,8 +187,10 @@ def test_generations_rebuilt_with_genomes_last_keep_every_value(blank_db_url: st
     before = rows()
     assert any(r["offspring_x"] is not None for r in before) and any(r["pop_x"] is not None for r in before)
     dispose_engines()
-    upgrade(blank_db_url)
+    upgrade(blank_db_url, "0006")
     assert rows() == before
+    dispose_engines()
+    upgrade(blank_db_url)
     engine = create_db_engine(blank_db_url)
     with engine.connect() as conn:
         names = [c["name"] for c in inspect(conn).get_columns("generations")]
@@ -213,7 +215,7 @@ def test_downgrade_and_upgrade_again(blank_db_url: str) -> None:
         with engine.connect() as conn:
             assert "archive" not in inspect(conn).get_table_names()
         upgrade(blank_db_url)
-        assert current_revision(engine) == "0006"
+        assert current_revision(engine) == "0007"
     finally:
         engine.dispose()
 
@@ -255,6 +257,6 @@ def test_cli_db_upgrade_works_from_any_directory(tmp_path) -> None:  # type: ign
     out = subprocess.run(catgait_cmd("db", "upgrade", "--db", url), cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     cur = subprocess.run(catgait_cmd("db", "current", "--db", url), cwd="/", capture_output=True, text=True)
-    assert "current 0006 head 0006" in cur.stdout
+    assert "current 0007 head 0007" in cur.stdout
     bad = subprocess.run(catgait_cmd("db", "upgrade", "--db", "mysql://x/y"), cwd=REPO, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "db upgrade failed" in bad.stderr

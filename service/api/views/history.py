@@ -1,9 +1,9 @@
 """The convergence history: per committed generation hypervolume and best / top-P objective
-statistics, cached where generations are final."""
+statistics, as the generation's commit stored them (`service.jobs.convergence`), cached where
+generations are final."""
 
 from __future__ import annotations
 
-import math
 import threading
 from typing import Any
 
@@ -18,10 +18,10 @@ from service.api.schemas import (
     ObjectiveStats,
 )
 from service.api.views.hv import generation_hv, hv_reference
+from service.jobs import convergence
 from service.storage import reads
 from service.storage.reads import JobView
 
-TOP_FRACTIONS = {"top10": 0.10, "top20": 0.20, "top50": 0.50}
 STATISTIC = (
     "per objective, over the feasible members (CV <= 0) of the generation's population (the survivors): "
     "best = minimum; topP = mean of the best ceil(P % of the feasible members) values (at least one), "
@@ -29,18 +29,14 @@ STATISTIC = (
 )
 
 
+def _named(stats: list[dict[str, float]] | None, names: list[str]) -> dict[str, ObjectiveStats] | None:
+    return None if stats is None else {name: ObjectiveStats(**s) for name, s in zip(names, stats, strict=False)}
+
+
 def objective_stats(F: np.ndarray, CV: np.ndarray, names: list[str]) -> tuple[int, dict[str, ObjectiveStats] | None]:
     """(number feasible, per-objective best/top10/top20/top50) as defined in STATISTIC."""
-    feasible = F[np.asarray(CV).reshape(-1) <= 0.0]
-    n = len(feasible)
-    if n == 0:
-        return 0, None
-    out: dict[str, ObjectiveStats] = {}
-    for j, name in enumerate(names):
-        v = np.sort(feasible[:, j])
-        tops = {k: float(v[: max(1, math.ceil(frac * n))].mean()) for k, frac in TOP_FRACTIONS.items()}
-        out[name] = ObjectiveStats(best=float(v[0]), **tops)
-    return n, out
+    n, stats = convergence.objective_stats(F, CV)
+    return n, _named(stats, names)
 
 
 # History points of generations older than the newest are immutable (retention has already run on
@@ -95,23 +91,32 @@ def history_out(
     key = ("history", cache_ns, job.id, job.created_at)
     cached = {g: p for g in wanted if (p := HISTORY_POINTS.get((*key, g))) is not None}
     missing = [g for g in wanted if g not in cached]
-    rows = reads.history(session, job_id=job_id, since_gen=since - 1, gens=missing) if missing else []
-    for r in rows:
+    stored = reads.history_points(session, job_id=job_id, since_gen=since - 1, gens=missing) if missing else []
+    # a point stored at commit is served as it is; one without (a value JSON cannot hold) or scored
+    # against another reference than today's is scored from F and CV, as every point used to be
+    served = {r.gen: convergence.stored_hypervolume(r.point, ref) for r in stored if r.point is not None}
+    unscored = [r.gen for r in stored if not served.get(r.gen, (False,))[0]]
+    objectives = {r.gen: r for r in reads.history(session, job_id=job_id, gens=unscored)} if unscored else {}
+    for r in stored:
         n_eval = int(r.n_eval or 0)
-        in_gen = in_gen_of.get(r.gen, n_eval)
-        F = np.asarray(r.F).reshape(len(r.F), -1)
-        CV = np.asarray(r.CV).reshape(-1)
-        n_feasible, stats = objective_stats(F, CV, names)
+        if r.point is not None and r.gen not in objectives:
+            n_feasible, stats, hv = r.point["n_feasible"], _named(r.point["objectives"], names), served[r.gen][1]
+        else:
+            o = objectives[r.gen]
+            F = np.asarray(o.F).reshape(len(o.F), -1)
+            CV = np.asarray(o.CV).reshape(-1)
+            n_feasible, stats = objective_stats(F, CV, names)
+            hv = generation_hv(session, job, r.gen, cache_ns, F=F, CV=CV) if ref is not None else None
         points.append(
             HistoryPoint(
                 generation=r.gen,
                 evaluations=n_eval,
-                evaluations_in_generation=in_gen,
+                evaluations_in_generation=in_gen_of.get(r.gen, n_eval),
                 wall_s=r.wall_s,
                 eval_s=r.eval_s,
                 committed_at=float(r.committed_at or 0.0),
                 n_feasible=n_feasible,
-                hypervolume=generation_hv(session, job, r.gen, cache_ns, F=F, CV=CV) if ref is not None else None,
+                hypervolume=hv,
                 objectives=stats,
                 genomes_retained=r.genomes_kept,
             )

@@ -10,14 +10,17 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session, defer
 
+from service.jobs import convergence
+from service.jobs.description import ProblemDescription
 from service.storage.arrays import unpack, unpack_kept
 from service.storage.errors import JobNotFound
-from service.storage.models import POPULATION_COLUMNS, ArchiveRow, GenerationRow, stored
+from service.storage.models import POPULATION_COLUMNS, ArchiveRow, GenerationRow, JobRow, stored
 from service.storage.reads.jobs import get_job
 
 COMMITTED = GenerationRow.state == "committed"
@@ -165,6 +168,38 @@ def history(
     ]
 
 
+@dataclass(frozen=True)
+class StoredPoint:
+    """One committed generation's counters, timings and the convergence point its commit stored
+    (`point` is None where the commit stored none: the history then scores F and CV itself)."""
+
+    gen: int
+    n_eval: int | None
+    committed_at: float | None
+    wall_s: float | None
+    eval_s: float | None
+    point: dict[str, Any] | None
+    genomes_kept: bool
+
+
+def history_points(session: Session, *, job_id: int, since_gen: int = 0,
+                   gens: Sequence[int] | None = None) -> list[StoredPoint]:
+    """Every committed generation after `since_gen` (or only those in `gens`), oldest first, without
+    any population array: what a cold history reads."""
+    get_job(session, job_id=job_id)
+    g = GenerationRow
+    where = [g.job_id == job_id, COMMITTED, g.gen > since_gen]
+    if gens is not None:
+        where.append(g.gen.in_([int(x) for x in gens]))
+    rows = session.execute(
+        select(g.gen, g.n_eval, g.committed_at, g.wall_s, g.eval_s, g.history_point, stored(g.pop_x).label("has_x"))
+        .where(*where)
+        .order_by(g.gen)
+    ).all()
+    return [StoredPoint(gen=r.gen, n_eval=r.n_eval, committed_at=r.committed_at, wall_s=r.wall_s, eval_s=r.eval_s,
+                        point=r.history_point, genomes_kept=bool(r.has_x)) for r in rows]
+
+
 def generation_objectives(session: Session, *, job_id: int, gen: int) -> tuple[np.ndarray, np.ndarray] | None:
     """F and CV of committed generation `gen` (no genomes: cheap enough for every status poll)."""
     row = session.execute(
@@ -193,6 +228,31 @@ def first_feasible_objectives(session: Session, *, job_id: int) -> tuple[int, np
             rows.close()
             return int(row.gen), F.reshape(len(F), -1), CV
     return None
+
+
+def commit_reference(
+    session: Session, *, job_id: int, gen: int, F: np.ndarray, CV: np.ndarray
+) -> convergence.HVReference | None:
+    """The hypervolume reference generation `gen` (objectives F, CV), about to commit, is scored
+    against: the problem's own, else the first feasible generation's. Generations commit in order, so
+    the previous generation's stored point carries the latter; only when that point is missing is the
+    job's first feasible generation looked up."""
+    problem = session.execute(select(JobRow.problem).where(JobRow.id == job_id)).scalar_one()
+    if convergence.rule_for(problem) != convergence.FIRST_GEN_RULE:
+        stored_description = session.execute(
+            select(JobRow.problem_description).where(JobRow.id == job_id)).scalar_one()
+        return convergence.static_reference(problem, ProblemDescription.from_stored(stored_description))
+    previous = None
+    if gen > 1:
+        point = session.execute(
+            select(GenerationRow.history_point).where(GenerationRow.job_id == job_id, GenerationRow.gen == gen - 1,
+                                                      COMMITTED)).scalar_one_or_none()
+        if point is not None:
+            previous = convergence.stored_reference(point)
+        else:
+            first = first_feasible_objectives(session, job_id=job_id)
+            previous = None if first is None else convergence.reference_from_population(first[1], first[2])
+    return convergence.next_reference(None, previous, F, CV)
 
 
 @dataclass(frozen=True)
