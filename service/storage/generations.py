@@ -302,8 +302,9 @@ def _commit_generation(
         raise LeaseLost(f"job {job_id}: cannot commit generation {gen} (lease lost or already committed)")
     overhead = None if wall_s is None or eval_s is None else max(0.0, wall_s - eval_s)
     # scored now, so that no history read has to (F and CV of a committed generation never change)
-    F = np.asarray(state.F, dtype=np.float64).reshape(len(np.asarray(state.CV).reshape(-1)), -1)
-    point = convergence.score_generation(F, state.CV, commit_reference(session, job_id=job_id, gen=gen, F=F, CV=state.CV))
+    CV = np.asarray(state.CV, dtype=np.float64).reshape(-1)
+    F = np.asarray(state.F, dtype=np.float64).reshape(len(CV), -1)
+    point = convergence.score_generation(F, CV, commit_reference(session, job_id=job_id, gen=gen, F=F, CV=CV))
     res = session.execute(
         update(GenerationRow)
         .where(GenerationRow.job_id == job_id, GenerationRow.gen == gen, GenerationRow.state == "pending")

@@ -171,13 +171,16 @@ def test_evaluation_totals_are_backfilled_from_an_old_database(blank_db_url: str
 
 def test_generations_rebuilt_with_genomes_last_keep_every_value(blank_db_url: str) -> None:
     """Revision 0006 (SQLite: the genome blobs become the last columns of `generations`) keeps every
-    stored value, and the job goes on afterwards."""
-    upgrade(blank_db_url, "0005")
+    stored value, and the job goes on afterwards. (The job is written by today's code and taken back
+    to 0005, whose generations today's rows do not fit.)"""
+    upgrade(blank_db_url)
     sessions = session_factory(get_engine(blank_db_url))
     n = 6
     with sessions() as s:
         job_id = ev_jobs.committed_job(s, n, 2)
         ev_jobs.offspring(s, job_id, 3, n)
+    dispose_engines()
+    downgrade(blank_db_url, "0005")
     everything = "SELECT * FROM generations ORDER BY job_id, gen"
 
     def rows() -> list[dict]:

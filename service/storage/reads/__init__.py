@@ -73,14 +73,12 @@ from service.storage.reads.resume import (
 )
 
 __all__ = [
-    "ArchiveMembers", "GenerationSummary", "Individual", "JobProgress", "JobView", "MemberEvaluation",
-    "Population", "ProblemEvaluation", "StoredPoint", "StoredResult", "load_archive_objectives", "load_latest_generation",
+    "ArchiveMembers", "GenerationSummary", "Individual", "JobProgress", "JobView", "MemberEvaluation", "Population",
+    "ProblemEvaluation", "StoredPoint", "StoredResult", "load_archive_objectives", "load_latest_generation",
     "load_offspring_genomes", "load_results", "WorkerThroughput", "archive", "count_jobs", "evaluation_counts",
-    "commit_reference", "evaluations_by_key", "export_arrays", "failed_evaluations", "final_worker_throughput", "find_genome",
-    "first_feasible_objectives",
-    "front_genomes", "front_genomes_stored", "generation_counters", "generation_objectives", "genome_rows",
-    "get_individual", "get_job", "get_population", "has_evaluation", "history", "history_points", "iter_populations", "job_progress",
-    "job_totals", "jobs_by_status", "list_jobs", "pareto_front", "pick_metrics", "picked_metrics",
-    "storage_stats",
-    "worker_throughput",
+    "commit_reference", "evaluations_by_key", "export_arrays", "failed_evaluations", "final_worker_throughput",
+    "find_genome", "first_feasible_objectives", "front_genomes", "front_genomes_stored", "generation_counters",
+    "generation_objectives", "genome_rows", "get_individual", "get_job", "get_population", "has_evaluation",
+    "history", "history_points", "iter_populations", "job_progress", "job_totals", "jobs_by_status", "list_jobs",
+    "pareto_front", "pick_metrics", "picked_metrics", "storage_stats", "worker_throughput",
 ]
