@@ -5,7 +5,10 @@ pays for the stored per-worker totals, on a built job (e.g. scripts/build_thesis
 - the history of at most 1000 points with a fresh cache namespace each time (as a new process
   would: every point read and scored), per point;
 - the commit's added step (`generations._add_final_evaluations`) for the job's newest generation,
-  inside a transaction that is rolled back (the job's final generation is set one back first).
+  inside a transaction that is rolled back (the job's final generation is set one back first);
+- the commit's scoring of the newest generation's convergence point (`reads.commit_reference` and
+  `convergence.score_generation`), and how many generations have a stored point (the history scores
+  the others itself: a database not upgraded past 0006 has none).
 
     nice -n 10 .venv/bin/python benchmarks/cold_reads.py --db sqlite:///thesis.sqlite
 """
@@ -23,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from sqlalchemy import update
 
 from service.api.views import evaluations_out, history_out
+from service.jobs import convergence
 from service.storage import reads
 from service.storage.engine import get_engine, session_factory
 from service.storage.generations import _add_final_evaluations
@@ -59,6 +63,17 @@ def main(argv: list[str] | None = None) -> int:
             steps.append(time.perf_counter() - t)
             assert reads.get_job(s, job_id=job.id).evaluations_final_gen == gen
             s.rollback()
+        scoring = []
+        objectives = reads.generation_objectives(s, job_id=job.id, gen=gen)
+        assert objectives is not None
+        F, CV = objectives
+        for _ in range(args.repeats + 2):
+            t = time.perf_counter()
+            convergence.score_generation(F, CV, reads.commit_reference(s, job_id=job.id, gen=gen, F=F, CV=CV))
+            scoring.append(time.perf_counter() - t)
+        points = reads.history_points(s, job_id=job.id)
+        print(f"stored points: {sum(p.point is not None for p in points)} of {len(points)} generations; "
+              f"scoring one at commit (population {len(CV)}): median {statistics.median(scoring[2:]) * 1e3:.2f} ms")
         workers = len(reads.final_worker_throughput(s, job_id=job.id))
         step = statistics.median(steps[2:])
         print(f"commit step for generation {gen} ({workers} workers): median {step * 1e3:.1f} ms, "

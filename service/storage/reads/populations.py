@@ -185,8 +185,9 @@ class StoredPoint:
 def history_points(session: Session, *, job_id: int, since_gen: int = 0,
                    gens: Sequence[int] | None = None) -> list[StoredPoint]:
     """Every committed generation after `since_gen` (or only those in `gens`), oldest first, without
-    any population array: what a cold history reads."""
-    get_job(session, job_id=job_id)
+    any population array: what a cold history reads. The caller has read the job already (a second
+    read parses its problem description again, a few ms for a cpg-gru job), so a missing job is no
+    error here: it has no rows."""
     g = GenerationRow
     where = [g.job_id == job_id, COMMITTED, g.gen > since_gen]
     if gens is not None:
