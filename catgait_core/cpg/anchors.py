@@ -38,8 +38,8 @@ OPTIMISED_REFINED_RAMP = "optimised_ramp_0.20_0.45.json"
 # --genomes v1.25 v2.00 --epochs 2000 --duty-generator wide --ramp 1 2 --blend-rate 8 --refine 10`)
 FAST_PAIR = ("v1.25", "v2.00")
 FAST_REFINED = "init_refined_v1.25_v2.00.json"
-# the best member (lowest RMS of a walk without a fall; none was feasible) of three 24 × 12 cpg-gru jobs
-# seeded with FAST_REFINED on the 1 -> 2 m/s ramp
+# the best feasible member of a 24 × 12 cpg-gru job seeded with FAST_REFINED on the 1 -> 2 m/s ramp
+# (RMS speed error 0.116 m/s: inside the 0.15 m/s goal)
 OPTIMISED_FAST_RAMP = "optimised_ramp_1.00_2.00.json"
 # initialised from v1.25 / v1.50 with the refinement scoring each anchor's Γ_T against its source's
 # (`catgait init-cpg --genomes v1.25 v1.50 --epochs 2000 --between 0.5 --duty-generator wide --refine 15

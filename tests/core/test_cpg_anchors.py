@@ -74,7 +74,7 @@ def test_optimised_genome_walks_the_ramp_the_initialised_one_falls_on() -> None:
     problem = make_problem("cpg-gru", speed_start=0.3, speed_end=0.5, seconds=SECONDS, period_model=period_model)
     ev = problem.evaluate(x)
     assert ev.feasible and not ev.metrics["fell"]
-    assert ev.objectives[1] < 0.15  # RMS speed error, measured 0.105 m/s (the initialised genome: 0.334, falls)
+    assert ev.objectives[1] < 0.15  # RMS speed error, measured 0.133 m/s (the initialised genome: 0.323, falls)
 
 
 def test_optimised_refined_genome_tracks_the_ramp_its_seed_falls_on() -> None:
@@ -136,10 +136,10 @@ def test_fast_genome_is_the_fast_pairs_wide_calibration() -> None:
 
 def test_fast_genome_walks_the_whole_thesis_ramp_untrained() -> None:
     """The thesis's experiment (its Fig. 16: the untrained model fell at about 1.5 m/s): the initialised
-    genome walks the whole 1 -> 2 m/s ramp over 8 s without a fall (measured on the pinned floating-point
-    profile: RMS speed error 0.450 m/s, body up to 1.46 m/s over the last 2 s). Not asserted because not
-    true: feasibility (it drifts 3.70 m sideways against the 0.25 m limit), and, since it was re-made on
-    the pinned profile (docs/cpg.md §7.5), tracking within 0.2 m/s RMS and a body above 1.75 m/s near the end."""
+    genome walks the whole 1 -> 2 m/s ramp over 8 s without a fall (measured with the MKL-free
+    controller: RMS speed error 0.370 m/s, body up to 1.54 m/s over the last 2 s). Not asserted because
+    not true: feasibility (it drifts 3.39 m sideways against the 0.25 m limit), tracking within 0.2 m/s
+    RMS and a body above 1.75 m/s near the end (docs/cpg.md §7.5)."""
     x = cg.from_dict(anchors.load(anchors.FAST_REFINED))
     problem = make_problem("cpg-gru", speed_start=1.0, speed_end=2.0, seconds=SECONDS,
                            **anchors.problem_config(anchors.FAST_REFINED))
@@ -150,18 +150,16 @@ def test_fast_genome_walks_the_whole_thesis_ramp_untrained() -> None:
     assert achieved[-20:].max() > 1.4  # it is still walking faster than the ramp's start, not merely standing up
 
 
-def test_optimised_fast_genome_walks_the_thesis_ramp_closer_than_its_seed() -> None:
-    """The best member of three 24 × 12 cpg-gru jobs seeded with the fast genome (docs/cpg.md §7.5; seed
-    spreads 0.0003, 0.0001, 0.001): it walks the whole 1 -> 2 m/s ramp without a fall and tracks it
-    far better than its seed (measured 0.176 m/s RMS; the seed 0.450 m/s). Not asserted because not
-    true on the pinned floating-point profile: feasibility (no member of the three jobs was feasible;
-    this one drifts 0.675 m sideways against the 0.25 m limit) and the 0.15 m/s RMS goal."""
+def test_optimised_fast_genome_walks_the_thesis_ramp_inside_the_goal() -> None:
+    """The best feasible member of a 24 × 12 cpg-gru job seeded with the fast genome (docs/cpg.md §7.5;
+    seed spread 0.0001): the thesis's goal its own model missed, the whole 1 -> 2 m/s ramp without a
+    fall, feasibly, RMS speed error <= 0.15 m/s (measured 0.116 m/s, drift 0.147 m; the seed 0.370 m/s)."""
     x = cg.from_dict(anchors.load(anchors.OPTIMISED_FAST_RAMP))
     config = anchors.problem_config(anchors.OPTIMISED_FAST_RAMP)
     assert config == anchors.problem_config(anchors.FAST_REFINED)
     ev = make_problem("cpg-gru", speed_start=1.0, speed_end=2.0, seconds=SECONDS, **config).evaluate(x)
     assert not ev.metrics["fell"] and ev.metrics["duration"] == pytest.approx(SECONDS)
-    assert ev.objectives[1] < 0.2
+    assert ev.feasible and ev.objectives[1] <= 0.15
 
 
 @pytest.fixture(scope="module")
