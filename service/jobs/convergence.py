@@ -123,23 +123,48 @@ def next_reference(static: HVReference | None, previous: HVReference | None, F: 
     return previous if previous is not None else reference_from_population(F, CV)
 
 
-def score_generation(F: np.ndarray, CV: np.ndarray, ref: HVReference | None) -> dict[str, Any] | None:
+def score_generation(F: np.ndarray, CV: np.ndarray, ref: HVReference | None) -> dict[str, Any]:
     """The stored point of one generation: n_feasible, per-objective statistics (None if nothing is
-    feasible), hypervolume and the reference it was computed against (None while the job has none).
-    None when a value is not finite: JSON (PostgreSQL's in particular) cannot hold it, and the
-    history then computes that point when read, as it always could."""
+    feasible), hypervolume and the reference it was computed against (None while the job has none)."""
     F = np.asarray(F, dtype=np.float64).reshape(len(np.asarray(CV).reshape(-1)), -1)
     n_feasible, stats = objective_stats(F, CV)
-    point: dict[str, Any] = {
+    return {
         "n_feasible": n_feasible,
         "objectives": stats,
         "hypervolume": None if ref is None else hypervolume(F, CV, ref),
         "hv_reference": None if ref is None else {"ideal": ref.ideal.tolist(), "reference": ref.reference.tolist()},
     }
-    values = [point["hypervolume"] or 0.0]
-    values += [x for s in stats or [] for x in s.values()]
-    values += [x for side in (point["hv_reference"] or {}).values() for x in side]
-    return point if all(math.isfinite(x) for x in values) else None
+
+
+# A point as stored: float64 [n_feasible, has reference, hypervolume, ideal (k), reference (k),
+# best/top10/top20/top50 of each of the k objectives], NaN where a part is absent. Raw floats and not
+# JSON: decoding a point's 15 JSON floats cost more than the rest of its cold read, and every value
+# (inf included) keeps its exact bits.
+def encode_point(point: dict[str, Any]) -> np.ndarray:
+    """`score_generation`'s point as the flat float64 array that is stored."""
+    ref, stats = point["hv_reference"], point["objectives"]
+    k = len(ref["ideal"]) if ref is not None else len(stats or [])
+    nan = [math.nan] * k
+    hv = point["hypervolume"]
+    values = [float(point["n_feasible"]), 0.0 if ref is None else 1.0, math.nan if hv is None else hv]
+    values += nan + nan if ref is None else [*ref["ideal"], *ref["reference"]]
+    values += nan * len(STAT_KEYS) if stats is None else [s[key] for s in stats for key in STAT_KEYS]
+    return np.asarray(values, dtype=np.float64)
+
+
+def decode_point(stored: np.ndarray) -> dict[str, Any]:
+    """Inverse of `encode_point`: the point as `score_generation` returned it."""
+    v = stored.tolist()
+    k = (len(v) - 3) // (2 + len(STAT_KEYS))
+    n_feasible, has_ref = int(v[0]), v[1] == 1.0
+    flat = v[3 + 2 * k:]
+    return {
+        "n_feasible": n_feasible,
+        "objectives": None if n_feasible == 0 else [
+            dict(zip(STAT_KEYS, flat[j * len(STAT_KEYS):(j + 1) * len(STAT_KEYS)], strict=True)) for j in range(k)],
+        "hypervolume": v[2] if has_ref else None,
+        "hv_reference": {"ideal": v[3:3 + k], "reference": v[3 + k:3 + 2 * k]} if has_ref else None,
+    }
 
 
 def stored_reference(point: dict[str, Any] | None) -> HVReference | None:

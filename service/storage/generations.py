@@ -318,7 +318,7 @@ def _commit_generation(
             wall_s=wall_s,
             eval_s=eval_s,
             overhead_s=overhead,
-            history_point=point,
+            history_point=pack(convergence.encode_point(point)),
         )
     )
     if res.rowcount != 1:

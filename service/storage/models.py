@@ -120,9 +120,9 @@ class GenerationRow(Base):
     eval_s: Mapped[float | None] = mapped_column(Float)
     overhead_s: Mapped[float | None] = mapped_column(Float)
     rng_state: Mapped[str | None] = mapped_column(Text)
-    # the convergence point scored at commit (`service.jobs.convergence.score_generation`; migration
+    # the convergence point scored at commit (`service.jobs.convergence.encode_point`; migration
     # 0007): the history reads it instead of scoring F and CV per point on its first read
-    history_point: Mapped[dict[str, Any] | None] = mapped_column(JSON(none_as_null=True))
+    history_point: Mapped[bytes | None] = mapped_column(LargeBinary)
     pop_f: Mapped[bytes | None] = mapped_column(LargeBinary)
     pop_cv: Mapped[bytes | None] = mapped_column(LargeBinary)
     pop_rank: Mapped[bytes | None] = mapped_column(LargeBinary)

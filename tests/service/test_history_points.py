@@ -3,10 +3,12 @@ would score from the generation's F and CV, and the history serves it with the v
 served when it scored every point itself: on jobs whose hypervolume reference is the problem's own
 (zdt1) or the first feasible generation's (cpg-gru), with generations before any feasible one, all
 feasible ones, infeasible ones after the reference was chosen, members beyond the reference, a
-point JSON cannot hold, and retention-pruned genomes. Also the migration that backfills old rows."""
+non-finite objective, a generation without a stored point, and retention-pruned genomes. Also the
+migration that backfills old rows."""
 
 from __future__ import annotations
 
+import math
 import uuid
 from typing import Any
 
@@ -29,7 +31,7 @@ OWNER = "history-points-test"
 N = 12
 # per generation: how many members are feasible (CV <= 0); None: all of them
 FEASIBLE = {1: 0, 2: 0, 3: 5, 4: None, 5: 0, 6: 7, 7: None, 8: 1, 9: None}
-NOT_FINITE_GEN = 8  # its one feasible member's objective is inf: the point is not stored
+NOT_FINITE_GEN = 8  # its one feasible member's objective is inf: stored and served as scored
 
 
 def _state(gen: int, n_var: int, n_constr: int) -> AlgorithmState:
@@ -37,7 +39,7 @@ def _state(gen: int, n_var: int, n_constr: int) -> AlgorithmState:
     F = rng.random((N, 2)) * np.array([1.0, 10.0]) / (1 + gen / 4)
     F[0] = [5.0, 50.0]  # beyond any reference: counted in the statistics, not in the hypervolume
     F[1] = F[2]  # a duplicate
-    n_feasible = FEASIBLE[gen]
+    n_feasible = FEASIBLE.get(gen)
     CV = np.zeros(N) if n_feasible is None else np.r_[np.zeros(n_feasible), rng.random(N - n_feasible) + 0.1]
     CV = CV[rng.permutation(N)]
     if gen == NOT_FINITE_GEN:
@@ -56,17 +58,27 @@ def _job(s: Session, problem: str, generations: int) -> int:
     job = validate_job({"problem": problem, "pop_size": N, "generations": 20, "seed": 1, "problem_config": config})
     job_id = repo.create_job(s, job=job).id
     assert repo.claim_job(s, owner=OWNER, lease_seconds=600, job_id=job_id) is not None
-    d = job.description
     for gen in range(1, generations + 1):
-        state = _state(gen, d.n_var, d.n_constr)
-        gen_store.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=state.X, keep_genomes=gen % 3 == 1)
-        gen_store.commit_generation(s, job_id=job_id, owner=OWNER, state=state)
+        _commit(s, job_id, gen)
     return job_id
 
 
+def _commit(s: Session, job_id: int, gen: int) -> None:
+    d = reads.get_job(s, job_id=job_id).description
+    state = _state(gen, d.n_var, d.n_constr)
+    gen_store.store_offspring(s, job_id=job_id, owner=OWNER, gen=gen, x=state.X, keep_genomes=gen % 3 == 1)
+    gen_store.commit_generation(s, job_id=job_id, owner=OWNER, state=state)
+
+
 def _points(s: Session, job_id: int) -> dict[int, Any]:
+    """The decoded points, by generation (None where none is stored)."""
+    return {p.gen: p.point for p in reads.history_points(s, job_id=job_id)}
+
+
+def _stored_bytes(s: Session, job_id: int) -> dict[int, bytes | None]:
     g = GenerationRow
-    return dict(s.execute(select(g.gen, g.history_point).where(g.job_id == job_id).order_by(g.gen)).all())
+    rows = s.execute(select(g.gen, g.history_point).where(g.job_id == job_id).order_by(g.gen)).all()
+    return {gen: None if b is None else bytes(b) for gen, b in rows}
 
 
 def _bodies(s: Session, job_id: int) -> list[str]:
@@ -101,18 +113,24 @@ def test_stored_points_are_the_scored_points_and_serve_the_same_bytes(sessions) 
             for gen, point in points.items():
                 CV = rows[gen].CV.reshape(-1)
                 F = rows[gen].F.reshape(len(CV), -1)
-                if gen == NOT_FINITE_GEN:
-                    assert point is None
-                    continue
                 assert point["n_feasible"] == int(np.sum(CV <= 0))
                 assert point["objectives"] == convergence.objective_stats(F, CV)[1]
                 assert convergence.stored_hypervolume(point, ref) == (True, convergence.hypervolume(F, CV, ref))
                 if problem == "cpg-gru" and gen < 3:  # before the first feasible generation: no reference yet
                     assert point["hv_reference"] is None and point["hypervolume"] is None
             if problem == "cpg-gru":
-                # chosen by generation 3 and carried on, also past the one point that was not stored
+                assert math.isinf(points[NOT_FINITE_GEN]["objectives"][0]["best"])
+                # chosen by generation 3 and carried on to the last
                 assert points[NOT_FINITE_GEN + 1]["hv_reference"] == {"ideal": ref.ideal.tolist(),
                                                                       "reference": ref.reference.tolist()}
+                # a generation committed without a point (older code): the next commit finds the
+                # reference from the first feasible generation instead
+                s.execute(update(GenerationRow).where(GenerationRow.job_id == job_id, GenerationRow.gen == 9)
+                          .values(history_point=None))
+                s.commit()
+                _commit(s, job_id, 10)
+                assert _points(s, job_id)[10]["hv_reference"] == points[NOT_FINITE_GEN + 1]["hv_reference"]
+                assert _points(s, job_id)[9] is None
             history = history_out(s, job_id, f"kept-{uuid.uuid4().hex}")
             kept = [p.genomes_retained for p in history.generations]
             assert any(kept) and not all(kept)
@@ -128,7 +146,7 @@ def test_old_generations_get_their_points_from_the_migration(blank_db_url: str) 
     sessions = session_factory(get_engine(blank_db_url))
     with sessions() as s:
         jobs = [_job(s, problem, len(FEASIBLE) - 1) for problem in ("cpg-gru", "zdt1")]
-        stored = {j: _points(s, j) for j in jobs}
+        stored = {j: _stored_bytes(s, j) for j in jobs}
         bodies = {j: _bodies(s, j) for j in jobs}
     dispose_engines()
     downgrade(blank_db_url, "0006")
@@ -147,12 +165,9 @@ def test_old_generations_get_their_points_from_the_migration(blank_db_url: str) 
     sessions = session_factory(get_engine(blank_db_url))
     with sessions() as s:
         for j in jobs:
-            assert _points(s, j) == stored[j]
+            assert _stored_bytes(s, j) == stored[j]
             assert _bodies(s, j) == bodies[j]
-            d = reads.get_job(s, job_id=j).description
             last = len(FEASIBLE)
-            state = _state(last, d.n_var, d.n_constr)
-            gen_store.store_offspring(s, job_id=j, owner=OWNER, gen=last, x=state.X, keep_genomes=False)
-            gen_store.commit_generation(s, job_id=j, owner=OWNER, state=state)
+            _commit(s, j, last)
             assert _points(s, j)[last] is not None
             assert _bodies(s, j) == _scored_at_read(s, j)

@@ -27,7 +27,7 @@ from alembic import op
 
 from service.jobs import convergence
 from service.jobs.description import ProblemDescription
-from service.storage.arrays import unpack_kept
+from service.storage.arrays import pack, unpack_kept
 
 revision = "0007"
 down_revision = "0006"
@@ -42,7 +42,7 @@ _jobs = sa.table("jobs", sa.column("id", sa.Integer()), sa.column("problem", sa.
                  sa.column("problem_description", sa.JSON()))
 _gens = sa.table("generations", sa.column("job_id", sa.Integer()), sa.column("gen", sa.Integer()),
                  sa.column("state", sa.String()), sa.column("pop_f", sa.LargeBinary()),
-                 sa.column("pop_cv", sa.LargeBinary()), sa.column("history_point", sa.JSON(none_as_null=True)))
+                 sa.column("pop_cv", sa.LargeBinary()), sa.column("history_point", sa.LargeBinary()))
 
 
 def _points(conn: sa.Connection, job_id: int, problem: str, description: dict[str, Any]) -> list[dict[str, Any]]:
@@ -60,12 +60,13 @@ def _points(conn: sa.Connection, job_id: int, problem: str, description: dict[st
         CV = unpack_kept(pop_cv).reshape(-1)
         F = unpack_kept(pop_f).reshape(len(CV), -1)
         ref = convergence.next_reference(static, ref, F, CV)
-        out.append({"k_job": job_id, "k_gen": int(gen), "point": convergence.score_generation(F, CV, ref)})
+        point = convergence.encode_point(convergence.score_generation(F, CV, ref))
+        out.append({"k_job": job_id, "k_gen": int(gen), "point": pack(point)})
     return out
 
 
 def upgrade() -> None:
-    column = sa.Column("history_point", sa.JSON(none_as_null=True), nullable=True)
+    column = sa.Column("history_point", sa.LargeBinary(), nullable=True)
     if op.get_bind().dialect.name == "sqlite":
         with op.batch_alter_table("generations", recreate="always", partial_reordering=[ORDER]) as batch:
             batch.add_column(column)
@@ -75,7 +76,7 @@ def upgrade() -> None:
     store = (
         _gens.update()
         .where(_gens.c.job_id == sa.bindparam("k_job"), _gens.c.gen == sa.bindparam("k_gen"))
-        .values(history_point=sa.bindparam("point", type_=sa.JSON(none_as_null=True)))
+        .values(history_point=sa.bindparam("point", type_=sa.LargeBinary()))
     )
     for job_id, problem, description in conn.execute(sa.select(_jobs.c.id, _jobs.c.problem,
                                                                _jobs.c.problem_description)).all():

@@ -92,8 +92,9 @@ def history_out(
     cached = {g: p for g in wanted if (p := HISTORY_POINTS.get((*key, g))) is not None}
     missing = [g for g in wanted if g not in cached]
     stored = reads.history_points(session, job_id=job_id, since_gen=since - 1, gens=missing) if missing else []
-    # a point stored at commit is served as it is; one without (a value JSON cannot hold) or scored
-    # against another reference than today's is scored from F and CV, as every point used to be
+    # a point stored at commit is served as it is; a generation without one (committed by code that
+    # stored none) or scored against another reference than today's is scored from F and CV, as
+    # every point used to be
     served = {r.gen: convergence.stored_hypervolume(r.point, ref) for r in stored if r.point is not None}
     unscored = [r.gen for r in stored if not served.get(r.gen, (False,))[0]]
     objectives = {r.gen: r for r in reads.history(session, job_id=job_id, gens=unscored)} if unscored else {}

@@ -171,7 +171,7 @@ def history(
 @dataclass(frozen=True)
 class StoredPoint:
     """One committed generation's counters, timings and the convergence point its commit stored
-    (`point` is None where the commit stored none: the history then scores F and CV itself)."""
+    (`convergence.decode_point`; None where none was stored: the history then scores F and CV itself)."""
 
     gen: int
     n_eval: int | None
@@ -198,7 +198,12 @@ def history_points(session: Session, *, job_id: int, since_gen: int = 0,
         .order_by(g.gen)
     ).all()
     return [StoredPoint(gen=r.gen, n_eval=r.n_eval, committed_at=r.committed_at, wall_s=r.wall_s, eval_s=r.eval_s,
-                        point=r.history_point, genomes_kept=bool(r.has_x)) for r in rows]
+                        point=None if r.history_point is None else _point(r.history_point),
+                        genomes_kept=bool(r.has_x)) for r in rows]
+
+
+def _point(blob: bytes) -> dict[str, Any]:
+    return convergence.decode_point(unpack_kept(blob))
 
 
 def generation_objectives(session: Session, *, job_id: int, gen: int) -> tuple[np.ndarray, np.ndarray] | None:
@@ -249,7 +254,7 @@ def commit_reference(
             select(GenerationRow.history_point).where(GenerationRow.job_id == job_id, GenerationRow.gen == gen - 1,
                                                       COMMITTED)).scalar_one_or_none()
         if point is not None:
-            previous = convergence.stored_reference(point)
+            previous = convergence.stored_reference(_point(point))
         else:
             first = first_feasible_objectives(session, job_id=job_id)
             previous = None if first is None else convergence.reference_from_population(first[1], first[2])
