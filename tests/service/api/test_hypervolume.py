@@ -1,4 +1,5 @@
-"""The hypervolume reference points and normalisation documented in service/api/hypervolume.py."""
+"""The hypervolume reference points and normalisation documented in service/jobs/convergence.py
+(re-exported by service/api/hypervolume.py)."""
 
 from __future__ import annotations
 
