@@ -110,9 +110,9 @@ def test_refined_genome_is_the_library_pairs_calibration(library_pair) -> None:
 
 @pytest.mark.parametrize("at", [0, 1, 2], ids=["slow anchor", "midway", "fast anchor"])
 def test_refined_genome_walks_both_anchors_and_midway(library_pair, at: int) -> None:
-    """8 s without a fall at the constant speed, mean speed within 10 % of the source's (measured on the
-    pinned floating-point profile, fit seed 1: +0 %, −1 %, −4 %). Not asserted because not true yet
-    (docs/cpg.md §7.4): Γ_T within 25 % of the source's (it is ≈ 5–7 times the source's)."""
+    """8 s without a fall at the constant speed, mean speed within 10 % of the source's (measured with the
+    MKL-free controller, fit seed 1: −2 %, −3 %, −4 %). Not asserted because not true yet
+    (docs/cpg.md §7.4): Γ_T within 25 % of the source's (it is ≈ 4–6 times the source's)."""
     x, period_model = anchors.initialised(anchors.REFINED)
     src = library_pair[at]
     problem = make_problem("cpg-gru", speed_start=src["v"], speed_end=src["v"], seconds=SECONDS,
