@@ -11,13 +11,13 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from service.api import hypervolume as hvmod
+from service.api.hypervolume import generation_hv, hv_reference
 from service.api.schemas import (
     HistoryOut,
     HistoryPoint,
     HVReferenceOut,
     ObjectiveStats,
 )
-from service.api.views.hv import generation_hv, hv_reference
 from service.jobs import convergence
 from service.storage import reads
 from service.storage.reads import JobView

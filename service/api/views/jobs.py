@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
+from service.api.hypervolume import generation_hv
 from service.api.schemas import (
     JobOut,
 )
-from service.api.views.hv import generation_hv
 from service.storage import reads
 
 

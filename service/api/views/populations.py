@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from sqlalchemy.orm import Session
 
+from service.api.hypervolume import generation_hv
 from service.api.schemas import (
     MemberOut,
     MembersOut,
@@ -12,7 +13,6 @@ from service.api.schemas import (
     PopulationOut,
 )
 from service.api.views.common import as_rows, finite_or_none, retention_note
-from service.api.views.hv import generation_hv
 from service.storage import reads
 from service.storage.reads import JobView
 
