@@ -1,4 +1,5 @@
-"""Opening a job's database for a CLI read (reports, figures): the database must already exist."""
+"""Opening a job's database for a CLI read (reports, figures): the database must already exist, at the
+schema this catgait reads (a read never migrates: that is `catgait db upgrade`, the user's decision)."""
 
 from __future__ import annotations
 
@@ -20,4 +21,16 @@ def existing_db(db_url: str) -> str:
         if not path or path == ":memory:" or not Path(path).is_file():
             raise CLIError(f"--db: no database at {path or '(empty path)'!s} (a report never creates one; "
                            "use --server, or the path of an existing catgait database)")
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from service.storage.engine import get_engine
+    from service.storage.migrate import SchemaNotCurrent, ensure_current
+
+    try:
+        ensure_current(get_engine(db_url))
+    except SchemaNotCurrent as exc:
+        raise CLIError(f"--db: {exc}") from None
+    except SQLAlchemyError as exc:
+        raise CLIError(f"--db: cannot open {url.render_as_string(hide_password=True)}: "
+                       f"{str(exc).splitlines()[0]}") from None
     return db_url

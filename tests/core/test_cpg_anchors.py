@@ -85,7 +85,7 @@ def test_optimised_refined_genome_tracks_the_ramp_its_seed_falls_on() -> None:
     problem = make_problem("cpg-gru", speed_start=0.2, speed_end=0.45, seconds=SECONDS, period_model=period_model)
     ev = problem.evaluate(x)
     assert ev.feasible and not ev.metrics["fell"]
-    assert ev.objectives[1] < 0.15  # RMS speed error, measured 0.063 m/s (the refined seed: 0.154, falls at 7.22 s)
+    assert ev.objectives[1] < 0.15  # RMS speed error, measured 0.053 m/s (the refined seed: 0.213, falls at 6.59 s)
 
 
 @pytest.fixture(scope="module")

@@ -84,3 +84,15 @@ def test_report_never_creates_a_database(tmp_path):
     r = run_cli("report", "1", "--db", f"sqlite:///{missing}", "--out", "out", cwd=tmp_path)
     assert r.returncode == 2 and "no database" in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == [], list(tmp_path.iterdir())
+
+
+def test_report_on_a_database_behind_the_schema_says_how_to_upgrade(tmp_path):
+    """A database an older catgait made: one line naming the revisions and `catgait db upgrade`, and
+    the file is left as it was (a read never migrates)."""
+    db = tmp_path / "old.sqlite"
+    upgrade(f"sqlite:///{db}", "0006")
+    before = db.read_bytes()
+    r = run_cli("report", "1", "--db", f"sqlite:///{db}", "--out", "out", cwd=tmp_path)
+    assert r.returncode == 2 and "catgait db upgrade" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert db.read_bytes() == before
