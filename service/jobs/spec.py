@@ -44,6 +44,11 @@ class JobSpec(BaseModel):
     steady_batch: int | None = Field(
         None, ge=1, le=100_000, description="steady-state mode: results per survival step (None: generational)"
     )
+    ask_ahead: int = Field(
+        0, ge=0, le=1,
+        description="steady-state mode: breed each step's offspring one step early, from the survivors before "
+        "the last tell, so the ask runs while evaluations are in flight (0: off; a different algorithm)",
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -75,6 +80,8 @@ class JobSpec(BaseModel):
             raise ValueError("seed_spread: needs seed_with_reference")
         if self.steady_batch is not None and self.steady_batch > self.pop_size:
             raise ValueError(f"steady_batch: at most pop_size ({self.pop_size}), got {self.steady_batch}")
+        if self.ask_ahead and self.steady_batch is None:
+            raise ValueError("ask_ahead: needs steady_batch (steady-state mode)")
         if "seconds" in self.problem_config:  # one spelling; stored jobs were rewritten by migration 0004
             raise ValueError("problem_config.seconds: set the trial length with trial_seconds")
         return self

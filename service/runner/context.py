@@ -182,20 +182,23 @@ class JobContext:
         new_keys: np.ndarray | None = None,
         keep_offspring_of: Collection[int] | None = None,
         behind: bool = False,
+        ended: float | None = None,
     ) -> None:
         """Update the archive with what was told and commit generation `gen` (one transaction).
 
         With `behind`, the transaction runs on its own session and thread while the caller goes on
         (asking the next generation's offspring, which needs only the told algorithm in memory), and
         `settle()` waits for it: the caller settles before its next write, so the database sees the
-        same writes in the same order as with a commit in place."""
+        same writes in the same order as with a commit in place. `ended`: when the generation's own
+        work ended (`perf_counter`), for a commit issued later (`ask_ahead`); default now."""
         self.settle()
         change = self.archive.update(
             gen=gen, X=X, F=F, G=G, cap=self.spec.effective_archive_size, failed=failed, new_keys=new_keys
         )
         write = functools.partial(
             gen_store.commit_generation, job_id=self.job_id, owner=self.owner, state=state, archive=change,
-            wall_s=time.perf_counter() - started, eval_s=eval_s, keep_offspring_of=keep_offspring_of,
+            wall_s=(time.perf_counter() if ended is None else ended) - started, eval_s=eval_s,
+            keep_offspring_of=keep_offspring_of,
         )
         if behind and self.sessions is not None:
             self._behind = _CommitBehind(self.sessions, gen, write)

@@ -21,6 +21,7 @@ from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from catgait_core.problems.registry import make_problem
+from service.runner.ahead import run_ahead
 from service.runner.algorithm import Nsga2Driver
 from service.runner.archive import Archive
 from service.runner.context import Heartbeat, JobContext, RunResult
@@ -136,7 +137,7 @@ class JobRunner:
                     sessions=self.sessions,
                 )
                 if spec.steady_batch is not None:
-                    return run_steady(ctx, state)
+                    return (run_ahead if spec.ask_ahead else run_steady)(ctx, state)
                 driver = Nsga2Driver.restore(spec, problem, state) if state else Nsga2Driver(spec, problem)
                 try:
                     while True:

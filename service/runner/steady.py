@@ -30,6 +30,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from pymoo.core.population import Population
@@ -55,9 +56,10 @@ Key = tuple[int, int]  # (generation that created the offspring, its index there
 class SteadyDriver(Nsga2Driver):
     """NSGA-II asked for any number of offspring and told any batch of evaluated ones."""
 
-    def ask_step(self, m: int) -> np.ndarray:
-        """`m` offspring of the next step from the current survivors (0 allowed near the end)."""
-        gen = self.next_gen
+    def ask_step(self, m: int, gen: int | None = None) -> np.ndarray:
+        """`m` offspring of step `gen` (default: the next step) from the current survivors (0 allowed
+        near the end); `gen` is later than the next step when the ask runs ahead (`ask_ahead`)."""
+        gen = self.next_gen if gen is None else gen
         algo = self.algorithm
         if m == 0:
             off = Population.new("X", np.empty((0, self.problem.n_var)))
@@ -79,8 +81,9 @@ class SteadyDriver(Nsga2Driver):
         asked = np.array(self._off.get("X"), dtype=np.float64).reshape(len(self._off), self.problem.n_var)
         stored = np.ascontiguousarray(X, dtype=np.float64).reshape(-1, self.problem.n_var)
         if asked.shape != stored.shape or asked.tobytes() != stored.tobytes():
+            gen = int(self._off.get("origin")[0, 0]) if len(self._off) else self.next_gen
             raise DeterminismError(
-                f"step {self.next_gen}: restored algorithm asked for offspring that differ from the stored ones"
+                f"step {gen}: restored algorithm asked for offspring that differ from the stored ones"
             )
 
     def tell_step(self, keys: np.ndarray, X: np.ndarray, F: np.ndarray, G: np.ndarray) -> None:
@@ -89,10 +92,13 @@ class SteadyDriver(Nsga2Driver):
         batch.set("origin", np.asarray(keys, dtype=np.int64).reshape(len(keys), 2))
         self._tell_evaluated(batch, F, G)
 
-    def capture_step(self, applied: list[Key], inflight: list[Key]) -> AlgorithmState:
-        """`capture()` plus the step's bookkeeping, stored with the RNG state (`steady` key)."""
+    def capture_step(self, applied: list[Key], inflight: list[Key], ahead: int | None = None) -> AlgorithmState:
+        """`capture()` plus the step's bookkeeping, stored with the RNG state (`steady` key); `ahead`:
+        how many offspring of the next step were already asked and stored (`ask_ahead` only)."""
         st = self.capture()
-        book = {"applied": [list(k) for k in applied], "inflight": [list(k) for k in inflight]}
+        book: dict[str, Any] = {"applied": [list(k) for k in applied], "inflight": [list(k) for k in inflight]}
+        if ahead is not None:
+            book["ahead"] = int(ahead)
         return replace(st, rng_state={**st.rng_state, "steady": book})
 
     @classmethod
@@ -107,6 +113,13 @@ def bookkeeping(state: AlgorithmState) -> tuple[list[Key], list[Key]]:
     """(applied, inflight) keys recorded with a committed step (generation 1: none)."""
     book = state.rng_state.get("steady") or {}
     return [tuple(k) for k in book.get("applied", [])], [tuple(k) for k in book.get("inflight", [])]
+
+
+def asked_ahead(state: AlgorithmState) -> int | None:
+    """How many offspring of the step after this commit were asked before it (`ask_ahead`), None if
+    that step is still to be asked (generation 1, or a job without `ask_ahead`)."""
+    book = state.rng_state.get("steady") or {}
+    return None if "ahead" not in book else int(book["ahead"])
 
 
 def asked_count(spec: JobSpec, committed: int, inflight: int) -> int:
@@ -234,8 +247,11 @@ def replay(
 
     `applied[j]`: the keys step j + 2 applied, in order (as recorded in its commit). None: results
     arrive in submission order (what the serial evaluator does). Genomes are what the algorithm
-    asks and `evaluate(x) -> (F, G)` scores them, so the run is a function of seed and order only."""
+    asks and `evaluate(x) -> (F, G)` scores them, so the run is a function of seed and order only.
+    With `spec.ask_ahead` each step's offspring are asked one step early (see `ahead.py`): step k + 1
+    from the survivors of step k - 1, submitted after tell k."""
     assert spec.steady_batch is not None
+    b = spec.steady_batch
     d = Nsga2Driver(spec, problem)
     X = d.ask()
     scores = [evaluate(x) for x in X]
@@ -243,11 +259,15 @@ def replay(
     states = [d.capture()]
     driver = SteadyDriver.restore(spec, problem, states[0])
     flight: dict[Key, np.ndarray] = {}
+    ahead: np.ndarray | None = None
     for j in range(spec.generations - 1):
         committed = driver.next_gen - 1
-        Xs = driver.ask_step(asked_count(spec, committed, len(flight)))
+        Xs = driver.ask_step(asked_count(spec, committed, len(flight))) if ahead is None else ahead
         flight.update({(committed + 1, i): x for i, x in enumerate(Xs)})
-        batch = list(flight)[: spec.steady_batch] if applied is None else [tuple(k) for k in applied[j]]
+        ahead = None
+        if spec.ask_ahead and committed + 2 <= spec.generations:  # bred before this step's tell
+            ahead = driver.ask_step(asked_count(spec, committed + 1, len(flight) - b), gen=committed + 2)
+        batch = list(flight)[:b] if applied is None else [tuple(k) for k in applied[j]]
         xs = [flight.pop(k) for k in batch]
         scores = [evaluate(x) for x in xs]
         driver.tell_step(

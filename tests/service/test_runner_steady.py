@@ -18,9 +18,10 @@ import pytest
 from sqlalchemy import func, select
 
 from catgait_core.problems.registry import make_problem
-from service.jobs.spec import validate_job
+from service.jobs.spec import SpecError, validate_job
+from service.jobs.state import AlgorithmState
 from service.runner.runner import JobRunner
-from service.runner.steady import bookkeeping, replay
+from service.runner.steady import asked_ahead, bookkeeping, replay
 from service.storage import reads
 from service.storage import repository as repo
 from service.storage.arrays import rng_state_from_json, unpack
@@ -80,8 +81,18 @@ def test_spec_validates_steady_batch() -> None:
         validate_job(_spec(steady_batch=0))
 
 
-def test_serial_steady_run_equals_in_memory_runs(sessions) -> None:  # type: ignore[no-untyped-def]
-    data = _spec()
+def test_spec_validates_ask_ahead() -> None:
+    assert validate_job(_spec()).spec.ask_ahead == 0  # off unless asked for
+    for bad in (2, -1, "soon", 0.5):
+        with pytest.raises(SpecError, match="^ask_ahead:"):
+            validate_job(_spec(ask_ahead=bad))
+    with pytest.raises(SpecError, match="^ask_ahead: needs steady_batch"):
+        validate_job({k: v for k, v in _spec(ask_ahead=1).items() if k != "steady_batch"})
+
+
+@pytest.mark.parametrize("ask_ahead", [0, 1])
+def test_serial_steady_run_equals_in_memory_runs(sessions, ask_ahead: int) -> None:  # type: ignore[no-untyped-def]
+    data = _spec(ask_ahead=1) if ask_ahead else _spec()
     with sessions() as s:
         job_id = repo.create_job(s, job=validate_job(data)).id
     runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=5, heartbeat_seconds=0.2)
@@ -97,6 +108,15 @@ def test_serial_steady_run_equals_in_memory_runs(sessions) -> None:  # type: ign
     _assert_equal_run(rows, replay(spec, problem, evaluate))  # and serial order needs no record
     final = rows[-1]
     assert unpack(final.pop_x).tobytes() == replay(spec, problem, evaluate)[-1].X.tobytes()
+    # the lagged ask is recorded with each step after the first, and is a different algorithm
+    aheads = [asked_ahead(state_of(r)) for r in rows]
+    if not ask_ahead:
+        assert set(aheads) == {None}
+    else:  # each commit but the first and last names the next step's offspring, stored before it
+        assert aheads[0] is None and aheads[-1] is None
+        assert aheads[1:-1] == [r.n_offspring for r in rows[2:]]
+        other = replay(validate_job(_spec()).spec, problem, evaluate)
+        assert unpack(final.pop_x).tobytes() != other[-1].X.tobytes()
     # every applied result is a stored evaluation, and only applied or still in flight ones exist
     _, inflight = bookkeeping_of(final)
     with sessions() as s:
@@ -109,13 +129,15 @@ def test_serial_steady_run_equals_in_memory_runs(sessions) -> None:  # type: ign
     assert kept <= {1, 4, 8}
 
 
-def bookkeeping_of(row: GenerationRow):  # type: ignore[no-untyped-def]
-    from service.jobs.state import AlgorithmState
+def state_of(row: GenerationRow) -> AlgorithmState:
+    """The bookkeeping part of a committed row's state (what resume reads of it)."""
+    return AlgorithmState(gen=row.gen, X=np.empty(0), F=np.empty(0), G=np.empty(0), CV=np.empty(0),
+                          rank=np.empty(0), crowding=np.empty(0), origin=np.empty(0),
+                          rng_state=rng_state_from_json(row.rng_state), n_iter=0, n_eval=0)
 
-    st = AlgorithmState(gen=row.gen, X=np.empty(0), F=np.empty(0), G=np.empty(0), CV=np.empty(0), rank=np.empty(0),
-                        crowding=np.empty(0), origin=np.empty(0), rng_state=rng_state_from_json(row.rng_state),
-                        n_iter=0, n_eval=0)
-    return bookkeeping(st)
+
+def bookkeeping_of(row: GenerationRow):  # type: ignore[no-untyped-def]
+    return bookkeeping(state_of(row))
 
 
 LEASE = ["--lease-seconds", "1.2", "--heartbeat-seconds", "0.2", "--poll-seconds", "0.1"]
@@ -131,10 +153,13 @@ def _progress(sessions, job_id: int) -> tuple[str, int, int]:  # type: ignore[no
 
 
 @pytest.mark.slow
-def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize("ask_ahead", [0, 1])
+def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path, ask_ahead: int) -> None:
     log = tmp_path / "evals.log"
     data = _spec(pop_size=12, generations=10, steady_batch=4, keep_every_k=1,
                  problem_config={"n_var": 6, "eval_delay": 0.02, "eval_log": str(log)})
+    if ask_ahead:  # offspring bred one step early: killed between any two of its writes, same populations
+        data["ask_ahead"] = 1
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
         job_id = repo.create_job(s, job=validate_job(data)).id

@@ -1,0 +1,241 @@
+"""Steady-state NSGA-II with the ask one step ahead (`ask_ahead: 1`): each step's offspring are bred
+while the previous step's evaluations are in flight, so the gap between a step's last result and the
+next dispatch holds the tell, the lease renewal and the dispatch, and not the ask (pymoo's mating,
+≈ 0.1 s at population 1000) nor the commit.
+
+Why a separate loop: in `steady.py` an ask follows its tell and is submitted at once, so the ask
+can only run in that gap. Here step k + 1's offspring are asked from the survivors of step k - 1
+(one step of lag in selection), which exist before step k's batch is in. On the job's one generator
+the order of the draws is fixed, and with it the bits of every population:
+
+    tell 1 (initial population), ask 2 from P1, ask 3 from P1, tell 2, ask 4 from P2, tell 3, ...
+
+i.e. ask k + 1 follows tell k - 1 and precedes tell k. The counts are those of `steady_batch`'s
+algorithm (`asked_count` of the in-flight set as it will stand after tell k), and results are
+applied in arrival order as there.
+
+What resume needs is in commit k: the survivors P_k and the generator after tell k (before ask
+k + 2), the batch applied, the keys in flight, and `ahead`, the number of step k + 1's offspring:
+those were asked and stored (row k + 1, pending) before commit k was written, so a restarted
+runner restores commit k, reloads them, submits them after what is in flight and asks step k + 2
+again (checked against row k + 2 when it was stored before the kill). `replay()` recomputes a run.
+
+In time, step k + 1 runs: renew the lease, dispatch step k + 1's offspring, start commit k on its
+own thread (`JobContext.commit(behind=True)`) and ask step k + 2 on another (it reads the told
+algorithm, which nothing else touches until both are joined), hand step k + 1's results to the
+writer until `steady_batch` are in, join the ask, tell. A step may thus be dispatched before the
+previous commit is durable; after a kill its results are found when its offspring are stored again
+(read with them, applied first, in index order), so none is evaluated twice.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import nullcontext
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from service import telemetry
+from service.jobs.state import AlgorithmState
+from service.runner.algorithm import Nsga2Driver
+from service.runner.context import JobContext, RunResult
+from service.runner.generation import run_generation
+from service.runner.steady import Key, SteadyDriver, _Pending, asked_ahead, asked_count, bookkeeping
+from service.storage import generations as gen_store
+from service.storage import reads
+from service.storage import repository as repo
+from workers.base import EvalTask
+from workers.stream import open_stream
+
+log = logging.getLogger("catgait.runner")
+
+
+@dataclass
+class _Asked:
+    """One step's offspring, stored, with the results a killed run already stored for them."""
+
+    gen: int
+    X: np.ndarray
+    stored: dict[int, reads.StoredResult]
+
+
+def _ask_and_store(ctx: JobContext, driver: SteadyDriver, gen: int, m: int, fresh: bool) -> _Asked:
+    """Ask step `gen`'s `m` offspring, store them (the stored ones win, checked equal) and read any
+    result stored for them; on its own session (`fresh`) when it runs beside the runner thread."""
+    X = driver.ask_step(m, gen=gen)
+    opened: Any = ctx.sessions() if fresh and ctx.sessions is not None else nullcontext(ctx.session)
+    with opened as s:
+        X = gen_store.store_offspring(
+            s, job_id=ctx.job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=gen % ctx.spec.keep_every_k == 0
+        )
+        driver.replace_offspring(X)
+        with repo.reading(s):
+            stored = reads.load_results(s, job_id=ctx.job_id, gen=gen)
+    return _Asked(gen, X, stored)
+
+
+def _reloaded(ctx: JobContext, gen: int, n: int) -> _Asked:
+    """Step `gen`'s offspring as stored before the commit that recorded them as asked ahead."""
+    with repo.reading(ctx.session):
+        genomes = reads.load_offspring_genomes(ctx.session, job_id=ctx.job_id, keys=[(gen, i) for i in range(n)])
+    X = np.stack([genomes[(gen, i)] for i in range(n)]) if n else np.empty((0, ctx.problem.n_var))
+    return _Asked(gen, X, {})  # its stored results are read with the rest of the in-flight set
+
+
+def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
+    """The steady-state loop with the ask one step ahead (see the module docstring)."""
+    spec, problem, s, job_id = ctx.spec, ctx.problem, ctx.session, ctx.job_id
+    assert spec.steady_batch is not None and spec.ask_ahead == 1
+    b = spec.steady_batch
+    if state is None:  # the initial population: one generation with a barrier
+        first = Nsga2Driver(spec, problem)
+        reason = run_generation(ctx, 1, first)
+        if reason is not None:
+            return ctx.halt(reason)
+        state = first.capture()
+    driver = SteadyDriver.restore(spec, problem, state)
+    _, inflight_keys = bookkeeping(state)
+    with repo.reading(s):
+        genomes = reads.load_offspring_genomes(s, job_id=job_id, keys=inflight_keys)
+    pending: dict[Key, _Pending] = {k: _Pending(genomes[k]) for k in inflight_keys}  # in flight, in order
+    n_ahead = asked_ahead(state)
+    nxt = None if n_ahead is None else _reloaded(ctx, driver.next_gen, n_ahead)
+    arrived: list[Key] = []  # results in, not yet applied, in arrival order
+    tokens: dict[int, Key] = {}  # EvalTask.index -> key, for what is submitted and not back yet
+    submitted: set[Key] = set()
+    next_token = 0
+    first_step = True
+    told: dict[str, Any] | None = None  # the last tell's commit, issued behind the next dispatch
+    asking: Future[_Asked] | None = None
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"ask-ahead-job-{job_id}")
+    stream = open_stream(ctx.evaluator, ctx.pspec)
+
+    def stop(reason: str) -> RunResult:
+        """End the run: the ask and the commit behind finish first; a told step is committed unless
+        the lease is gone (then its results are applied again by whoever resumes)."""
+        if asking is not None:
+            asking.exception()  # waits; a failure no longer matters
+        ctx.settle()
+        if told is not None and reason != "lost":
+            ctx.commit(**told)
+        return ctx.halt(reason)
+
+    try:
+        while True:
+            committed = driver.next_gen - 1
+            if committed >= spec.generations:
+                if told is not None:
+                    ctx.commit(**told)
+                ctx.settle()
+                return ctx.complete()
+            ctx.settle()  # the commit behind, before the lease is renewed (it holds the job's row)
+            reason = ctx.renew()
+            if reason is not None:
+                return stop(reason)
+            t0 = time.perf_counter()
+            gen = committed + 1
+            if nxt is None:  # the first step after the initial population: nothing asked ahead yet
+                nxt = _ask_and_store(ctx, driver, gen, asked_count(spec, committed, len(pending)), fresh=False)
+            assert nxt.gen == gen
+            new = [(gen, i) for i in range(len(nxt.X))]
+            for (_, i), x in zip(new, nxt.X, strict=True):
+                pending[(gen, i)] = _Pending(x, nxt.stored.get(i))
+            if first_step:  # after a restart: results stored before the kill come first, in flight order
+                first_step = False
+                with repo.reading(s):
+                    for g in sorted({g for g, _ in pending}):
+                        for i, res in reads.load_results(s, job_id=job_id, gen=g).items():
+                            if (g, i) in pending:
+                                pending[(g, i)].result = res
+                arrived = [k for k, p in pending.items() if p.result is not None]
+            else:
+                arrived += [k for k in new if pending[k].result is not None]
+            todo = [k for k, p in pending.items() if p.result is None and k not in submitted]
+            for g in sorted({g for g, _ in todo}):
+                gen_store.mark_dispatched(s, job_id=job_id, gen=g, indices=[i for gg, i in todo if gg == g])
+            tasks = []
+            for k in todo:
+                tokens[next_token] = k
+                submitted.add(k)
+                tasks.append(EvalTask(index=next_token, x=pending[k].x))
+                next_token += 1
+            if tasks:
+                stream.submit(tasks)
+            telemetry.set_inflight(len(submitted))
+            if told is not None:  # the previous step's commit, now that this step's work is out
+                ctx.commit(**told, behind=True)
+                told = None
+            nxt = None
+            if gen + 1 <= spec.generations:  # step gen + 1, from the survivors before this step's tell
+                m = asked_count(spec, gen, len(pending) - b)
+                asking = pool.submit(_ask_and_store, ctx, driver, gen + 1, m, True)
+            eval_s = 0.0
+            while len(arrived) < b:
+                t = time.perf_counter()
+                outcome = stream.next()
+                eval_s += time.perf_counter() - t
+                key = tokens.pop(outcome.index)
+                submitted.discard(key)
+                pending[key].result = ctx.store(key[0], replace(outcome, index=key[1]))
+                arrived.append(key)
+                telemetry.set_inflight(len(submitted))
+                if ctx.reason() is not None:
+                    ctx.writer.flush()
+                    return stop(ctx.reason() or "stopped")
+            if asking is not None:
+                nxt, asking = asking.result(), None
+            told = _tell(ctx, driver, pending, arrived, b, gen, t0, eval_s, nxt)
+    finally:
+        if asking is not None:
+            asking.exception()
+        pool.shutdown(wait=True)
+        stream.close()
+        telemetry.set_inflight(0)
+        ctx.settle()
+
+
+def _tell(
+    ctx: JobContext,
+    driver: SteadyDriver,
+    pending: dict[Key, _Pending],
+    arrived: list[Key],
+    b: int,
+    gen: int,
+    started: float,
+    eval_s: float,
+    nxt: _Asked | None,
+) -> dict[str, Any]:
+    """Apply the first `b` arrived results (taken off `pending` and `arrived`) and return the keyword
+    arguments of their step's commit, which the caller issues after the next dispatch."""
+    s, job_id = ctx.session, ctx.job_id
+    for g, i in ctx.writer.flush():  # a retry brought a different result: the first stored one wins
+        with repo.reading(s):
+            stored = reads.load_results(s, job_id=job_id, gen=g)
+        pending[(g, i)].result = stored[i]
+    batch = arrived[:b]
+    del arrived[:b]
+    applied = [pending.pop(k) for k in batch]
+    results = [p.result for p in applied if p.result is not None]
+    assert len(results) == len(applied)  # every key of the batch has arrived
+    keys = np.array(batch, dtype=np.int64).reshape(len(batch), 2)
+    Xb = np.stack([p.x for p in applied])
+    F = np.stack([r.f for r in results])
+    G = np.stack([r.g for r in results]).reshape(len(batch), ctx.problem.n_constr)
+    driver.tell_step(keys, Xb, F, G)
+    return {
+        "gen": gen,
+        "state": driver.capture_step(batch, list(pending), None if nxt is None else len(nxt.X)),
+        "X": Xb,
+        "F": F,
+        "G": G,
+        "failed": np.array([r.status == "failed" for r in results]),
+        "started": started,
+        "eval_s": eval_s,
+        "new_keys": keys,
+        "keep_offspring_of": {g for g, _ in pending},
+        "ended": time.perf_counter(),
+    }
