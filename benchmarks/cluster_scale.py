@@ -28,6 +28,9 @@ completes, so every generation's commit and lease renewal is in it):
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
 
+`--batch B --ask-ahead` runs the steady-state job with `ask_ahead: 1` (docs/scale.md, "The ask one
+step ahead").
+
 `--node-dispatch` runs the evaluator's node-level dispatch instead: each slot host is a node whose
 slots are its rollout pool (`workers/simulated.py`), sent its share in one call, results streamed
 back in batches gathered over `--linger` seconds.
@@ -90,14 +93,17 @@ def postgres_db(keep: bool = False) -> contextlib.AbstractContextManager[str]:
 
 
 def job_spec(problem: str, pop: int, generations: int, seed: int, batch: int | None = None,
-             problem_config: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The job: `generations` generations' worth of evaluations (steady-state: in steps of `batch`)."""
+             problem_config: dict[str, Any] | None = None, ask_ahead: int = 0) -> dict[str, Any]:
+    """The job: `generations` generations' worth of evaluations (steady-state: in steps of `batch`,
+    with `ask_ahead` each step's offspring bred one step early)."""
     spec: dict[str, Any] = {"problem": problem, "pop_size": pop, "generations": generations, "seed": seed}
     if problem_config:
         spec["problem_config"] = dict(problem_config)
     if batch is not None:
         spec["steady_batch"] = batch
         spec["generations"] = 1 + -(-(generations - 1) * pop // batch)
+        if ask_ahead:
+            spec["ask_ahead"] = ask_ahead
     if problem == "cpg-gru":
         spec["keep_every_k"] = 200  # the retention docs/storage.md recommends at this genome size
     return spec
@@ -164,12 +170,13 @@ def run_scale(
     problem_config: dict[str, Any] | None = None,
     node_dispatch: bool = False,
     linger: float = 0.05,
+    ask_ahead: int = 0,
 ) -> ScaleResult:
     """One simulated run on an already connected Ray (see the module docstring for the figures)."""
     import ray
 
     from catgait_core.problems.fixed_speed import FixedSpeedProblem
-    from service.runner import algorithm, context, runner, steady, writer
+    from service.runner import ahead, algorithm, context, runner, steady, writer
     from service.storage import generations as gen_store
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
@@ -183,7 +190,7 @@ def run_scale(
     assert ray.is_initialized()
     sessions = session_factory(get_engine(url))
     with sessions() as s:
-        spec = job_spec(problem, pop, generations, seed, batch, problem_config)
+        spec = job_spec(problem, pop, generations, seed, batch, problem_config, ask_ahead)
         job_id = repo.create_job(s, job=validate_job(spec)).id
     evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None,
                                       chunk_size=chunk, node_dispatch=node_dispatch, linger_s=linger)
@@ -228,7 +235,7 @@ def run_scale(
         context.JobContext.complete = timed  # type: ignore[method-assign]
         return lambda: setattr(context.JobContext, "complete", original)
 
-    undo += [starts(runner), starts(steady), completes()]
+    undo += [starts(runner), starts(steady), starts(ahead), completes()]
     try:
         job_runner = runner.JobRunner(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)
         prof = cProfile.Profile() if profile else None
@@ -262,7 +269,8 @@ def run_scale(
     # after the initial population (the same barrier in both modes): what a long run sees
     wall2 = sum(g.wall_s for g in gens if g.gen > 1)
     busy2 = sum(e.duration_s for e in evs if e.gen > 1) / (workers * wall2) if wall2 > 0 else float("nan")
-    mode = ("generational" if batch is None else f"steady/{batch}") + ("+node" if node_dispatch else "")
+    mode = ("generational" if batch is None else f"steady/{batch}") + ("+ahead" if ask_ahead else "")
+    mode += "+node" if node_dispatch else ""
     return ScaleResult(
         workers=workers,
         pop=pop,
@@ -317,6 +325,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="node-level dispatch: each slot host is a node, sent its share in one streaming call")
     ap.add_argument("--linger", type=float, default=0.05,
                     help="with --node-dispatch: seconds a node gathers finished results into one batch")
+    ap.add_argument("--ask-ahead", action="store_true",
+                    help="with --batch: the job's ask_ahead option (each step's offspring bred one step early, "
+                         "while the previous step is evaluated)")
     ap.add_argument("--profile", default=None, metavar="PATH",
                     help="cProfile the runner thread (ask, tell, commit, dispatch) into PATH (pstats format)")
     ap.add_argument("--problem-config", default=None, metavar="JSON",
@@ -336,6 +347,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.linger < 0:
         print("cluster_scale: --linger must be at least 0", file=sys.stderr)
+        return 2
+    if args.ask_ahead and args.batch is None:
+        print("cluster_scale: --ask-ahead needs --batch (steady-state mode)", file=sys.stderr)
         return 2
     if args.batch is not None and not 1 <= args.batch <= args.pop:
         print("cluster_scale: --batch must be between 1 and --pop", file=sys.stderr)
@@ -365,6 +379,7 @@ def main(argv: list[str] | None = None) -> int:
             problem_config=problem_config,
             node_dispatch=args.node_dispatch,
             linger=args.linger,
+            ask_ahead=int(args.ask_ahead),
         )
     steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "

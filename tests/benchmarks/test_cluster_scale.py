@@ -16,8 +16,9 @@ from sqlalchemy import select
 from catgait_core.problems.registry import make_problem
 from service.jobs.spec import validate_job
 from service.runner.algorithm import Nsga2Driver
+from service.runner.steady import replay
 from service.storage import reads
-from service.storage.arrays import unpack
+from service.storage.arrays import rng_state_from_json, unpack
 from service.storage.engine import get_engine, session_factory
 from service.storage.models import EvaluationRow, GenerationRow
 from tests.benchmarks.loader import load
@@ -111,6 +112,33 @@ def test_chunked_simulated_run_is_the_in_memory_run(pg_db_url: str, ray_local: N
                 assert unpack(pop_x).tobytes() == st.X.tobytes()
 
 
+def test_ask_ahead_simulated_run_is_its_replay(pg_db_url: str, ray_local: None) -> None:
+    """`--batch 4 --ask-ahead` over node dispatch: every step's survivors are the in-memory replay of
+    the application order the steps recorded (arrival order is Ray's), with the lagged ask."""
+    cs = _module()
+    r = cs.run_scale(pg_db_url, workers=6, pop=8, genes=43, generations=3, time_scale=0.02, hosts=2, seed=5,
+                     batch=4, node_dispatch=True, ask_ahead=1)
+    assert r.mode == "steady/4+ahead+node"
+    records = load_records(cs.DATA / "rollouts_fixed-speed.json", cs.PHASES["late"])
+    spec = validate_job(cs.job_spec("fixed-speed", 8, 3, 5, batch=4, ask_ahead=1)).spec
+    assert spec.ask_ahead == 1 and spec.steady_batch == 4
+    problem = make_problem(spec.problem, **spec.problem_kwargs())
+
+    def evaluate(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rec = pick(records, x)
+        return np.asarray(rec["objectives"]), np.asarray(rec["constraints"])
+
+    sessions = session_factory(get_engine(pg_db_url))
+    with sessions() as s:
+        rows = s.execute(select(GenerationRow.gen, GenerationRow.pop_f, GenerationRow.rng_state)
+                         .where(GenerationRow.job_id == r.job_id).order_by(GenerationRow.gen)).all()
+    applied = [rng_state_from_json(rs)["steady"]["applied"] for _, _, rs in rows[1:]]
+    ref = replay(spec, problem, evaluate, applied)
+    assert [g for g, _, _ in rows] == [st.gen for st in ref] == list(range(1, spec.generations + 1))
+    for (_, pop_f, _), st in zip(rows, ref, strict=True):
+        assert unpack(pop_f).tobytes() == st.F.tobytes()
+
+
 def test_bad_options_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     cs = _module()
     assert cs.main(["--genes", "44"]) == 2
@@ -119,4 +147,5 @@ def test_bad_options_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert cs.main(["--node-dispatch", "--chunk", "2"]) == 2
     assert cs.main(["--node-dispatch", "--linger", "-1"]) == 2
     assert cs.main(["--problem-config", "{not json"]) == 2
+    assert cs.main(["--ask-ahead"]) == 2  # steady-state only
     assert "must" in capsys.readouterr().err
