@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import random
+import threading
 import time
 from pathlib import Path
 
@@ -127,6 +128,33 @@ def test_serial_steady_run_equals_in_memory_runs(sessions, ask_ahead: int) -> No
             GenerationRow.job_id == job_id, GenerationRow.offspring_x.is_not(None)))}
     assert set(applied_keys) <= stored <= set(applied_keys) | set(inflight)
     assert kept <= {1, 4, 8}
+
+
+def test_ask_ahead_paused_mid_step_resumes_to_the_serial_run(sessions) -> None:  # type: ignore[no-untyped-def]
+    """A pause lands while a step is evaluated, its offspring asked ahead and the last commit behind
+    it: the run stops with what it committed, and resumed it ends where the uninterrupted run does."""
+    data = _spec(ask_ahead=1, problem_config={"n_var": 5, "eval_delay": 0.01})
+    with sessions() as s:
+        job_id = repo.create_job(s, job=validate_job(data)).id
+    runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=5, heartbeat_seconds=0.05)
+    out: list = []  # type: ignore[type-arg]
+    t = threading.Thread(target=lambda: out.append(runner.run_forever(job_id=job_id, once=True)))
+    t.start()
+    deadline = time.monotonic() + 30
+    while _progress(sessions, job_id)[1] < 4:
+        assert time.monotonic() < deadline and t.is_alive(), "no progress"
+        time.sleep(0.002)
+    with sessions() as s:
+        repo.set_status(s, job_id=job_id, action="pause")
+    t.join(30)
+    assert out[0][0].outcome == "paused"
+    status, done, _ = _progress(sessions, job_id)
+    assert status == "paused" and 4 <= done < 9
+    with sessions() as s:
+        repo.set_status(s, job_id=job_id, action="resume")
+    assert runner.run_forever(job_id=job_id, once=True)[0].outcome == "completed"
+    spec, problem, evaluate = _scorer(data)
+    _assert_equal_run(_committed(sessions, job_id), replay(spec, problem, evaluate))
 
 
 def state_of(row: GenerationRow) -> AlgorithmState:
