@@ -172,7 +172,8 @@ def cmd_submit(args: argparse.Namespace) -> int:
     for key, value in (("pop_size", args.pop), ("generations", args.generations), ("seed", args.seed),
                        ("trial_seconds", args.seconds), ("name", args.name), ("keep_every_k", args.keep_every),
                        ("crossover_prob", args.crossover_prob), ("mutation_prob", args.mutation_prob),
-                       ("seed_spread", args.seed_spread)):
+                       ("seed_spread", args.seed_spread), ("steady_batch", args.steady_batch),
+                       ("ask_ahead", args.ask_ahead)):
         if value is not None:
             spec[key] = value
     if args.seed_reference:
@@ -314,6 +315,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--mutation-prob", type=float, help="PM probability per offspring (default 0.1, the thesis's)")
     p.add_argument("--seed-spread", type=float,
                    help="with --seed-reference: fill gen 1 with noisy copies of the seeds (fraction of each range)")
+    p.add_argument("--steady-batch", type=int, metavar="B",
+                   help="steady-state NSGA-II: apply results in batches of B as they arrive (default: generational)")
+    p.add_argument("--ask-ahead", type=int, metavar="0|1",
+                   help="with --steady-batch: 1 breeds each step's offspring one step early, while the previous "
+                        "step is evaluated (docs/scale.md)")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                    help="problem config entry (`catgait problems NAME` lists the keys)")
     p.add_argument("--name", help="display name")

@@ -94,6 +94,8 @@ def test_health_and_openapi_document(client: httpx.Client) -> None:
         ({"problem": "zdt1", "problem_config": {"eval_delay": 3600}}, "eval_delay"),
         ({"problem": "zdt1", "problem_config": {"bogus": 1}}, "bogus"),
         ({"problem": "zdt1", "trial_seconds": 2}, "trial_seconds"),
+        ({"problem": "zdt1", "steady_batch": 5, "ask_ahead": 2}, "ask_ahead"),
+        ({"problem": "zdt1", "ask_ahead": 1}, "ask_ahead: needs steady_batch"),
         ({"pop_size": 10}, "problem"),
         ({"problem": "zdt1", "name": "bad\x00name"}, "name"),
     ],
