@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import select
 
-from service.api.hypervolume import hypervolume, static_reference
+from service.jobs.convergence import hypervolume, static_reference
 from service.jobs.spec import validate_job
 from service.runner.runner import JobRunner
 from service.storage import reads
