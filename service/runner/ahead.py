@@ -1,7 +1,7 @@
 """Steady-state NSGA-II with the ask one step ahead (`ask_ahead: 1`): each step's offspring are bred
 while the previous step's evaluations are in flight, so the gap between a step's last result and the
 next dispatch holds the tell, the lease renewal and the dispatch, and not the ask (pymoo's mating,
-≈ 0.1 s at population 1000) nor the commit.
+0.1–0.2 s of CPU at population 1000) nor the commit.
 
 Why a separate loop: in `steady.py` an ask follows its tell and is submitted at once, so the ask
 can only run in that gap. Here step k + 1's offspring are asked from the survivors of step k - 1
@@ -18,14 +18,15 @@ What resume needs is in commit k: the survivors P_k and the generator after tell
 k + 2), the batch applied, the keys in flight, and `ahead`, the number of step k + 1's offspring:
 those were asked and stored (row k + 1, pending) before commit k was written, so a restarted
 runner restores commit k, reloads them, submits them after what is in flight and asks step k + 2
-again (checked against row k + 2 when it was stored before the kill). `replay()` recomputes a run.
+again (checked against row k + 2 when it was stored before the kill). `steady.replay()` recomputes
+a run.
 
 In time, step k + 1 runs: renew the lease, dispatch step k + 1's offspring, start commit k on its
 own thread (`JobContext.commit(behind=True)`) and ask step k + 2 on another (it reads the told
 algorithm, which nothing else touches until both are joined), hand step k + 1's results to the
 writer until `steady_batch` are in, join the ask, tell. A step may thus be dispatched before the
 previous commit is durable; after a kill its results are found when its offspring are stored again
-(read with them, applied first, in index order), so none is evaluated twice.
+(read with them and counted as arrived at once, in index order), so none is evaluated twice.
 """
 
 from __future__ import annotations
