@@ -47,15 +47,17 @@ FIXED_SPEC = {
 
 
 def cpg_spec() -> dict:
-    """A cpg-gru job seeded with the shipped initialised genome (its Fig. 16 card): 4 x 2, 3.5 s at
-    0.3 m/s, long enough past the 1 s warm-up of the gait readout for the seed's stride to be seen."""
+    """A cpg-gru job seeded with a shipped initialised genome (its Fig. 16 card): 4 x 2, 3.5 s at
+    1.3 m/s, the torque-held genome between its anchors, whose walk is regular enough for the gait
+    readout to find a stride past its 1 s warm-up (the slow genomes' 3.5 s walks show none)."""
     from catgait_core.cpg import anchors
+    from catgait_core.cpg import genome as cg
 
-    x, pm = anchors.initialised()
+    data = anchors.load(anchors.TORQUE_REFINED)
     return {"problem": "cpg-gru", "pop_size": 4, "generations": 2, "seed": 1, "seed_with_reference": True,
             "seed_spread": 0.0003, "trial_seconds": 3.5, "keep_every_k": 1,
-            "problem_config": {"speed_start": 0.3, "speed_end": 0.3, "period_model": pm,
-                               "init_genome": [float(v) for v in x]}}
+            "problem_config": {"speed_start": 1.3, "speed_end": 1.3, **cg.problem_config_of(data),
+                               "init_genome": [float(v) for v in cg.from_dict(data)]}}
 
 
 @dataclass(frozen=True)
