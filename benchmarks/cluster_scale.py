@@ -176,7 +176,7 @@ def run_scale(
     import ray
 
     from catgait_core.problems.fixed_speed import FixedSpeedProblem
-    from service.runner import ahead, algorithm, context, runner, steady, writer
+    from service.runner import algorithm, context, runner, steady, writer
     from service.storage import generations as gen_store
     from service.storage import repository as repo
     from service.storage.engine import get_engine, session_factory
@@ -235,7 +235,7 @@ def run_scale(
         context.JobContext.complete = timed  # type: ignore[method-assign]
         return lambda: setattr(context.JobContext, "complete", original)
 
-    undo += [starts(runner), starts(steady), starts(ahead), completes()]
+    undo += [starts(runner), starts(steady), completes()]  # both steady loops start in steady.start_steady
     try:
         job_runner = runner.JobRunner(sessions=sessions, evaluator=evaluator, lease_seconds=60, heartbeat_seconds=5)
         prof = cProfile.Profile() if profile else None

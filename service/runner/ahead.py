@@ -42,10 +42,8 @@ import numpy as np
 
 from service import telemetry
 from service.jobs.state import AlgorithmState
-from service.runner.algorithm import Nsga2Driver
 from service.runner.context import JobContext, RunResult
-from service.runner.generation import run_generation
-from service.runner.steady import Key, SteadyDriver, _Pending, asked_ahead, asked_count, bookkeeping
+from service.runner.steady import Key, SteadyDriver, _Pending, asked_ahead, asked_count, start_steady
 from service.storage import generations as gen_store
 from service.storage import reads
 from service.storage import repository as repo
@@ -89,20 +87,13 @@ def _reloaded(ctx: JobContext, gen: int, n: int) -> _Asked:
 
 def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
     """The steady-state loop with the ask one step ahead (see the module docstring)."""
-    spec, problem, s, job_id = ctx.spec, ctx.problem, ctx.session, ctx.job_id
+    spec, s, job_id = ctx.spec, ctx.session, ctx.job_id
     assert spec.steady_batch is not None and spec.ask_ahead == 1
     b = spec.steady_batch
-    if state is None:  # the initial population: one generation with a barrier
-        first = Nsga2Driver(spec, problem)
-        reason = run_generation(ctx, 1, first)
-        if reason is not None:
-            return ctx.halt(reason)
-        state = first.capture()
-    driver = SteadyDriver.restore(spec, problem, state)
-    _, inflight_keys = bookkeeping(state)
-    with repo.reading(s):
-        genomes = reads.load_offspring_genomes(s, job_id=job_id, keys=inflight_keys)
-    pending: dict[Key, _Pending] = {k: _Pending(genomes[k]) for k in inflight_keys}  # in flight, in order
+    started = start_steady(ctx, state)
+    if isinstance(started, RunResult):
+        return started
+    driver, state, pending = started
     n_ahead = asked_ahead(state)
     nxt = None if n_ahead is None else _reloaded(ctx, driver.next_gen, n_ahead)
     arrived: list[Key] = []  # results in, not yet applied, in arrival order

@@ -136,12 +136,13 @@ class _Pending:
     result: reads.StoredResult | None = None
 
 
-def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
-    """The steady-state loop of a claimed job (see the module docstring)."""
-    spec, problem, s, job_id = ctx.spec, ctx.problem, ctx.session, ctx.job_id
-    assert spec.steady_batch is not None
-    b = spec.steady_batch
-    if state is None:  # the initial population: one generation with a barrier
+def start_steady(
+    ctx: JobContext, state: AlgorithmState | None
+) -> tuple[SteadyDriver, AlgorithmState, dict[Key, _Pending]] | RunResult:
+    """What both steady-state loops start from: the initial population (one generation with a
+    barrier) unless resumed, the restored driver, and the offspring in flight in order, reloaded."""
+    spec, problem, s = ctx.spec, ctx.problem, ctx.session
+    if state is None:
         first = Nsga2Driver(spec, problem)
         reason = run_generation(ctx, 1, first)
         if reason is not None:
@@ -150,8 +151,19 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
     driver = SteadyDriver.restore(spec, problem, state)
     _, inflight_keys = bookkeeping(state)
     with repo.reading(s):
-        genomes = reads.load_offspring_genomes(s, job_id=job_id, keys=inflight_keys)
-    pending: dict[Key, _Pending] = {k: _Pending(genomes[k]) for k in inflight_keys}  # in flight, in order
+        genomes = reads.load_offspring_genomes(s, job_id=ctx.job_id, keys=inflight_keys)
+    return driver, state, {k: _Pending(genomes[k]) for k in inflight_keys}
+
+
+def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
+    """The steady-state loop of a claimed job (see the module docstring)."""
+    spec, problem, s, job_id = ctx.spec, ctx.problem, ctx.session, ctx.job_id
+    assert spec.steady_batch is not None
+    b = spec.steady_batch
+    started = start_steady(ctx, state)
+    if isinstance(started, RunResult):
+        return started
+    driver, state, pending = started
     arrived: list[Key] = []  # results in, not yet applied, in arrival order
     tokens: dict[int, Key] = {}  # EvalTask.index -> key, for what is submitted and not back yet
     submitted: set[Key] = set()
