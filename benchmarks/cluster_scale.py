@@ -25,6 +25,11 @@ completes, so every generation's commit and lease renewal is in it):
   the GIL the process's other threads hold (result writer, the commit behind the ask, Ray's).
   `flush`, `settle` and `renew` are the runner thread's waits (the writer's last results, the commit
   behind the ask, the lease); `writer` is the result writer's thread.
+- stall: the fraction of the span in which no simulated rollout ran on any worker (the workers'
+  own record of when each rollout started and ended): the coordinator's time on the critical path.
+  `coord_frac` counts every moment the runner thread was not waiting for a result, also when it
+  handled results while the workers went on (its utilisation); `stall` only what all workers
+  waited for. With a barrier per generation they differ by the hand-off done during the evaluation.
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
 
@@ -142,6 +147,8 @@ class ScaleResult:
     busy_after_gen1: float = float("nan")
     wall_total_s: float = 0.0
     coord_frac_rows: float = float("nan")
+    stall: float = float("nan")  # of the span, no rollout running anywhere: the cluster waits for the coordinator
+    stall_after_gen1: float = float("nan")  # the same from the end of the initial generation on
     step_cpu: dict[str, float] = field(default_factory=dict)  # thread CPU seconds per generation
 
     def line(self) -> str:
@@ -149,8 +156,20 @@ class ScaleResult:
             f"mode={self.mode} workers={self.workers} pop={self.pop} genes={self.genes} "
             f"generations={self.generations} busy={self.busy:.3f} coord_frac={self.coord_frac:.4f} "
             f"results_per_s={self.results_per_s:.1f} bytes_per_gen={self.bytes_per_gen:.0f} "
-            f"coord_frac_rows={self.coord_frac_rows:.4f}"
+            f"coord_frac_rows={self.coord_frac_rows:.4f} stall={self.stall:.4f}"
         )
+
+
+def stall_fraction(spans: list[tuple[float, float]], start: float, end: float) -> float:
+    """The fraction of [start, end] in which no rollout ran on any simulated worker: the time every
+    worker waited for the coordinator (ask, tell, commit, dispatch: whatever was not overlapped)."""
+    covered, reach = 0.0, start
+    for a, b in sorted(spans):
+        a, b = max(a, reach), min(b, end)
+        if b > a:
+            covered += b - a
+            reach = b
+    return 1.0 - covered / (end - start) if end > start else float("nan")
 
 
 def run_scale(
@@ -214,13 +233,17 @@ def run_scale(
         timers.wrap(context.JobContext, "renew", "renew"),
     ]
     span: list[float] = []  # first generation's start, the job's completion
+    gen1_end: list[float] = []  # when the initial generation (its barrier, its commit) was done
 
     def starts(module: Any) -> Callable[[], None]:
         original = module.run_generation
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             span[:1] = span[:1] or [time.perf_counter()]
-            return original(*args, **kwargs)
+            try:
+                return original(*args, **kwargs)
+            finally:
+                gen1_end[:1] = gen1_end[:1] or [time.perf_counter()]
 
         module.run_generation = timed
         return lambda: setattr(module, "run_generation", original)
@@ -247,6 +270,7 @@ def run_scale(
             prof.disable()
             prof.dump_stats(profile)
         cpu, wall_total = time.process_time() - cpu0, time.perf_counter() - t0
+        spans = evaluator.rollout_spans()
     finally:
         for u in undo:
             u()
@@ -278,6 +302,8 @@ def run_scale(
         generations=generations,
         busy=busy,
         coord_frac=coord / wall,
+        stall=stall_fraction(spans, span[0], span[1]),
+        stall_after_gen1=stall_fraction(spans, gen1_end[0], span[1]),
         coord_frac_rows=sum(g.wall_s - g.eval_s for g in gens) / rows_wall,
         results_per_s=len(durations) / wall,
         capacity_per_s=len(durations) / cpu if cpu > 0 else float("inf"),
@@ -383,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "
-          f"results={r.n_results} busy_after_gen1={r.busy_after_gen1:.3f} "
+          f"results={r.n_results} busy_after_gen1={r.busy_after_gen1:.3f} stall_after_gen1={r.stall_after_gen1:.4f} "
           f"capacity_per_cpu_s={r.capacity_per_s:.0f} step_fracs: {steps}")
     cpu = " ".join(f"{k}={1000 * v:.1f}" for k, v in sorted(r.step_cpu.items()))
     print(f"step_cpu_ms_per_gen: {cpu}")

@@ -29,6 +29,7 @@ import hashlib
 import json
 import os
 import socket
+import time
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +71,20 @@ class SlotHost:
         self.name = f"{socket.gethostname()}:{os.getpid()}"
         self.host_index = host_index
         self.locks: dict[int, asyncio.Lock] = {}
+        # (start, end) of every simulated rollout, on the machine's monotonic clock (`perf_counter`,
+        # the same in every process of one machine): when the workers were busy, seen from the workers
+        self.spans: list[tuple[float, float]] = []
+
+    async def take_spans(self) -> list[tuple[float, float]]:
+        """The rollout spans recorded since the last call."""
+        out, self.spans = self.spans, []
+        return out
+
+    async def _sleep(self, dt: float) -> None:
+        """One simulated rollout of `dt` seconds, recorded in `spans`."""
+        t = time.perf_counter()
+        await asyncio.sleep(dt)  # the rollout itself
+        self.spans.append((t, time.perf_counter()))
 
     async def info(self, slot: int) -> dict[str, Any]:
         return {"pid": os.getpid(), "host": socket.gethostname(), "slot": slot, "sim_host": self.host_index}
@@ -93,7 +108,7 @@ class SlotHost:
         async def run(index: int, x: bytes) -> TaskResult:
             async with sem:
                 dt, result = self._one(index, x)
-                await asyncio.sleep(dt)
+                await self._sleep(dt)
                 return result
 
         pending = {asyncio.ensure_future(run(i, x)) for i, x in items}
@@ -117,7 +132,7 @@ class SlotHost:
         async with lock:  # one evaluation at a time per simulated worker, like a real actor
             rec = pick(self.records, unpack_genome(x))
             dt = float(rec["duration_s"]) * self.time_scale
-            await asyncio.sleep(dt)
+            await self._sleep(dt)
             ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
             return TaskResult(index, ev, None, dt, f"{self.name}/{slot}")
 
@@ -130,7 +145,7 @@ class SlotHost:
             for index, x in items:
                 rec = pick(self.records, unpack_genome(x))
                 dt = float(rec["duration_s"]) * self.time_scale
-                await asyncio.sleep(dt)
+                await self._sleep(dt)
                 ev = {"objectives": rec["objectives"], "constraints": rec["constraints"], "metrics": rec["metrics"]}
                 out.append(TaskResult(index, ev, None, dt, f"{self.name}/{slot}"))
         return out
@@ -215,6 +230,13 @@ class SimulatedRayEvaluator(RayEvaluator):
         self._next_slot += 1
         handle = _SlotHandle(self._hosts[slot % self.n_hosts], slot)
         return _Worker(actor=handle, ready_ref=handle.info.remote())
+
+    def rollout_spans(self) -> list[tuple[float, float]]:
+        """(start, end) of every simulated rollout so far, from every slot host (and empties them)."""
+        hosts = list(self._hosts)
+        if self._nodes is not None:
+            hosts += [n.actor for n in self._nodes.nodes]
+        return [span for spans in ray.get([h.take_spans.remote() for h in hosts]) for span in spans]
 
     def _drop(self, worker: _Worker) -> None:
         if worker in self._workers:  # a slot is dropped alone; its host lives on for the other slots

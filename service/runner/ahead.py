@@ -1,7 +1,8 @@
 """Steady-state NSGA-II with the ask one step ahead (`ask_ahead: 1`): each step's offspring are bred
-while the previous step's evaluations are in flight, so the gap between a step's last result and the
-next dispatch holds the tell, the lease renewal and the dispatch, and not the ask (pymoo's mating,
-0.1–0.2 s of CPU at population 1000) nor the commit.
+and dispatched while the previous step's evaluations are in flight, so no worker waits for the
+previous step's tell or its slowest rollout: the workers that finish step k's short rollouts (early
+falls) take step k + 1's work, and the ask (pymoo's mating, 0.1–0.2 s of CPU at population 1000),
+the tell and the commit all run while the cluster is busy.
 
 Why a separate loop: in `steady.py` an ask follows its tell and is submitted at once, so the ask
 can only run in that gap. Here step k + 1's offspring are asked from the survivors of step k - 1
@@ -12,28 +13,28 @@ the order of the draws is fixed, and with it the bits of every population:
 
 i.e. ask k + 1 follows tell k - 1 and precedes tell k. The counts are those of `steady_batch`'s
 algorithm (`asked_count` of the in-flight set as it will stand after tell k), and results are
-applied in arrival order as there.
+applied in arrival order as there, whichever step created them: step k's batch may hold results
+of step k + 1 that came back before step k's slowest ones.
 
 What resume needs is in commit k: the survivors P_k and the generator after tell k (before ask
-k + 2), the batch applied, the keys in flight, and `ahead`, the number of step k + 1's offspring:
-those were asked and stored (row k + 1, pending) before commit k was written, so a restarted
-runner restores commit k, reloads them, submits them after what is in flight and asks step k + 2
-again (checked against row k + 2 when it was stored before the kill). `steady.replay()` recomputes
-a run.
+k + 2), the batch applied, the keys in flight (step k + 1's among them), and `ahead`, the number of
+step k + 1's offspring: those were asked and stored (row k + 1, pending) before commit k was
+written, so a restarted runner restores commit k, reloads them (without the ones commit k
+applied), submits them after what is in flight and asks step k + 2 again (checked against row
+k + 2 when it was stored before the kill). `steady.replay()` recomputes a run.
 
-In time, step k + 1 runs: renew the lease, dispatch step k + 1's offspring, start commit k on its
-own thread (`JobContext.commit(behind=True)`) and ask step k + 2 on another (it reads the told
-algorithm, which nothing else touches until both are joined), hand step k + 1's results to the
-writer until `steady_batch` are in, join the ask, tell. A step may thus be dispatched before the
-previous commit is durable; after a kill its results are found when its offspring are stored again
-(read with them and counted as arrived at once, in index order), so none is evaluated twice.
+In time, step k + 1 runs (all on the runner thread but the commit): renew the lease, start commit
+k on its own thread (`JobContext.commit(behind=True)`), ask step k + 2 from the told algorithm,
+store its offspring and dispatch them behind what is in flight, hand results to the writer until
+`steady_batch` are in, tell. A step may thus be dispatched before the previous commit is durable;
+after a kill its results are found when its offspring are stored again (read with them and
+counted as arrived at once, in index order), so none is evaluated twice.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from typing import Any
@@ -43,7 +44,15 @@ import numpy as np
 from service import telemetry
 from service.jobs.state import AlgorithmState
 from service.runner.context import JobContext, RunResult
-from service.runner.steady import Key, SteadyDriver, _Pending, asked_ahead, asked_count, start_steady
+from service.runner.steady import (
+    Key,
+    SteadyDriver,
+    _Pending,
+    asked_ahead,
+    asked_count,
+    bookkeeping,
+    start_steady,
+)
 from service.storage import generations as gen_store
 from service.storage import reads
 from service.storage import repository as repo
@@ -60,6 +69,7 @@ class _Asked:
     gen: int
     X: np.ndarray
     stored: dict[int, reads.StoredResult]
+    dispatched: bool = False  # put in flight as soon as stored, before the previous step's tell
 
 
 def _ask_and_store(ctx: JobContext, driver: SteadyDriver, gen: int, m: int, fresh: bool) -> _Asked:
@@ -96,21 +106,45 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
     driver, state, pending = started
     n_ahead = asked_ahead(state)
     nxt = None if n_ahead is None else _reloaded(ctx, driver.next_gen, n_ahead)
+    # keys of the step asked ahead that the restored commit applied already (dispatched ahead)
+    applied_before: set[Key] = set(bookkeeping(state)[0])
     arrived: list[Key] = []  # results in, not yet applied, in arrival order
     tokens: dict[int, Key] = {}  # EvalTask.index -> key, for what is submitted and not back yet
     submitted: set[Key] = set()
     next_token = 0
     first_step = True
     told: dict[str, Any] | None = None  # the last tell's commit, issued behind the next dispatch
-    asking: Future[_Asked] | None = None
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"ask-ahead-job-{job_id}")
     stream = open_stream(ctx.evaluator, ctx.pspec)
 
+    def dispatch() -> None:
+        """Create the pending rows of what has no result and is not out yet, then submit it."""
+        nonlocal next_token
+        todo = [k for k, p in pending.items() if p.result is None and k not in submitted]
+        for g in sorted({g for g, _ in todo}):
+            gen_store.mark_dispatched(s, job_id=job_id, gen=g, indices=[i for gg, i in todo if gg == g])
+        tasks = []
+        for k in todo:
+            tokens[next_token] = k
+            submitted.add(k)
+            tasks.append(EvalTask(index=next_token, x=pending[k].x))
+            next_token += 1
+        if tasks:
+            stream.submit(tasks)
+        telemetry.set_inflight(len(submitted))
+
+    def add(asked: _Asked) -> None:
+        """Put a step's offspring in flight (after what is there); a stored result counts as arrived."""
+        for i, x in enumerate(asked.X):
+            k = (asked.gen, i)
+            if k in pending or k in applied_before:
+                continue
+            pending[k] = _Pending(x, asked.stored.get(i))
+            if pending[k].result is not None and not first_step:
+                arrived.append(k)
+
     def stop(reason: str) -> RunResult:
-        """End the run: the ask and the commit behind finish first; a told step is committed unless
-        the lease is gone (then its results are applied again by whoever resumes)."""
-        if asking is not None:
-            asking.exception()  # waits; a failure no longer matters
+        """End the run: the commit behind finishes first; a told step is committed unless the lease
+        is gone (then its results are applied again by whoever resumes)."""
         ctx.settle()
         if told is not None and reason != "lost":
             ctx.commit(**told)
@@ -133,38 +167,29 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
             if nxt is None:  # the first step after the initial population: nothing asked ahead yet
                 nxt = _ask_and_store(ctx, driver, gen, asked_count(spec, committed, len(pending)), fresh=False)
             assert nxt.gen == gen
-            new = [(gen, i) for i in range(len(nxt.X))]
-            for (_, i), x in zip(new, nxt.X, strict=True):
-                pending[(gen, i)] = _Pending(x, nxt.stored.get(i))
+            if not nxt.dispatched:  # first step or resumed: step gen's offspring go out now
+                add(nxt)
             if first_step:  # after a restart: results stored before the kill come first, in flight order
-                first_step = False
                 with repo.reading(s):
                     for g in sorted({g for g, _ in pending}):
                         for i, res in reads.load_results(s, job_id=job_id, gen=g).items():
                             if (g, i) in pending:
                                 pending[(g, i)].result = res
                 arrived = [k for k, p in pending.items() if p.result is not None]
-            else:
-                arrived += [k for k in new if pending[k].result is not None]
-            todo = [k for k, p in pending.items() if p.result is None and k not in submitted]
-            for g in sorted({g for g, _ in todo}):
-                gen_store.mark_dispatched(s, job_id=job_id, gen=g, indices=[i for gg, i in todo if gg == g])
-            tasks = []
-            for k in todo:
-                tokens[next_token] = k
-                submitted.add(k)
-                tasks.append(EvalTask(index=next_token, x=pending[k].x))
-                next_token += 1
-            if tasks:
-                stream.submit(tasks)
-            telemetry.set_inflight(len(submitted))
+                first_step = False
+            dispatch()
             if told is not None:  # the previous step's commit, now that this step's work is out
                 ctx.commit(**told, behind=True)
                 told = None
             nxt = None
-            if gen + 1 <= spec.generations:  # step gen + 1, from the survivors before this step's tell
+            if gen + 1 <= spec.generations:
+                # step gen + 1, from the survivors before this step's tell, out as soon as it is stored:
+                # the workers that finish this step's short rollouts take it instead of waiting
                 m = asked_count(spec, gen, len(pending) - b)
-                asking = pool.submit(_ask_and_store, ctx, driver, gen + 1, m, True)
+                nxt = _ask_and_store(ctx, driver, gen + 1, m, fresh=True)
+                add(nxt)
+                nxt.dispatched = True
+                dispatch()
             eval_s = 0.0
             while len(arrived) < b:
                 t = time.perf_counter()
@@ -178,13 +203,9 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                 if ctx.reason() is not None:
                     ctx.writer.flush()
                     return stop(ctx.reason() or "stopped")
-            if asking is not None:
-                nxt, asking = asking.result(), None
             told = _tell(ctx, driver, pending, arrived, b, gen, t0, eval_s, nxt)
+            applied_before = set()
     finally:
-        if asking is not None:
-            asking.exception()
-        pool.shutdown(wait=True)
         stream.close()
         telemetry.set_inflight(0)
         ctx.settle()

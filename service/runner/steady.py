@@ -261,7 +261,7 @@ def replay(
     arrive in submission order (what the serial evaluator does). Genomes are what the algorithm
     asks and `evaluate(x) -> (F, G)` scores them, so the run is a function of seed and order only.
     With `spec.ask_ahead` each step's offspring are asked one step early (see `ahead.py`): step k + 1
-    from the survivors of step k - 1, submitted after tell k."""
+    from the survivors of step k - 1, submitted before tell k (behind what is in flight)."""
     assert spec.steady_batch is not None
     b = spec.steady_batch
     d = Nsga2Driver(spec, problem)
@@ -274,11 +274,14 @@ def replay(
     ahead: np.ndarray | None = None
     for j in range(spec.generations - 1):
         committed = driver.next_gen - 1
-        Xs = driver.ask_step(asked_count(spec, committed, len(flight))) if ahead is None else ahead
-        flight.update({(committed + 1, i): x for i, x in enumerate(Xs)})
+        if ahead is None:  # asked now (with `ask_ahead`, already in flight since the step before)
+            Xs = driver.ask_step(asked_count(spec, committed, len(flight)))
+            flight.update({(committed + 1, i): x for i, x in enumerate(Xs)})
         ahead = None
-        if spec.ask_ahead and committed + 2 <= spec.generations:  # bred before this step's tell
+        if spec.ask_ahead and committed + 2 <= spec.generations:  # bred before this step's tell, and
+            # in flight at once: a recorded batch may apply some of them
             ahead = driver.ask_step(asked_count(spec, committed + 1, len(flight) - b), gen=committed + 2)
+            flight.update({(committed + 2, i): x for i, x in enumerate(ahead)})
         batch = list(flight)[:b] if applied is None else [tuple(k) for k in applied[j]]
         xs = [flight.pop(k) for k in batch]
         scores = [evaluate(x) for x in xs]

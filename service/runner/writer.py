@@ -50,9 +50,7 @@ class ResultWriter(threading.Thread):
             self._ready.set()
             return
         try:
-            if conn.dialect.name == "postgresql":
-                # losing the last results on a *server* crash only costs re-evaluation (docs/storage.md)
-                conn.exec_driver_sql("SET synchronous_commit TO off")
+            gen_store.configure_result_connection(conn)
             self._ready.set()
             with Session(bind=conn, expire_on_commit=False) as session:
                 while True:

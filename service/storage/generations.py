@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Integer, bindparam, case, delete, func, insert, literal, select, tuple_, update
+from sqlalchemy import Connection, Integer, bindparam, case, delete, func, insert, literal, select, tuple_, update
 from sqlalchemy.dialects import postgresql
 from sqlalchemy.dialects.postgresql import ARRAY
 from sqlalchemy.dialects.postgresql import insert as pg_insert
@@ -187,6 +187,21 @@ def store_evaluation(
         )
     same = row.status == status and bytes(row.f) == fb and bytes(row.g) == gb
     return "duplicate" if same else "conflict"
+
+
+def configure_result_connection(conn: Connection) -> None:
+    """Settings of the connection that stores results (the runner's result writer, autocommit).
+
+    PostgreSQL: results lost on a *server* crash only cost re-evaluation (docs/storage.md), so commits
+    do not wait for the WAL flush. And every batch is planned with its own values: psycopg prepares a
+    statement after 5 executions, and PostgreSQL then may keep one generic plan, made with the
+    statistics of the moment. Planned while the job's table was nearly empty, the batch UPDATE's
+    generic plan joins the batch against a sequential scan of every pending row, a cost of batch ×
+    in flight (measured: 40–146 ms per batch of 30–500 at 700–1400 pending, so the writer fell
+    behind the results); planned with the batch's values it looks each row up in the primary key."""
+    if conn.dialect.name == "postgresql":
+        conn.exec_driver_sql("SET synchronous_commit TO off")
+        conn.exec_driver_sql("SET plan_cache_mode TO force_custom_plan")
 
 
 def store_evaluations(session: Session, items: Sequence[dict[str, Any]]) -> list[str]:

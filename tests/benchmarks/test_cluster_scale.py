@@ -65,10 +65,12 @@ def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None, n
     assert r.mode == "generational" + ("+node" if node_dispatch else "")
     assert re.fullmatch(
         r"mode=generational(\+node)? workers=6 pop=8 genes=43 generations=3 busy=[0-9.]+ coord_frac=[0-9.]+ "
-        r"results_per_s=[0-9.]+ bytes_per_gen=[0-9]+ coord_frac_rows=[0-9.]+",
+        r"results_per_s=[0-9.]+ bytes_per_gen=[0-9]+ coord_frac_rows=[0-9.]+ stall=[0-9.]+",
         r.line(),
     ), r.line()
     assert 0.0 < r.busy <= 1.0 and 0.0 < r.coord_frac < 1.0 and r.bytes_per_gen > 0
+    # the workers' record of their rollouts: a barrier per generation leaves gaps no rollout fills
+    assert 0.0 < r.stall < 1.0 and 0.0 < r.stall_after_gen1 < 1.0
     records = load_records(cs.DATA / "rollouts_fixed-speed.json", cs.PHASES["late"])
     ref = _in_memory(cs.job_spec("fixed-speed", 8, 3, 5), records)
     assert r.n_results == ref[-1].n_eval
@@ -149,3 +151,12 @@ def test_bad_options_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert cs.main(["--problem-config", "{not json"]) == 2
     assert cs.main(["--ask-ahead"]) == 2  # steady-state only
     assert "must" in capsys.readouterr().err
+
+
+def test_stall_is_the_time_no_rollout_runs() -> None:
+    cs = _module()
+    spans = [(1.0, 3.0), (2.0, 4.0), (6.0, 7.0), (6.5, 6.8), (9.0, 12.0)]
+    # [0, 10]: rollouts cover 1-4, 6-7, 9-10 -> 5 of 10 s, the rest every worker waited
+    assert cs.stall_fraction(spans, 0.0, 10.0) == 0.5
+    assert cs.stall_fraction(spans, 1.0, 4.0) == 0.0
+    assert cs.stall_fraction([], 0.0, 2.0) == 1.0

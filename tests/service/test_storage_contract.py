@@ -250,3 +250,44 @@ def test_commit_generation_is_fenced_atomic_and_final(sessions) -> None:  # type
             gen_store.commit_generation(s, job_id=job_id, owner="A", state=st2)
         assert reads.load_latest_generation(s, job_id=job_id).gen == 1
         assert unpack(s.get(GenerationRow, (job_id, 2), populate_existing=True).offspring_x) is not None
+
+
+def test_result_batches_are_planned_with_their_own_values(pg_db_url: str) -> None:
+    """PostgreSQL may keep one generic plan of a prepared statement once psycopg prepares it (after 5
+    executions). For the batch UPDATE, planned on statistics of a nearly empty table, that plan scans
+    every pending row per result; the result connection plans each batch with its values instead."""
+    from sqlalchemy.orm import Session
+
+    from service.storage.engine import get_engine
+
+    engine = get_engine(pg_db_url)
+    with Session(engine) as s:
+        job_id = _claimed(s)
+        gen_store.store_offspring(s, job_id=job_id, owner="A", gen=1, x=np.zeros((1000, 2)), keep_genomes=True)
+        gen_store.mark_dispatched(s, job_id=job_id, gen=1, indices=range(1000))
+        s.execute(text("UPDATE evaluations SET status = 'done'"))
+        s.commit()
+        s.execute(text("ANALYZE evaluations"))  # statistics of the first generation, all stored
+        s.commit()
+        for gen in (2, 3):
+            gen_store.store_offspring(s, job_id=job_id, owner="A", gen=gen, x=np.zeros((1600, 2)), keep_genomes=False)
+            gen_store.mark_dispatched(s, job_id=job_id, gen=gen, indices=range(1600))
+
+    def plans(gen: int, configure: bool) -> tuple[int, int]:
+        engine.dispose()  # a new server session: prepared statements and their plans are per session
+        with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
+            if configure:
+                gen_store.configure_result_connection(conn)
+            with Session(bind=conn) as session:
+                for b in range(16):  # psycopg prepares at the 6th; PostgreSQL weighs a generic plan from the 6th on
+                    items = [{"job_id": job_id, "gen": gen, "index": 100 * b + i, "f": np.zeros(2), "g": np.empty(0)}
+                             for i in range(100)]
+                    assert gen_store.store_evaluations(session, items) == ["stored"] * 100
+                generic, custom = conn.exec_driver_sql(
+                    "SELECT sum(generic_plans), sum(custom_plans) FROM pg_prepared_statements "
+                    "WHERE starts_with(statement, 'UPDATE evaluations AS e')").one()
+                return int(generic or 0), int(custom or 0)
+
+    assert plans(2, configure=False)[0] > 0  # the trap: a generic plan is used
+    generic, custom = plans(3, configure=True)
+    assert generic == 0 and custom == 11
