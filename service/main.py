@@ -12,6 +12,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from service.api import errors
 from service.api.middleware import BodySizeLimit
 from service.api.routes import analysis, dashboard, export, jobs, results, system
+from service.api.warmup import warm_up
 from service.settings import Settings
 from service.storage.engine import create_db_engine, session_factory
 from service.storage.migrate import ensure_current
@@ -26,6 +27,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         ensure_current(engine)
+        await warm_up(_app)  # the process's one-time costs, before the first request rather than in it
         yield
         engine.dispose()
 

@@ -1,0 +1,48 @@
+"""One-time work of a server process, done at startup instead of in a user's first request.
+
+A fresh process's first `/history?max_points=1000` cost ≈ 20–60 ms more than a later cold read of
+the same points (docs/scale.md, "The first request of a server process"), none of it the job's data:
+
+- FastAPI builds an included router's routes (dependencies, response models' validators and
+  serializers) on the first request that walks that router;
+- SQLAlchemy compiles each statement on its first execution per engine (then cached by shape);
+- `np.unique` (the history's downsampling) imports `numpy.ma` on its first call.
+
+`warm_up` pays these once, before the server accepts requests. It reads no job: the request walks the
+routes to a 404, and the statements run for job id 0, which no job has (ids start at 1), so nothing of
+any job is read or kept, and every response is what it was.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import httpx
+import numpy.ma  # noqa: F401 - imported by np.unique on first use; here at import time instead
+from fastapi import FastAPI
+
+from service.storage import reads
+from service.storage.errors import JobNotFound
+
+log = logging.getLogger("catgait.api")
+
+NO_JOB = 0  # job ids start at 1: the warm-up's reads match no row
+UNROUTED = "/api/-warm-up-"  # a path no route owns: matching it walks every router
+
+
+async def warm_up(app: FastAPI) -> None:
+    """Build every router's routes and compile the history's statements (see the module docstring)."""
+    try:
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://warm-up") as client:
+            await client.get(UNROUTED)
+        with app.state.sessions() as session:
+            try:
+                reads.get_job(session, job_id=NO_JOB)
+            except JobNotFound:
+                pass
+            reads.generation_counters(session, job_id=NO_JOB)
+            reads.history_points(session, job_id=NO_JOB, gens=[1])
+            reads.first_feasible_objectives(session, job_id=NO_JOB)
+    except Exception:  # a warm-up that fails only leaves the first request slower
+        log.warning("startup warm-up failed; the first requests pay it instead", exc_info=True)
