@@ -12,15 +12,17 @@ from fastapi.middleware.cors import CORSMiddleware
 from service.api import errors
 from service.api.middleware import BodySizeLimit
 from service.api.routes import analysis, dashboard, export, jobs, results, system
-from service.api.warmup import warm_up
+from service.api.warmup import freeze_startup_heap, warm_up
 from service.settings import Settings
 from service.storage.engine import create_db_engine, session_factory
 from service.storage.migrate import ensure_current
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+def create_app(settings: Settings | None = None, *, freeze_heap: bool = False) -> FastAPI:
     """A new app for `settings` (default: from the environment). The database must be migrated to head
-    (`catgait db upgrade`; `catgait serve` does it): the app refuses to start otherwise."""
+    (`catgait db upgrade`; `catgait serve` does it): the app refuses to start otherwise. `freeze_heap`:
+    after the startup warm-up, leave the process's objects out of later garbage collections (for the
+    serving process, see `freeze_startup_heap`)."""
     settings = settings or Settings()
     engine = create_db_engine(settings.db_url)
 
@@ -28,6 +30,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         ensure_current(engine)
         await warm_up(_app)  # the process's one-time costs, before the first request rather than in it
+        if freeze_heap:
+            freeze_startup_heap()
         yield
         engine.dispose()
 

@@ -15,6 +15,7 @@ any job is read or kept, and every response is what it was.
 
 from __future__ import annotations
 
+import gc
 import logging
 
 import httpx
@@ -46,3 +47,14 @@ async def warm_up(app: FastAPI) -> None:
             reads.first_feasible_objectives(session, job_id=NO_JOB)
     except Exception:  # a warm-up that fails only leaves the first request slower
         log.warning("startup warm-up failed; the first requests pay it instead", exc_info=True)
+
+
+def freeze_startup_heap() -> None:
+    """Leave what the process has built by now (modules, routes, compiled statements: ≈ 130 k objects,
+    all kept for the process's life) out of every later garbage collection. A full collection scans
+    them all, 70–130 ms on this machine, and the first one falls in one of the first requests; after
+    `gc.freeze` it scans only what was made since. For a serving process only: objects frozen here
+    that later become garbage in a cycle are never reclaimed (a test process making many apps would
+    keep each one)."""
+    gc.collect()
+    gc.freeze()

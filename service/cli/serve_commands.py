@@ -134,7 +134,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             upgrade(settings.db_url)
         except Exception as exc:  # noqa: BLE001
             raise CLIError(f"cannot migrate the database: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
-        app = create_app(settings)
+        app = create_app(settings, freeze_heap=True)
         if not args.no_runner:
             evaluator, closers = build_evaluator(args.evaluator, settings)
             runner = start_runner_thread(settings, evaluator)

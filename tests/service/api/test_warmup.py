@@ -1,9 +1,10 @@
 """The startup warm-up (`service.api.warmup`): it runs before the first request, on an empty database
 as on one with jobs, reads and keeps nothing of any job, leaves every response as it was, and a
-failing warm-up does not stop the server."""
+failing warm-up does not stop the server; the serving process's app then freezes its heap, others do not."""
 
 from __future__ import annotations
 
+import gc
 import logging
 from typing import Any
 
@@ -86,3 +87,16 @@ def test_a_failing_warm_up_only_logs(db_url: str, monkeypatch: pytest.MonkeyPatc
     with caplog.at_level(logging.WARNING), TestClient(create_app(Settings(db_url=db_url))) as client:
         assert client.get("/healthz").status_code == 200
     assert any("warm-up failed" in m for m in _warnings(caplog))
+
+
+def test_only_the_serving_app_freezes_its_startup_heap(db_url: str) -> None:
+    before = gc.get_freeze_count()
+    with TestClient(create_app(Settings(db_url=db_url))) as client:
+        assert client.get("/healthz").status_code == 200
+    assert gc.get_freeze_count() == before  # an app made by a test or a script leaves the collector alone
+    try:
+        with TestClient(create_app(Settings(db_url=db_url), freeze_heap=True)) as client:
+            assert gc.get_freeze_count() > before  # as `catgait serve` makes it: frozen before the first request
+            assert client.get("/api/jobs").status_code == 200
+    finally:
+        gc.unfreeze()  # back to the oldest generation: this test process collects them as usual
