@@ -1,7 +1,8 @@
 """One-time work of a server process, done at startup instead of in a user's first request.
 
-A fresh process's first `/history?max_points=1000` cost ≈ 20–60 ms more than a later cold read of
-the same points (docs/scale.md, "The first request of a server process"), none of it the job's data:
+A fresh process's first `/history?max_points=1000` cost ≈ 25–50 ms more than a later cold read of
+the same points (docs/scale.md, "A server process's one-time costs, paid at startup"), none of it
+the job's data:
 
 - FastAPI builds an included router's routes (dependencies, response models' validators and
   serializers) on the first request that walks that router;
@@ -52,9 +53,9 @@ async def warm_up(app: FastAPI) -> None:
 def freeze_startup_heap() -> None:
     """Leave what the process has built by now (modules, routes, compiled statements: ≈ 130 k objects,
     all kept for the process's life) out of every later garbage collection. A full collection scans
-    them all, 70–130 ms on this machine, and the first one falls in one of the first requests; after
-    `gc.freeze` it scans only what was made since. For a serving process only: objects frozen here
-    that later become garbage in a cycle are never reclaimed (a test process making many apps would
-    keep each one)."""
+    them all (70–200 ms on this machine) inside whichever request allocates past the collector's
+    threshold, one of the first ones after startup; after `gc.freeze` it scans only what was made
+    since. For a serving process only: objects frozen here that later become garbage in a cycle are
+    never reclaimed (a test process making many apps would keep each one)."""
     gc.collect()
     gc.freeze()
