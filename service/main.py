@@ -12,7 +12,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from service.api import errors
 from service.api.middleware import BodySizeLimit
 from service.api.routes import analysis, dashboard, export, jobs, results, system
-from service.api.warmup import freeze_startup_heap, warm_up
+from service.api.warmup import describe_problems, freeze_startup_heap, warm_up
 from service.settings import Settings
 from service.storage.engine import create_db_engine, session_factory
 from service.storage.migrate import ensure_current
@@ -30,9 +30,11 @@ def create_app(settings: Settings | None = None, *, freeze_heap: bool = False) -
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         ensure_current(engine)
         await warm_up(_app)  # the process's one-time costs, before the first request rather than in it
+        _app.state.problem_warmup = describe_problems(_app)  # not waited for (PyTorch: seconds)
         if freeze_heap:
             freeze_startup_heap()
         yield
+        _app.state.problem_warmup.join(timeout=60)  # it reads through the engine disposed next
         engine.dispose()
 
     app = FastAPI(

@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import gc
 import logging
+import threading
 
 import httpx
 import numpy.ma  # noqa: F401 - imported by np.unique on first use; here at import time instead
 from fastapi import FastAPI
 
+from catgait_core.problems.registry import PROBLEM_NAMES
+from service.api import catalogue
 from service.storage import reads
 from service.storage.errors import JobNotFound
 
@@ -59,3 +62,27 @@ def freeze_startup_heap() -> None:
     never reclaimed (a test process making many apps would keep each one)."""
     gc.collect()
     gc.freeze()
+
+
+def describe_problems(app: FastAPI) -> threading.Thread:
+    """Build, on a thread, the catalogue entries of the problems the database's jobs use.
+
+    A job page shows its problem's entry before anything else, and the first one of a server process
+    built it in the request: for cpg-gru that imports PyTorch, ≈ 1.5–2 s. Started at startup and
+    not waited for, the import runs while the server already answers; a request that needs the
+    entry meanwhile waits for the import (Python's import lock), not for a second one. Only the
+    problems some stored job names: a server of fixed-speed jobs never loads PyTorch for this."""
+
+    def run() -> None:
+        try:
+            with app.state.sessions() as session:
+                names = reads.job_problems(session)
+            for name in names:
+                if name in PROBLEM_NAMES:
+                    catalogue.description(name)
+        except Exception:  # only the first request of that problem is slower then
+            log.warning("building the problems' catalogue entries at startup failed", exc_info=True)
+
+    thread = threading.Thread(target=run, name="warm-up-problems", daemon=True)
+    thread.start()
+    return thread

@@ -318,8 +318,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--steady-batch", type=int, metavar="B",
                    help="steady-state NSGA-II: apply results in batches of B as they arrive (default: generational)")
     p.add_argument("--ask-ahead", type=int, metavar="0|1",
-                   help="with --steady-batch: 1 breeds each step's offspring one step early, while the previous "
-                        "step is evaluated (docs/scale.md)")
+                   help="with --steady-batch: 1 breeds each step's offspring one step early and dispatches them "
+                        "while the previous step is evaluated (docs/scale.md)")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                    help="problem config entry (`catgait problems NAME` lists the keys)")
     p.add_argument("--name", help="display name")

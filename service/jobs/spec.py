@@ -47,7 +47,8 @@ class JobSpec(BaseModel):
     ask_ahead: int = Field(
         0, ge=0, le=1,
         description="steady-state mode: breed each step's offspring one step early, from the survivors before "
-        "the last tell, so the ask runs while evaluations are in flight (0: off; a different algorithm)",
+        "the last tell, and dispatch them at once, so the ask runs and the workers stay busy while the "
+        "previous step is evaluated (0: off; a different algorithm; up to pop_size + the next step in flight)",
     )
 
     @model_validator(mode="before")

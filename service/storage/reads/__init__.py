@@ -8,7 +8,7 @@ What is read is committed (a generation row in state `committed` is immutable, e
 retention may null its genome blobs, which every reader here expects), plus the explicitly labelled
 progress of the pending generation (`job_progress`).
 
-    jobs          JobView, get_job, list_jobs, count_jobs, jobs_by_status, job_totals, job_progress
+    jobs          JobView, get_job, list_jobs, count_jobs, jobs_by_status, job_totals, job_problems, job_progress
     populations   Population (built in one place), get_population, pareto_front, iter_populations,
                   history, generation_counters, generation_objectives, first_feasible_objectives,
                   archive, export_arrays
@@ -41,6 +41,7 @@ from service.storage.reads.jobs import (
     JobView,
     count_jobs,
     get_job,
+    job_problems,
     job_progress,
     job_totals,
     jobs_by_status,
@@ -79,6 +80,7 @@ __all__ = [
     "commit_reference", "evaluations_by_key", "export_arrays", "failed_evaluations", "final_worker_throughput",
     "find_genome", "first_feasible_objectives", "front_genomes", "front_genomes_stored", "generation_counters",
     "generation_objectives", "genome_rows", "get_individual", "get_job", "get_population", "has_evaluation",
-    "history", "history_points", "iter_populations", "job_progress", "job_totals", "jobs_by_status", "list_jobs",
+    "history", "history_points", "iter_populations", "job_problems", "job_progress", "job_totals", "jobs_by_status",
+    "list_jobs",
     "pareto_front", "pick_metrics", "picked_metrics", "storage_stats", "worker_throughput",
 ]

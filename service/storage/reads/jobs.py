@@ -113,6 +113,11 @@ def jobs_by_status(session: Session) -> dict[str, int]:
     return {str(status): int(n) for status, n in rows}
 
 
+def job_problems(session: Session) -> list[str]:
+    """The problem names the stored jobs use, sorted (what a dashboard of this database describes)."""
+    return sorted(session.scalars(select(JobRow.problem).distinct()))
+
+
 def job_totals(session: Session) -> dict[str, int]:
     """Committed generations and NSGA-II-counted evaluations summed over all jobs."""
     row = session.execute(

@@ -100,3 +100,23 @@ def test_only_the_serving_app_freezes_its_startup_heap(db_url: str) -> None:
             assert client.get("/api/jobs").status_code == 200
     finally:
         gc.unfreeze()  # back to the oldest generation: this test process collects them as usual
+
+
+def test_startup_describes_the_problems_of_the_stored_jobs(db_url: str, sessions) -> None:  # type: ignore[no-untyped-def]
+    """The catalogue entries of the problems some job names are built on a thread at startup (a job
+    page's first request needs its problem's entry; cpg-gru's imports PyTorch), no other problem's."""
+    from service.api import catalogue
+    from service.jobs.spec import validate_job
+    from service.storage import repository as repo
+
+    with sessions() as s:
+        for _ in range(2):
+            repo.create_job(s, job=validate_job({"problem": "zdt2", "pop_size": 4, "generations": 2, "seed": 1}))
+    catalogue.description.cache_clear()
+    app = create_app(Settings(db_url=db_url))
+    with TestClient(app) as client:
+        app.state.problem_warmup.join(30)
+        assert catalogue.description.cache_info().currsize == 1  # zdt2, built before any request asked
+        misses = catalogue.description.cache_info().misses
+        assert client.get("/api/problems/zdt2").json()["name"] == "zdt2"
+        assert catalogue.description.cache_info().misses == misses  # served from what startup built
