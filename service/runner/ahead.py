@@ -36,15 +36,15 @@ from __future__ import annotations
 import logging
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from service import telemetry
 from service.jobs.state import AlgorithmState
 from service.runner.context import JobContext, RunResult
 from service.runner.steady import (
+    Flight,
     Key,
     SteadyDriver,
     _Pending,
@@ -52,12 +52,11 @@ from service.runner.steady import (
     asked_count,
     bookkeeping,
     start_steady,
+    stored_first,
 )
 from service.storage import generations as gen_store
 from service.storage import reads
 from service.storage import repository as repo
-from workers.base import EvalTask
-from workers.stream import open_stream
 
 log = logging.getLogger("catgait.runner")
 
@@ -97,7 +96,7 @@ def _reloaded(ctx: JobContext, gen: int, n: int) -> _Asked:
 
 def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
     """The steady-state loop with the ask one step ahead (see the module docstring)."""
-    spec, s, job_id = ctx.spec, ctx.session, ctx.job_id
+    spec = ctx.spec
     assert spec.steady_batch is not None and spec.ask_ahead == 1
     b = spec.steady_batch
     started = start_steady(ctx, state)
@@ -109,28 +108,9 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
     # keys of the step asked ahead that the restored commit applied already (dispatched ahead)
     applied_before: set[Key] = set(bookkeeping(state)[0])
     arrived: list[Key] = []  # results in, not yet applied, in arrival order
-    tokens: dict[int, Key] = {}  # EvalTask.index -> key, for what is submitted and not back yet
-    submitted: set[Key] = set()
-    next_token = 0
     first_step = True
     told: dict[str, Any] | None = None  # the last tell's commit, issued behind the next dispatch
-    stream = open_stream(ctx.evaluator, ctx.pspec)
-
-    def dispatch() -> None:
-        """Create the pending rows of what has no result and is not out yet, then submit it."""
-        nonlocal next_token
-        todo = [k for k, p in pending.items() if p.result is None and k not in submitted]
-        for g in sorted({g for g, _ in todo}):
-            gen_store.mark_dispatched(s, job_id=job_id, gen=g, indices=[i for gg, i in todo if gg == g])
-        tasks = []
-        for k in todo:
-            tokens[next_token] = k
-            submitted.add(k)
-            tasks.append(EvalTask(index=next_token, x=pending[k].x))
-            next_token += 1
-        if tasks:
-            stream.submit(tasks)
-        telemetry.set_inflight(len(submitted))
+    flight = Flight(ctx)
 
     def add(asked: _Asked) -> None:
         """Put a step's offspring in flight (after what is there); a stored result counts as arrived."""
@@ -170,14 +150,9 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
             if not nxt.dispatched:  # first step or resumed: step gen's offspring go out now
                 add(nxt)
             if first_step:  # after a restart: results stored before the kill come first, in flight order
-                with repo.reading(s):
-                    for g in sorted({g for g, _ in pending}):
-                        for i, res in reads.load_results(s, job_id=job_id, gen=g).items():
-                            if (g, i) in pending:
-                                pending[(g, i)].result = res
-                arrived = [k for k, p in pending.items() if p.result is not None]
+                arrived = stored_first(ctx, pending)
                 first_step = False
-            dispatch()
+            flight.dispatch(pending)
             if told is not None:  # the previous step's commit, now that this step's work is out
                 ctx.commit(**told, behind=True)
                 told = None
@@ -189,25 +164,19 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                 nxt = _ask_and_store(ctx, driver, gen + 1, m, fresh=True)
                 add(nxt)
                 nxt.dispatched = True
-                dispatch()
+                flight.dispatch(pending)
             eval_s = 0.0
             while len(arrived) < b:
-                t = time.perf_counter()
-                outcome = stream.next()
-                eval_s += time.perf_counter() - t
-                key = tokens.pop(outcome.index)
-                submitted.discard(key)
-                pending[key].result = ctx.store(key[0], replace(outcome, index=key[1]))
+                key, waited = flight.take(pending)
+                eval_s += waited
                 arrived.append(key)
-                telemetry.set_inflight(len(submitted))
                 if ctx.reason() is not None:
                     ctx.writer.flush()
                     return stop(ctx.reason() or "stopped")
             told = _tell(ctx, driver, pending, arrived, b, gen, t0, eval_s, nxt)
             applied_before = set()
     finally:
-        stream.close()
-        telemetry.set_inflight(0)
+        flight.close()
         ctx.settle()
 
 

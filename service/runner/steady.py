@@ -155,6 +155,61 @@ def start_steady(
     return driver, state, {k: _Pending(genomes[k]) for k in inflight_keys}
 
 
+class Flight:
+    """What is out on the evaluator, for both steady-state loops: the evaluator sees tokens (one per
+    submission, in order), the loops see keys (the step that created an offspring, its index)."""
+
+    def __init__(self, ctx: JobContext) -> None:
+        self.ctx = ctx
+        self.stream = open_stream(ctx.evaluator, ctx.pspec)
+        self.tokens: dict[int, Key] = {}  # EvalTask.index -> key, for what is submitted and not back yet
+        self.submitted: set[Key] = set()
+        self._next_token = 0
+
+    def dispatch(self, pending: dict[Key, _Pending]) -> None:
+        """Create the pending rows of what has no result and is not out yet, then submit it."""
+        ctx = self.ctx
+        todo = [k for k, p in pending.items() if p.result is None and k not in self.submitted]
+        for g in sorted({g for g, _ in todo}):
+            gen_store.mark_dispatched(ctx.session, job_id=ctx.job_id, gen=g, indices=[i for gg, i in todo if gg == g])
+        tasks = []
+        for k in todo:
+            self.tokens[self._next_token] = k
+            self.submitted.add(k)
+            tasks.append(EvalTask(index=self._next_token, x=pending[k].x))
+            self._next_token += 1
+        if tasks:
+            self.stream.submit(tasks)
+        telemetry.set_inflight(len(self.submitted))
+
+    def take(self, pending: dict[Key, _Pending]) -> tuple[Key, float]:
+        """Wait for the next outcome and hand it to the writer (its result set on `pending`); its key
+        and the seconds spent waiting for it."""
+        t = time.perf_counter()
+        outcome = self.stream.next()
+        waited = time.perf_counter() - t
+        key = self.tokens.pop(outcome.index)
+        self.submitted.discard(key)
+        pending[key].result = self.ctx.store(key[0], replace(outcome, index=key[1]))
+        telemetry.set_inflight(len(self.submitted))
+        return key, waited
+
+    def close(self) -> None:
+        self.stream.close()
+        telemetry.set_inflight(0)
+
+
+def stored_first(ctx: JobContext, pending: dict[Key, _Pending]) -> list[Key]:
+    """After a restart: the results stored before the kill, set on `pending`; their keys, in flight
+    order, which is the order they are applied in."""
+    with repo.reading(ctx.session):
+        for g in sorted({g for g, _ in pending}):
+            for i, res in reads.load_results(ctx.session, job_id=ctx.job_id, gen=g).items():
+                if (g, i) in pending:
+                    pending[(g, i)].result = res
+    return [k for k, p in pending.items() if p.result is not None]
+
+
 def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
     """The steady-state loop of a claimed job (see the module docstring)."""
     spec, problem, s, job_id = ctx.spec, ctx.problem, ctx.session, ctx.job_id
@@ -165,11 +220,8 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
         return started
     driver, state, pending = started
     arrived: list[Key] = []  # results in, not yet applied, in arrival order
-    tokens: dict[int, Key] = {}  # EvalTask.index -> key, for what is submitted and not back yet
-    submitted: set[Key] = set()
-    next_token = 0
     first_step = True
-    stream = open_stream(ctx.evaluator, ctx.pspec)
+    flight = Flight(ctx)
     try:
         while True:
             committed = driver.next_gen - 1
@@ -188,34 +240,13 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                 pending[(gen, i)] = _Pending(x)
             if first_step:  # after a restart: results stored before the kill come first, in flight order
                 first_step = False
-                with repo.reading(s):
-                    for g in sorted({g for g, _ in pending}):
-                        for i, res in reads.load_results(s, job_id=job_id, gen=g).items():
-                            if (g, i) in pending:
-                                pending[(g, i)].result = res
-                arrived = [k for k, p in pending.items() if p.result is not None]
-            todo = [k for k, p in pending.items() if p.result is None and k not in submitted]
-            for g in sorted({g for g, _ in todo}):
-                gen_store.mark_dispatched(s, job_id=job_id, gen=g, indices=[i for gg, i in todo if gg == g])
-            tasks = []
-            for k in todo:
-                tokens[next_token] = k
-                submitted.add(k)
-                tasks.append(EvalTask(index=next_token, x=pending[k].x))
-                next_token += 1
-            if tasks:
-                stream.submit(tasks)
-            telemetry.set_inflight(len(submitted))
+                arrived = stored_first(ctx, pending)
+            flight.dispatch(pending)
             eval_s = 0.0
             while len(arrived) < b:
-                t = time.perf_counter()
-                outcome = stream.next()
-                eval_s += time.perf_counter() - t
-                key = tokens.pop(outcome.index)
-                submitted.discard(key)
-                pending[key].result = ctx.store(key[0], replace(outcome, index=key[1]))
+                key, waited = flight.take(pending)
+                eval_s += waited
                 arrived.append(key)
-                telemetry.set_inflight(len(submitted))
                 if ctx.reason() is not None:
                     ctx.writer.flush()
                     return ctx.halt(ctx.reason() or "stopped")
@@ -245,8 +276,7 @@ def run_steady(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                 keep_offspring_of={g for g, _ in pending},
             )
     finally:
-        stream.close()
-        telemetry.set_inflight(0)
+        flight.close()
 
 
 def replay(
