@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import logging
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,18 +70,17 @@ class _Asked:
     dispatched: bool = False  # put in flight as soon as stored, before the previous step's tell
 
 
-def _ask_and_store(ctx: JobContext, driver: SteadyDriver, gen: int, m: int, fresh: bool) -> _Asked:
+def _ask_and_store(ctx: JobContext, driver: SteadyDriver, gen: int, m: int) -> _Asked:
     """Ask step `gen`'s `m` offspring, store them (the stored ones win, checked equal) and read any
-    result stored for them; on its own session (`fresh`) when it runs beside the runner thread."""
+    result stored for them (a run killed after storing them may have evaluated some)."""
     X = driver.ask_step(m, gen=gen)
-    opened: Any = ctx.sessions() if fresh and ctx.sessions is not None else nullcontext(ctx.session)
-    with opened as s:
-        X = gen_store.store_offspring(
-            s, job_id=ctx.job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=gen % ctx.spec.keep_every_k == 0
-        )
-        driver.replace_offspring(X)
-        with repo.reading(s):
-            stored = reads.load_results(s, job_id=ctx.job_id, gen=gen)
+    s = ctx.session
+    X = gen_store.store_offspring(
+        s, job_id=ctx.job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=gen % ctx.spec.keep_every_k == 0
+    )
+    driver.replace_offspring(X)
+    with repo.reading(s):
+        stored = reads.load_results(s, job_id=ctx.job_id, gen=gen)
     return _Asked(gen, X, stored)
 
 
@@ -145,7 +143,7 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
             t0 = time.perf_counter()
             gen = committed + 1
             if nxt is None:  # the first step after the initial population: nothing asked ahead yet
-                nxt = _ask_and_store(ctx, driver, gen, asked_count(spec, committed, len(pending)), fresh=False)
+                nxt = _ask_and_store(ctx, driver, gen, asked_count(spec, committed, len(pending)))
             assert nxt.gen == gen
             if not nxt.dispatched:  # first step or resumed: step gen's offspring go out now
                 add(nxt)
@@ -161,7 +159,7 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                 # step gen + 1, from the survivors before this step's tell, out as soon as it is stored:
                 # the workers that finish this step's short rollouts take it instead of waiting
                 m = asked_count(spec, gen, len(pending) - b)
-                nxt = _ask_and_store(ctx, driver, gen + 1, m, fresh=True)
+                nxt = _ask_and_store(ctx, driver, gen + 1, m)
                 add(nxt)
                 nxt.dispatched = True
                 flight.dispatch(pending)
