@@ -30,6 +30,13 @@ completes, so every generation's commit and lease renewal is in it):
   `coord_frac` counts every moment the runner thread was not waiting for a result, also when it
   handled results while the workers went on (its utilisation); `stall` only what all workers
   waited for. With a barrier per generation they differ by the hand-off done during the evaluation.
+- starved: the fraction of the workers' time lost because the coordinator had not yet sent enough
+  work to keep every worker busy (the hosts also record when work arrives), also when only some
+  workers wait; the rest of the idle time is the placement's (node dispatch fixes a node's share
+  when it is sent). Printed from the end of the initial generation on (`starved_after_gen1`), and
+  as `starved_steady` between the first rollout after it and the job's last rollout, with the
+  once-per-job ends apart: `lead_s` (the initial generation's tell and commit to the next step's
+  first rollout) and `tail_s` (the last rollout to the job's completion).
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
 
@@ -149,6 +156,14 @@ class ScaleResult:
     coord_frac_rows: float = float("nan")
     stall: float = float("nan")  # of the span, no rollout running anywhere: the cluster waits for the coordinator
     stall_after_gen1: float = float("nan")  # the same from the end of the initial generation on
+    # worker time lost because the coordinator had not sent enough work, from the end of the initial
+    # generation on; `_steady` between the first rollout after it and the last rollout of the job,
+    # whose ends are once per job: `lead_s` (initial generation told and committed -> first rollout
+    # of the next step) and `tail_s` (last rollout -> job complete: its last tell and commit)
+    starved_after_gen1: float = float("nan")
+    starved_steady: float = float("nan")
+    lead_s: float = float("nan")
+    tail_s: float = float("nan")
     step_cpu: dict[str, float] = field(default_factory=dict)  # thread CPU seconds per generation
 
     def line(self) -> str:
@@ -170,6 +185,30 @@ def stall_fraction(spans: list[tuple[float, float]], start: float, end: float) -
             covered += b - a
             reach = b
     return 1.0 - covered / (end - start) if end > start else float("nan")
+
+
+def starved_fraction(arrivals: list[tuple[float, int]], spans: list[tuple[float, float]], workers: int,
+                     start: float, end: float) -> float:
+    """The fraction of the workers' time in [start, end] lost because the coordinator had not sent
+    enough work: ∫ max(0, workers − held(t)) dt / (workers × (end − start)), where held(t) is the work
+    that had arrived at the slot hosts and not finished (queued or running). Idle slots while held(t)
+    ≥ workers are the placement's (a node ran out of its share while another still queued work)."""
+    if end <= start:
+        return float("nan")
+    events = sorted([(t, k) for t, k in arrivals] + [(b, -1) for _, b in spans])
+    held, lost, t_prev = 0, 0.0, start
+    for t, k in events:
+        if t > start:
+            a, b = t_prev, min(t, end)
+            if b > a:
+                lost += max(0, workers - held) * (b - a)
+            t_prev = max(t_prev, b)
+        if t >= end:
+            break
+        held += k
+    if end > t_prev:
+        lost += max(0, workers - held) * (end - t_prev)
+    return lost / (workers * (end - start))
 
 
 def run_scale(
@@ -271,6 +310,7 @@ def run_scale(
             prof.dump_stats(profile)
         cpu, wall_total = time.process_time() - cpu0, time.perf_counter() - t0
         spans = evaluator.rollout_spans()
+        arrivals = evaluator.rollout_arrivals()
     finally:
         for u in undo:
             u()
@@ -295,6 +335,9 @@ def run_scale(
     busy2 = sum(e.duration_s for e in evs if e.gen > 1) / (workers * wall2) if wall2 > 0 else float("nan")
     mode = ("generational" if batch is None else f"steady/{batch}") + ("+ahead" if ask_ahead else "")
     mode += "+node" if node_dispatch else ""
+    after = [a for a, _ in spans if a >= gen1_end[0]]
+    first_after = min(after, default=span[1])
+    last_end = max((b for _, b in spans), default=span[1])
     return ScaleResult(
         workers=workers,
         pop=pop,
@@ -304,6 +347,10 @@ def run_scale(
         coord_frac=coord / wall,
         stall=stall_fraction(spans, span[0], span[1]),
         stall_after_gen1=stall_fraction(spans, gen1_end[0], span[1]),
+        starved_after_gen1=starved_fraction(arrivals, spans, workers, gen1_end[0], span[1]),
+        starved_steady=starved_fraction(arrivals, spans, workers, first_after, last_end),
+        lead_s=first_after - gen1_end[0],
+        tail_s=span[1] - last_end,
         coord_frac_rows=sum(g.wall_s - g.eval_s for g in gens) / rows_wall,
         results_per_s=len(durations) / wall,
         capacity_per_s=len(durations) / cpu if cpu > 0 else float("inf"),
@@ -413,6 +460,8 @@ def main(argv: list[str] | None = None) -> int:
           f"capacity_per_cpu_s={r.capacity_per_s:.0f} step_fracs: {steps}")
     cpu = " ".join(f"{k}={1000 * v:.1f}" for k, v in sorted(r.step_cpu.items()))
     print(f"step_cpu_ms_per_gen: {cpu}")
+    print(f"starved_after_gen1={r.starved_after_gen1:.4f} starved_steady={r.starved_steady:.4f} "
+          f"lead_s={r.lead_s:.3f} tail_s={r.tail_s:.3f}")
     print(r.line())
     return 0
 

@@ -74,10 +74,18 @@ class SlotHost:
         # (start, end) of every simulated rollout, on the machine's monotonic clock (`perf_counter`,
         # the same in every process of one machine): when the workers were busy, seen from the workers
         self.spans: list[tuple[float, float]] = []
+        # (time, count) of every arrival of work at this host, on the same clock: with the spans'
+        # ends, how much work the host held at any moment (what the coordinator had sent it)
+        self.arrivals: list[tuple[float, int]] = []
 
     async def take_spans(self) -> list[tuple[float, float]]:
         """The rollout spans recorded since the last call."""
         out, self.spans = self.spans, []
+        return out
+
+    async def take_arrivals(self) -> list[tuple[float, int]]:
+        """The arrivals of work recorded since the last call."""
+        out, self.arrivals = self.arrivals, []
         return out
 
     async def _sleep(self, dt: float) -> None:
@@ -104,6 +112,7 @@ class SlotHost:
         """A node's share on its slots; yields lists of results (see the module docstring). The
         recorded durations are those of rollouts that finished, so `timeout_s` never fires here."""
         sem = self.sem
+        self.arrivals.append((time.perf_counter(), len(items)))
 
         async def run(index: int, x: bytes) -> TaskResult:
             async with sem:
@@ -128,6 +137,7 @@ class SlotHost:
         self.cancelled.add(call)
 
     async def evaluate(self, slot: int, spec: Any, index: int, x: np.ndarray | bytes) -> TaskResult:
+        self.arrivals.append((time.perf_counter(), 1))
         lock = self.locks.setdefault(slot, asyncio.Lock())
         async with lock:  # one evaluation at a time per simulated worker, like a real actor
             rec = pick(self.records, unpack_genome(x))
@@ -139,6 +149,7 @@ class SlotHost:
     async def evaluate_many(
         self, slot: int, spec: Any, items: list[tuple[int, np.ndarray | bytes]]
     ) -> list[TaskResult]:
+        self.arrivals.append((time.perf_counter(), len(items)))
         lock = self.locks.setdefault(slot, asyncio.Lock())
         out = []
         async with lock:  # the chunk's evaluations one after another, as `EvaluationActor.evaluate_many`
@@ -231,12 +242,16 @@ class SimulatedRayEvaluator(RayEvaluator):
         handle = _SlotHandle(self._hosts[slot % self.n_hosts], slot)
         return _Worker(actor=handle, ready_ref=handle.info.remote())
 
+    def _all_hosts(self) -> list[Any]:
+        return list(self._hosts) + ([n.actor for n in self._nodes.nodes] if self._nodes is not None else [])
+
     def rollout_spans(self) -> list[tuple[float, float]]:
         """(start, end) of every simulated rollout so far, from every slot host (and empties them)."""
-        hosts = list(self._hosts)
-        if self._nodes is not None:
-            hosts += [n.actor for n in self._nodes.nodes]
-        return [span for spans in ray.get([h.take_spans.remote() for h in hosts]) for span in spans]
+        return [span for spans in ray.get([h.take_spans.remote() for h in self._all_hosts()]) for span in spans]
+
+    def rollout_arrivals(self) -> list[tuple[float, int]]:
+        """(time, count) of every arrival of work at a slot host so far (and empties them)."""
+        return [a for arrivals in ray.get([h.take_arrivals.remote() for h in self._all_hosts()]) for a in arrivals]
 
     def _drop(self, worker: _Worker) -> None:
         if worker in self._workers:  # a slot is dropped alone; its host lives on for the other slots

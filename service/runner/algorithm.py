@@ -14,6 +14,7 @@ import numpy as np
 from pymoo.algorithms.moo.nsga2 import NSGA2
 from pymoo.core.population import Population
 from pymoo.core.problem import Problem as PymooProblem
+from pymoo.core.repair import NoRepair
 from pymoo.core.termination import NoTermination
 from pymoo.operators.mutation.pm import PM
 from pymoo.problems.static import StaticProblem
@@ -23,6 +24,8 @@ from service.jobs.spec import JobSpec
 from service.jobs.state import AlgorithmState
 from service.runner.crossover import KeptSBX
 from service.runner.duplicates import SortedDuplicateElimination
+from service.runner.mating import ArrayMating
+from service.runner.survival import ArrayRankAndCrowding
 from service.runner.tournament import tournament_selection
 
 
@@ -65,12 +68,16 @@ class Nsga2Driver:
         self.spec = spec
         self.problem = problem
         self._shape = _Shape(problem)
+        dedup = SortedDuplicateElimination()  # pymoo's answers, far fewer distances
         self.algorithm = _NSGA2(
             pop_size=spec.pop_size,
-            selection=tournament_selection(),  # pymoo's binary tournament, decided on arrays
-            crossover=KeptSBX(prob=spec.crossover_prob, eta=15),  # pymoo's SBX, children of kept matings only
-            mutation=PM(prob=spec.mutation_prob, eta=20),
-            eliminate_duplicates=SortedDuplicateElimination(),  # pymoo's answers, far fewer distances
+            # pymoo's mating loop on genome arrays, with its binary tournament decided on arrays and
+            # its SBX computing the children of kept matings only
+            mating=ArrayMating(tournament_selection(), KeptSBX(prob=spec.crossover_prob, eta=15),
+                               PM(prob=spec.mutation_prob, eta=20), repair=NoRepair(),
+                               eliminate_duplicates=dedup, n_max_iterations=100),
+            eliminate_duplicates=dedup,
+            survival=ArrayRankAndCrowding(),  # pymoo's survival, the population read once
             output=None,
             seed=spec.seed,
             termination=NoTermination(),

@@ -83,9 +83,14 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         """`pymoo.core.crossover.Crossover.do`, statement for statement, handing `cross` to `_do`."""
         if parents is not None:
             pop = [pop[mating] for mating in parents]
-        n_parents, n_offsprings = self.n_parents, self.n_offsprings
-        n_matings = len(pop)
         X = np.swapaxes(np.array([[parent.get("X") for parent in mating] for mating in pop]), 0, 1)
+        return Population.new("X", self.cross(problem, X, *args, random_state=random_state, **kwargs))
+
+    def cross(self, problem: Any, X: np.ndarray, *args: Any, random_state: Any, **kwargs: Any) -> np.ndarray:
+        """The rest of `Crossover.do` on the parents' genomes `X` (parent, mating, gene): the offspring
+        genomes, in `Population.new`'s row order (all first children, then all second children)."""
+        n_parents, n_offsprings = self.n_parents, self.n_offsprings
+        n_matings = X.shape[1]
         if self.vtype is not None:
             X = X.astype(self.vtype)
         Xp = np.empty(shape=(n_offsprings, n_matings, problem.n_var), dtype=X.dtype)
@@ -105,7 +110,7 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
                     s.extend(random_state.permutation(n_parents))
                 s = s[:n_offsprings]
             Xp[:, k] = np.copy(X[s, k])
-        return Population.new("X", Xp.reshape(-1, X.shape[-1]))
+        return Xp.reshape(-1, X.shape[-1])
 
     def _do(self, problem: Any, X: np.ndarray, *args: Any, random_state: Any = None, kept: Any = None,
             **kwargs: Any) -> np.ndarray:

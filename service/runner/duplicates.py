@@ -83,11 +83,24 @@ class SortedDuplicateElimination(DefaultDuplicateElimination):
 
     def _do(self, pop: Any, other: Any, is_duplicate: np.ndarray) -> np.ndarray:
         X = self._genomes(pop)
-        mine = _Rows.of(X)
-        theirs = mine if other is None else self._rows_of(other)
-        Y = theirs.Y
-        if X.ndim != 2 or Y.ndim != 2 or not (mine.finite and theirs.finite):
-            return super()._do(pop, other, is_duplicate)  # NaN/inf rows: leave them to pymoo's own rule
+        theirs = None if other is None else self._rows_of(other)
+        if X.ndim != 2 or (theirs is not None and theirs.Y.ndim != 2):
+            return super()._do(pop, other, is_duplicate)  # not a matrix of genomes: pymoo's own rule
+        return self.flag(_Rows.of(X), theirs, is_duplicate)
+
+    def flag(self, mine: _Rows, theirs: _Rows | None, is_duplicate: np.ndarray) -> np.ndarray:
+        """`_do` on genomes: flag the rows of `mine` within `epsilon` of a row of `theirs` (None: of an
+        earlier row of `mine`), by pymoo's rule, NaN and infinite genomes included."""
+        to_itself = theirs is None
+        theirs = mine if theirs is None else theirs
+        X, Y = mine.Y, theirs.Y
+        if not (mine.finite and theirs.finite):  # pymoo's own rule, on the whole matrix
+            D = cdist(X, Y)
+            if to_itself:
+                D[np.triu_indices(len(X))] = np.inf
+            D[np.isnan(D)] = np.inf
+            is_duplicate[np.any(D <= self.epsilon, axis=1)] = True
+            return is_duplicate
         n = X.shape[1]
         sx = mine.sums
         scale = max(mine.scale, theirs.scale)
@@ -97,10 +110,10 @@ class SortedDuplicateElimination(DefaultDuplicateElimination):
         lo = np.searchsorted(sorted_sy, sx - window, side="left")
         hi = np.searchsorted(sorted_sy, sx + window, side="right")
         count = hi - lo
-        rows = np.flatnonzero(count > (1 if other is None else 0))
+        rows = np.flatnonzero(count > (1 if to_itself else 0))
         if count[rows].sum() > 16 * len(X) + 4096:  # rows sharing their sums by the hundred: row by row
             for i in rows:
-                self._check(X, Y, int(i), order[lo[i] : hi[i]], other is None, is_duplicate)
+                self._check(X, Y, int(i), order[lo[i] : hi[i]], to_itself, is_duplicate)
             return is_duplicate
 
         # every (row, candidate) pair at once; pymoo compares a row with the rows before it only
@@ -108,7 +121,7 @@ class SortedDuplicateElimination(DefaultDuplicateElimination):
         pair_row = np.repeat(rows, count)
         first = np.repeat(lo[rows] - (np.cumsum(count) - count), count)
         pair_cand = order[first + np.arange(len(pair_row))]
-        if other is None:
+        if to_itself:
             keep = pair_cand < pair_row
             pair_row, pair_cand = pair_row[keep], pair_cand[keep]
         # a candidate equal to the row in every gene is at distance 0 (finite rows, so exactly 0):

@@ -71,6 +71,8 @@ def test_toy_cluster_run_is_the_in_memory_run(pg_db_url: str, ray_local: None, n
     assert 0.0 < r.busy <= 1.0 and 0.0 < r.coord_frac < 1.0 and r.bytes_per_gen > 0
     # the workers' record of their rollouts: a barrier per generation leaves gaps no rollout fills
     assert 0.0 < r.stall < 1.0 and 0.0 < r.stall_after_gen1 < 1.0
+    # ... and the hosts' record of the work they held: the barrier starves workers too
+    assert 0.0 < r.starved_after_gen1 < 1.0 and r.lead_s > 0.0 and r.tail_s > 0.0
     records = load_records(cs.DATA / "rollouts_fixed-speed.json", cs.PHASES["late"])
     ref = _in_memory(cs.job_spec("fixed-speed", 8, 3, 5), records)
     assert r.n_results == ref[-1].n_eval
@@ -160,3 +162,15 @@ def test_stall_is_the_time_no_rollout_runs() -> None:
     assert cs.stall_fraction(spans, 0.0, 10.0) == 0.5
     assert cs.stall_fraction(spans, 1.0, 4.0) == 0.0
     assert cs.stall_fraction([], 0.0, 2.0) == 1.0
+
+
+def test_starved_is_the_worker_time_no_work_was_sent_for() -> None:
+    cs = _module()
+    # two workers; work arrives: 1 task at 0 (runs 0-2), 2 tasks at 1 (run 1-3 and 2-4)
+    arrivals = [(0.0, 1), (1.0, 2)]
+    spans = [(0.0, 2.0), (1.0, 3.0), (2.0, 4.0)]
+    # held: 1 on [0,1) (one worker lacks work), 3 on [1,2), 2 on [2,3), 1 on [3,4), 0 after
+    assert cs.starved_fraction(arrivals, spans, 2, 0.0, 4.0) == (1.0 + 1.0) / 8.0
+    assert cs.starved_fraction(arrivals, spans, 2, 1.0, 3.0) == 0.0
+    assert cs.starved_fraction(arrivals, spans, 2, 0.0, 6.0) == (1.0 + 1.0 + 2.0 * 2.0) / 12.0
+    assert cs.starved_fraction([], [], 4, 0.0, 1.0) == 1.0

@@ -1,0 +1,112 @@
+"""pymoo's NSGA-II mating loop run on genome arrays, with pymoo's offspring and pymoo's random draws.
+
+`pymoo.core.infill.InfillCriterion.do` repeats select → cross → mutate → repair → drop duplicates
+until it has enough offspring. With the thesis's low crossover and mutation probabilities most
+children are copies of a parent, so at population 1000 that loop runs ≈ 15–17 rounds per generation,
+and every round builds `Individual` objects for its matings, parents and children, reads their genomes
+back one by one, and merges populations: most of the coordinator's `ask` (≈ 85 ms per 1000
+offspring of 43 genes, ≈ 1 s of 2407) was that object traffic, not arithmetic.
+
+`ArrayMating` runs the same rounds on arrays: the same calls to the generator, with the same sizes, in
+the same order; the arithmetic is pymoo's own functions (`random_permutations`, `mut_pm`) and the
+runner's bit-for-bit equivalents of its SBX, tournament and duplicate test (`crossover.py`,
+`tournament.py`, `duplicates.py`); only the finished offspring become a `Population`. It takes this
+path only for the operators it knows to be those (NSGA-II's defaults as the runner builds them) and
+hands any other combination to pymoo's loop. `tests/service/test_runner_mating.py` compares the two
+over whole runs, offspring and generator state, generational and steady-state.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pymoo.core.duplicate import default_attr
+from pymoo.core.mating import Mating
+from pymoo.core.population import Population
+from pymoo.core.repair import NoRepair
+from pymoo.core.variable import get
+from pymoo.operators.mutation.pm import PM, mut_pm
+from pymoo.operators.selection.tournament import TournamentSelection
+from pymoo.util.misc import random_permutations
+
+from service.runner.crossover import KeptSBX
+from service.runner.duplicates import SortedDuplicateElimination, _Rows
+from service.runner.tournament import ArrayTournament, _Columns, binary_tournament
+
+
+class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
+    """`Mating` whose rounds run on genome arrays (module docstring)."""
+
+    def on_arrays(self) -> bool:
+        """Whether every operator is one whose array form is known to give pymoo's answers."""
+        sel, cx, mut = self.selection, self.crossover, self.mutation
+        return (
+            type(sel) is TournamentSelection and isinstance(sel.func_comp, ArrayTournament) and sel.pressure == 2
+            and type(cx) is KeptSBX and cx.vtype is None and cx.repair is None and cx.n_parents == 2
+            and type(mut) is PM and mut.vtype is None and mut.repair is None
+            and type(self.repair) is NoRepair
+            and type(self.eliminate_duplicates) is SortedDuplicateElimination
+            and self.eliminate_duplicates.func is default_attr
+        )
+
+    def do(self, problem: Any, pop: Any, n_offsprings: int, random_state: Any = None,
+           n_max_iterations: int | None = None, algorithm: Any = None, **kwargs: Any) -> Population:
+        if algorithm is None or random_state is None or len(pop) == 0 or not self.on_arrays():
+            return super().do(problem, pop, n_offsprings, random_state=random_state,
+                              n_max_iterations=n_max_iterations, algorithm=algorithm, **kwargs)
+        dedup = self.eliminate_duplicates
+        if n_max_iterations is None:
+            n_max_iterations = self.n_max_iterations
+        columns = _Columns.of(pop)
+        parents = dedup._rows_of(pop)  # the population's genomes as the duplicate test reads them
+        Xpop = parents.Y
+        off = np.empty((0, problem.n_var))
+        n_infills = 0
+        while len(off) < n_offsprings:
+            n_remaining = n_offsprings - len(off)
+            new = self._round(problem, Xpop, columns, n_remaining, algorithm, random_state)
+            new = self._unique(new, parents, off)
+            off = np.concatenate([off, new[: n_offsprings - len(off)]])
+            n_infills += 1
+            if n_infills >= n_max_iterations:
+                break
+        return Population.new("X", off) if len(off) else Population.create()
+
+    def _round(self, problem: Any, Xpop: np.ndarray, columns: _Columns, n_remaining: int, algorithm: Any,
+               random_state: np.random.Generator) -> np.ndarray:
+        """`Mating._do` on arrays: tournament selection, SBX, then polynomial mutation."""
+        cx, mut = self.crossover, self.mutation
+        n_matings = math.ceil(n_remaining / cx.n_offsprings)
+        # TournamentSelection._do
+        n_random = n_matings * cx.n_parents * self.selection.pressure
+        n_perms = math.ceil(n_random / len(Xpop))
+        P = random_permutations(n_perms, len(Xpop), random_state=random_state)[:n_random]
+        P = np.reshape(P, (n_matings * cx.n_parents, self.selection.pressure))
+        S = binary_tournament(None, P, algorithm, columns=columns).reshape(n_matings, cx.n_parents)
+        # Crossover.do: parents' genomes as (parent, mating, gene)
+        X = cx.cross(problem, np.swapaxes(Xpop[S], 0, 1), random_state=random_state, algorithm=algorithm)
+        # Mutation.do with PolynomialMutation._do
+        Xp = mut_pm(X.astype(float), problem.xl, problem.xu, get(mut.eta, size=len(X)),
+                    mut.get_prob_var(problem, size=len(X)), at_least_once=mut.at_least_once,
+                    random_state=random_state)
+        chosen = random_state.random(size=len(X)) <= get(mut.prob, size=len(X))
+        X = np.array(X, dtype=np.float64)
+        X[chosen] = Xp[chosen]
+        return X
+
+    def _unique(self, new: np.ndarray, parents: _Rows, off: np.ndarray) -> np.ndarray:
+        """`DuplicateElimination.do(new, pop, off)`: drop the duplicates among `new`, then those of the
+        population, then those of the offspring kept so far (each test skipped as pymoo skips it)."""
+        flag = self.eliminate_duplicates.flag
+        if len(new) == 0:
+            return new
+        new = new[~flag(_Rows.of(new), None, np.full(len(new), False))]
+        for rows in (parents, _Rows.of(off) if len(off) else None):
+            if rows is None or len(rows.Y) == 0:
+                continue
+            if len(new) == 0:
+                break
+            new = new[~flag(_Rows.of(new), rows, np.full(len(new), False))]
+        return new

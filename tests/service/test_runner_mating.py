@@ -1,0 +1,128 @@
+"""The runner's NSGA-II (mating on arrays, survival reading each individual once) gives pymoo's own
+NSGA-II offspring and survivors and leaves the job's generator in pymoo's state, bit for bit, over
+whole runs, generational and steady-state: stored jobs resume and replay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pymoo.core.duplicate import DefaultDuplicateElimination
+from pymoo.core.mating import Mating
+from pymoo.core.repair import NoRepair
+from pymoo.operators.crossover.sbx import SBX
+from pymoo.operators.mutation.pm import PM
+from pymoo.operators.selection.tournament import TournamentSelection
+from pymoo.operators.survival.rank_and_crowding import RankAndCrowding
+
+from catgait_core.problems.registry import make_problem
+from service.jobs.spec import JobSpec
+from service.runner.algorithm import Nsga2Driver
+from service.runner.mating import ArrayMating
+from service.runner.steady import SteadyDriver
+
+
+def _told(X: np.ndarray, n_obj: int, n_constr: int) -> tuple[np.ndarray, np.ndarray]:
+    """Objectives and constraints as a fixed function of the genomes: fronts, ties, infeasibles."""
+    s = np.round(X.sum(axis=1), 2)
+    F = np.stack([s, -np.round((X**2).sum(axis=1), 2)] + [s * 0.5] * (n_obj - 2), axis=1)[:, :n_obj]
+    # about three in four violate a constraint, by amounts that tie: the infeasible path of survival
+    G = np.array([np.round(np.sin(5.0 * s + j) - 0.6, 1) for j in range(n_constr)]).T.reshape(len(X), n_constr)
+    return F, G
+
+
+def _stock(driver: Nsga2Driver, spec: JobSpec) -> Nsga2Driver:
+    """`driver` with pymoo's own NSGA-II operators, mating loop and survival."""
+    from pymoo.algorithms.moo.nsga2 import binary_tournament
+
+    algo = driver.algorithm
+    algo.mating = Mating(TournamentSelection(func_comp=binary_tournament), SBX(prob=spec.crossover_prob, eta=15),
+                         PM(prob=spec.mutation_prob, eta=20), repair=NoRepair(),
+                         eliminate_duplicates=DefaultDuplicateElimination(), n_max_iterations=100)
+    algo.survival = RankAndCrowding()
+    return driver
+
+
+def _state(driver: Nsga2Driver) -> bytes:
+    st = driver.capture()
+    return b"".join(a.tobytes() for a in (st.X, st.F, st.rank, st.crowding, st.origin)) + str(st.rng_state).encode()
+
+
+CASES = [
+    ("zdt1", {"n_var": 300}, 80, 0.3, 0.1),
+    ("zdt1", {"n_var": 30}, 40, 0.9, 0.9),
+    ("zdt1", {"n_var": 4}, 30, 0.3, 0.05),  # few genes, copies everywhere: many rounds
+    ("fixed-speed", {}, 60, 0.3, 0.1),  # constraints: infeasible offspring and survivors
+]
+
+
+@pytest.mark.parametrize(("problem", "config", "pop", "pc", "pm"), CASES)
+def test_generational_runs_are_pymoos_bit_for_bit(problem: str, config: dict, pop: int, pc: float,
+                                                   pm: float) -> None:
+    spec = JobSpec.model_validate({"problem": problem, "problem_config": config, "pop_size": pop,
+                                   "generations": 8, "seed": 21, "crossover_prob": pc, "mutation_prob": pm})
+    prob = make_problem(problem, **spec.problem_kwargs())
+    ours, stock = Nsga2Driver(spec, prob), _stock(Nsga2Driver(spec, prob), spec)
+    assert isinstance(ours.algorithm.mating, ArrayMating) and ours.algorithm.mating.on_arrays()
+    for _ in range(8):
+        X, Y = ours.ask(), stock.ask()
+        assert X.tobytes() == Y.tobytes()
+        assert ours.algorithm.random_state.bit_generator.state == stock.algorithm.random_state.bit_generator.state
+        F, G = _told(X, prob.n_obj, prob.n_constr)
+        ours.tell(F, G)
+        stock.tell(F, G)
+        assert _state(ours) == _state(stock)
+
+
+@pytest.mark.parametrize(("problem", "config", "pop", "pc", "pm"), CASES[2:])
+def test_steady_state_steps_are_pymoos_bit_for_bit(problem: str, config: dict, pop: int, pc: float,
+                                                    pm: float) -> None:
+    """Steps of every size (odd ones too, and more than the population) through `ask_step`."""
+    spec = JobSpec.model_validate({"problem": problem, "problem_config": config, "pop_size": pop,
+                                   "generations": 8, "seed": 5, "crossover_prob": pc, "mutation_prob": pm,
+                                   "steady_batch": 7})
+    prob = make_problem(problem, **spec.problem_kwargs())
+    ours, stock = SteadyDriver(spec, prob), _stock(SteadyDriver(spec, prob), spec)
+    for d in (ours, stock):
+        X = d.ask()
+        d.tell(*_told(X, prob.n_obj, prob.n_constr))
+    for step, m in enumerate([7, 1, 13, 2 * pop + 3, 7, 4]):
+        X, Y = ours.ask_step(m), stock.ask_step(m)
+        assert X.tobytes() == Y.tobytes() and len(X) == m
+        keys = np.column_stack([np.full(m, step + 2), np.arange(m)])
+        F, G = _told(X, prob.n_obj, prob.n_constr)
+        ours.tell_step(keys, X, F, G)
+        stock.tell_step(keys, Y, F, G)
+        assert _state(ours) == _state(stock)
+
+
+def test_an_operator_it_does_not_know_goes_through_pymoos_loop() -> None:
+    spec = JobSpec.model_validate({"problem": "zdt1", "problem_config": {"n_var": 6}, "pop_size": 20,
+                                   "generations": 3, "seed": 2})
+    prob = make_problem("zdt1", n_var=6)
+    driver = Nsga2Driver(spec, prob)
+    driver.algorithm.mating.crossover = SBX(prob=0.3, eta=15)  # pymoo's SBX, not the runner's
+    assert not driver.algorithm.mating.on_arrays()
+    driver.tell(*_told(driver.ask(), prob.n_obj, prob.n_constr))
+    assert len(driver.ask()) == 20
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_round_drops_the_duplicates_pymoo_drops(seed: int) -> None:
+    """Copies within the round, of the population and of earlier rounds' offspring, and near misses."""
+    from pymoo.core.population import Population
+
+    from service.runner.duplicates import _Rows
+
+    rng = np.random.default_rng(seed)
+    parents, off = rng.random((30, 5)), rng.random((12, 5))
+    new = rng.random((40, 5))
+    new[:8] = parents[rng.integers(0, 30, 8)]
+    new[8:16] = off[rng.integers(0, 12, 8)]
+    new[16:20] = new[20:24]
+    new[24:28] = off[:4] + rng.choice([0.0, 5e-17, 1e-15], size=(4, 1))
+    mating = Nsga2Driver(JobSpec.model_validate({"problem": "zdt1", "pop_size": 10, "generations": 2}),
+                         make_problem("zdt1")).algorithm.mating
+    ours = mating._unique(new, _Rows.of(parents), off)
+    stock = DefaultDuplicateElimination().do(Population.new("X", new), Population.new("X", parents),
+                                             Population.new("X", off))
+    assert 10 < len(ours) < 35 and ours.tobytes() == np.array([ind.X for ind in stock]).tobytes()
