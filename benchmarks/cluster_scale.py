@@ -105,9 +105,10 @@ def postgres_db(keep: bool = False) -> contextlib.AbstractContextManager[str]:
 
 
 def job_spec(problem: str, pop: int, generations: int, seed: int, batch: int | None = None,
-             problem_config: dict[str, Any] | None = None, ask_ahead: int = 0) -> dict[str, Any]:
+             problem_config: dict[str, Any] | None = None, ask_ahead: int = 0,
+             inflight: int | None = None) -> dict[str, Any]:
     """The job: `generations` generations' worth of evaluations (steady-state: in steps of `batch`,
-    with `ask_ahead` each step's offspring bred one step early)."""
+    with `ask_ahead` each step's offspring bred one step early, `inflight` evaluations kept in flight)."""
     spec: dict[str, Any] = {"problem": problem, "pop_size": pop, "generations": generations, "seed": seed}
     if problem_config:
         spec["problem_config"] = dict(problem_config)
@@ -116,6 +117,8 @@ def job_spec(problem: str, pop: int, generations: int, seed: int, batch: int | N
         spec["generations"] = 1 + -(-(generations - 1) * pop // batch)
         if ask_ahead:
             spec["ask_ahead"] = ask_ahead
+        if inflight is not None:
+            spec["steady_inflight"] = inflight
     if problem == "cpg-gru":
         spec["keep_every_k"] = 200  # the retention docs/storage.md recommends at this genome size
     return spec
@@ -229,6 +232,7 @@ def run_scale(
     node_dispatch: bool = False,
     linger: float = 0.05,
     ask_ahead: int = 0,
+    inflight: int | None = None,
 ) -> ScaleResult:
     """One simulated run on an already connected Ray (see the module docstring for the figures)."""
     import ray
@@ -248,7 +252,7 @@ def run_scale(
     assert ray.is_initialized()
     sessions = session_factory(get_engine(url))
     with sessions() as s:
-        spec = job_spec(problem, pop, generations, seed, batch, problem_config, ask_ahead)
+        spec = job_spec(problem, pop, generations, seed, batch, problem_config, ask_ahead, inflight)
         job_id = repo.create_job(s, job=validate_job(spec)).id
     evaluator = SimulatedRayEvaluator(records, workers=workers, hosts=hosts, time_scale=time_scale, timeout_s=None,
                                       chunk_size=chunk, node_dispatch=node_dispatch, linger_s=linger)
@@ -334,6 +338,7 @@ def run_scale(
     wall2 = sum(g.wall_s for g in gens if g.gen > 1)
     busy2 = sum(e.duration_s for e in evs if e.gen > 1) / (workers * wall2) if wall2 > 0 else float("nan")
     mode = ("generational" if batch is None else f"steady/{batch}") + ("+ahead" if ask_ahead else "")
+    mode += f"+inflight{inflight}" if inflight is not None else ""
     mode += "+node" if node_dispatch else ""
     after = [a for a, _ in spans if a >= gen1_end[0]]
     first_after = min(after, default=span[1])
@@ -401,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ask-ahead", action="store_true",
                     help="with --batch: the job's ask_ahead option (each step's offspring bred one step early, "
                          "while the previous step is evaluated)")
+    ap.add_argument("--inflight", type=int, default=None, metavar="N",
+                    help="with --batch: the job's steady_inflight option (evaluations kept in flight; default pop)")
     ap.add_argument("--profile", default=None, metavar="PATH",
                     help="cProfile the runner thread (ask, tell, commit, dispatch) into PATH (pstats format)")
     ap.add_argument("--problem-config", default=None, metavar="JSON",
@@ -423,6 +430,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.ask_ahead and args.batch is None:
         print("cluster_scale: --ask-ahead needs --batch (steady-state mode)", file=sys.stderr)
+        return 2
+    if args.inflight is not None and (args.batch is None or args.inflight < args.batch):
+        print("cluster_scale: --inflight needs --batch and must be at least --batch", file=sys.stderr)
         return 2
     if args.batch is not None and not 1 <= args.batch <= args.pop:
         print("cluster_scale: --batch must be between 1 and --pop", file=sys.stderr)
@@ -453,6 +463,7 @@ def main(argv: list[str] | None = None) -> int:
             node_dispatch=args.node_dispatch,
             linger=args.linger,
             ask_ahead=int(args.ask_ahead),
+            inflight=args.inflight,
         )
     steps = " ".join(f"{k}={v:.4f}" for k, v in sorted(r.steps.items()))
     print(f"load={os.getloadavg()[0]:.1f} wall_s={r.wall_s:.2f} (process {r.wall_total_s:.2f}) "

@@ -173,7 +173,7 @@ def cmd_submit(args: argparse.Namespace) -> int:
                        ("trial_seconds", args.seconds), ("name", args.name), ("keep_every_k", args.keep_every),
                        ("crossover_prob", args.crossover_prob), ("mutation_prob", args.mutation_prob),
                        ("seed_spread", args.seed_spread), ("steady_batch", args.steady_batch),
-                       ("ask_ahead", args.ask_ahead)):
+                       ("ask_ahead", args.ask_ahead), ("steady_inflight", args.steady_inflight)):
         if value is not None:
             spec[key] = value
     if args.seed_reference:
@@ -320,6 +320,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--ask-ahead", type=int, metavar="0|1",
                    help="with --steady-batch: 1 breeds each step's offspring one step early and dispatches them "
                         "while the previous step is evaluated (docs/scale.md)")
+    p.add_argument("--steady-inflight", type=int, metavar="N",
+                   help="with --steady-batch: keep N evaluations in flight (default: the population size); "
+                        "more than the population keeps a cluster with more workers busy (docs/scale.md)")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                    help="problem config entry (`catgait problems NAME` lists the keys)")
     p.add_argument("--name", help="display name")

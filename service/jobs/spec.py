@@ -48,7 +48,14 @@ class JobSpec(BaseModel):
         0, ge=0, le=1,
         description="steady-state mode: breed each step's offspring one step early, from the survivors before "
         "the last tell, and dispatch them at once, so the ask runs and the workers stay busy while the "
-        "previous step is evaluated (0: off; a different algorithm; up to pop_size + the next step in flight)",
+        "previous step is evaluated (0: off; a different algorithm; up to steady_inflight + the next step "
+        "in flight)",
+    )
+    steady_inflight: int | None = Field(
+        None, ge=1, le=1_000_000,
+        description="steady-state mode: evaluations kept in flight, topped up after every step (None: pop_size); "
+        "more than pop_size keeps more workers than the population busy, with offspring bred from older "
+        "survivors (a different algorithm)",
     )
 
     @model_validator(mode="before")
@@ -83,6 +90,13 @@ class JobSpec(BaseModel):
             raise ValueError(f"steady_batch: at most pop_size ({self.pop_size}), got {self.steady_batch}")
         if self.ask_ahead and self.steady_batch is None:
             raise ValueError("ask_ahead: needs steady_batch (steady-state mode)")
+        if self.steady_inflight is not None:
+            if self.steady_batch is None:
+                raise ValueError("steady_inflight: needs steady_batch (steady-state mode)")
+            if self.steady_inflight < self.steady_batch:  # a step waits for steady_batch results
+                raise ValueError(
+                    f"steady_inflight: at least steady_batch ({self.steady_batch}), got {self.steady_inflight}"
+                )
         if "seconds" in self.problem_config:  # one spelling; stored jobs were rewritten by migration 0004
             raise ValueError("problem_config.seconds: set the trial length with trial_seconds")
         return self
@@ -93,6 +107,11 @@ class JobSpec(BaseModel):
         if self.trial_seconds is not None:
             config["seconds"] = self.trial_seconds
         return config
+
+    @property
+    def in_flight(self) -> int:
+        """Evaluations a steady-state job keeps in flight (`steady_inflight`, by default `pop_size`)."""
+        return self.steady_inflight if self.steady_inflight is not None else self.pop_size
 
     @property
     def effective_archive_size(self) -> int:

@@ -56,23 +56,28 @@ class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
         if algorithm is None or random_state is None or len(pop) == 0 or not self.on_arrays():
             return super().do(problem, pop, n_offsprings, random_state=random_state,
                               n_max_iterations=n_max_iterations, algorithm=algorithm, **kwargs)
-        dedup = self.eliminate_duplicates
+        columns = _Columns.of(pop)
+        parents = self.eliminate_duplicates._rows_of(pop)  # the population's genomes as the test reads them
+        off = self.breed(problem, columns, parents, n_offsprings, algorithm, random_state, n_max_iterations)
+        return Population.new("X", off) if len(off) else Population.create()
+
+    def breed(self, problem: Any, columns: _Columns, parents: _Rows, n_offsprings: int, algorithm: Any,
+              random_state: np.random.Generator, n_max_iterations: int | None = None) -> np.ndarray:
+        """`InfillCriterion.do`'s rounds on a population given as arrays (what the tournaments read of
+        it, and its genomes): the offspring genomes (fewer if the rounds ran out)."""
         if n_max_iterations is None:
             n_max_iterations = self.n_max_iterations
-        columns = _Columns.of(pop)
-        parents = dedup._rows_of(pop)  # the population's genomes as the duplicate test reads them
-        Xpop = parents.Y
         off = np.empty((0, problem.n_var))
         n_infills = 0
         while len(off) < n_offsprings:
             n_remaining = n_offsprings - len(off)
-            new = self._round(problem, Xpop, columns, n_remaining, algorithm, random_state)
+            new = self._round(problem, parents.Y, columns, n_remaining, algorithm, random_state)
             new = self._unique(new, parents, off)
             off = np.concatenate([off, new[: n_offsprings - len(off)]])
             n_infills += 1
             if n_infills >= n_max_iterations:
                 break
-        return Population.new("X", off) if len(off) else Population.create()
+        return off
 
     def _round(self, problem: Any, Xpop: np.ndarray, columns: _Columns, n_remaining: int, algorithm: Any,
                random_state: np.random.Generator) -> np.ndarray:

@@ -1,5 +1,5 @@
-"""Steady-state NSGA-II: keep `pop_size` evaluations in flight and apply results in batches as they
-arrive, so no worker waits for a generation's slowest rollout.
+"""Steady-state NSGA-II: keep `pop_size` evaluations in flight (or `steady_inflight`) and apply
+results in batches as they arrive, so no worker waits for a generation's slowest rollout.
 
 Why: with a barrier per generation, workers that drew short rollouts (early falls) idle until the
 longest one of the generation ends; measured by `benchmarks/cluster_scale.py`, pop 100 on 64 workers
@@ -7,7 +7,8 @@ is busy ≈ 40 % of the time. Here a *step* replaces the generation (one `genera
 
 1. ask `m` offspring from the current survivors (pymoo's own mating: tournament, SBX, PM, duplicate
    elimination, driven by the algorithm's PCG64), store them (row `k`, before any is evaluated) and
-   submit them, topping the in-flight set up to `pop_size`;
+   submit them, topping the in-flight set up to `pop_size` (`steady_inflight`: more workers than the
+   population stay busy, the offspring then bred from survivors more steps old);
 2. take results as they finish until `steady_batch` of them are in, in arrival order, whatever step
    created them;
 3. survival (pymoo's rank and crowding) over survivors ∪ batch, commit row `k` with the survivors,
@@ -30,18 +31,17 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
-from pymoo.core.population import Population
 
 from catgait_core.problems.base import Problem
 from service import telemetry
 from service.jobs.spec import JobSpec
 from service.jobs.state import AlgorithmState
-from service.runner.algorithm import DeterminismError, Nsga2Driver
+from service.runner.algorithm import Nsga2Driver
 from service.runner.context import JobContext, RunResult
 from service.runner.generation import run_generation
+from service.runner.steady_driver import Key, SteadyDriver
 from service.storage import generations as gen_store
 from service.storage import reads
 from service.storage import repository as repo
@@ -49,64 +49,6 @@ from workers.base import EvalTask
 from workers.stream import open_stream
 
 log = logging.getLogger("catgait.runner")
-
-Key = tuple[int, int]  # (generation that created the offspring, its index there)
-
-
-class SteadyDriver(Nsga2Driver):
-    """NSGA-II asked for any number of offspring and told any batch of evaluated ones."""
-
-    def ask_step(self, m: int, gen: int | None = None) -> np.ndarray:
-        """`m` offspring of step `gen` (default: the next step) from the current survivors (0 allowed
-        near the end); `gen` is later than the next step when the ask runs ahead (`ask_ahead`)."""
-        gen = self.next_gen if gen is None else gen
-        algo = self.algorithm
-        if m == 0:
-            off = Population.new("X", np.empty((0, self.problem.n_var)))
-        else:
-            off = algo.mating.do(self._shape, algo.pop, m, algorithm=algo, random_state=algo.random_state)
-            if len(off) < m:
-                raise RuntimeError(f"NSGA-II mating produced {len(off)} of {m} offspring (duplicate elimination)")
-            X = np.array(off.get("X"), dtype=np.float64).reshape(len(off), self.problem.n_var)
-            if gen > 1:
-                X = self.problem.vary(X, algo.random_state)
-            off.set("X", np.clip(self.problem.repair(X), self.problem.xl, self.problem.xu))
-        off.set("origin", np.column_stack([np.full(len(off), gen, dtype=np.int64), np.arange(len(off))]))
-        self._off = off
-        return np.array(off.get("X"), dtype=np.float64).reshape(len(off), self.problem.n_var)
-
-    def replace_offspring(self, X: np.ndarray) -> None:
-        """Check the stored offspring equal what was asked (also when a step near the end asks none)."""
-        assert self._off is not None
-        asked = np.array(self._off.get("X"), dtype=np.float64).reshape(len(self._off), self.problem.n_var)
-        stored = np.ascontiguousarray(X, dtype=np.float64).reshape(-1, self.problem.n_var)
-        if asked.shape != stored.shape or asked.tobytes() != stored.tobytes():
-            gen = int(self._off.get("origin")[0, 0]) if len(self._off) else self.next_gen
-            raise DeterminismError(
-                f"step {gen}: restored algorithm asked for offspring that differ from the stored ones"
-            )
-
-    def tell_step(self, keys: np.ndarray, X: np.ndarray, F: np.ndarray, G: np.ndarray) -> None:
-        """Survival over the survivors and this batch (keys: where each was created)."""
-        batch = Population.new("X", np.asarray(X, dtype=np.float64).reshape(len(keys), -1))
-        batch.set("origin", np.asarray(keys, dtype=np.int64).reshape(len(keys), 2))
-        self._tell_evaluated(batch, F, G)
-
-    def capture_step(self, applied: list[Key], inflight: list[Key], ahead: int | None = None) -> AlgorithmState:
-        """`capture()` plus the step's bookkeeping, stored with the RNG state (`steady` key); `ahead`:
-        how many offspring of the next step were already asked and stored (`ask_ahead` only)."""
-        st = self.capture()
-        book: dict[str, Any] = {"applied": [list(k) for k in applied], "inflight": [list(k) for k in inflight]}
-        if ahead is not None:
-            book["ahead"] = int(ahead)
-        return replace(st, rng_state={**st.rng_state, "steady": book})
-
-    @classmethod
-    def restore(cls, spec: JobSpec, problem: Problem, state: AlgorithmState) -> SteadyDriver:
-        rng = {k: v for k, v in state.rng_state.items() if k != "steady"}
-        driver = super().restore(spec, problem, replace(state, rng_state=rng))
-        assert isinstance(driver, SteadyDriver)
-        return driver
 
 
 def bookkeeping(state: AlgorithmState) -> tuple[list[Key], list[Key]]:
@@ -123,11 +65,12 @@ def asked_ahead(state: AlgorithmState) -> int | None:
 
 
 def asked_count(spec: JobSpec, committed: int, inflight: int) -> int:
-    """Offspring to ask after step `committed`: top the in-flight set up to pop_size, but never ask
-    for more than the remaining steps will apply."""
+    """Offspring to ask after step `committed`: top the in-flight set up to `spec.in_flight`
+    (pop_size unless `steady_inflight` says otherwise), but never ask for more than the remaining
+    steps will apply."""
     assert spec.steady_batch is not None
     still_applied = (spec.generations - committed) * spec.steady_batch
-    return max(0, min(spec.pop_size, still_applied) - inflight)
+    return max(0, min(spec.in_flight, still_applied) - inflight)
 
 
 @dataclass

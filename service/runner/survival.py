@@ -11,6 +11,7 @@ through the same properties), so the split, the survivors and their order are py
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -18,6 +19,9 @@ from pymoo.core.population import Population
 from pymoo.operators.survival.rank_and_crowding import RankAndCrowding
 from pymoo.util import default_random_state
 from pymoo.util.randomized_argsort import randomized_argsort
+
+from service.runner.duplicates import _Rows
+from service.runner.tournament import _Columns
 
 
 def split_by_feasibility(pop: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -77,3 +81,98 @@ class ArrayRankAndCrowding(RankAndCrowding):  # type: ignore[misc]  # pymoo has 
                 ind.set("crowding", crowding_of_front[j])
             survivors.extend(front[kept])
         return pop[survivors]
+
+
+@dataclass
+class PopulationArrays:
+    """A population as the columns NSGA-II reads and writes: genomes, objectives, constraints, their
+    violation, rank and crowding (-1 / NaN: never ranked, an infeasible individual) and origin."""
+
+    X: np.ndarray
+    F: np.ndarray
+    G: np.ndarray
+    CV: np.ndarray  # (n, 1)
+    rank: np.ndarray  # int64
+    crowding: np.ndarray  # float64
+    origin: np.ndarray  # (n, 2) int64
+    _rows: _Rows | None = field(default=None, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.X)
+
+    @classmethod
+    def evaluated(cls, X: np.ndarray, F: np.ndarray, G: np.ndarray, origin: np.ndarray) -> PopulationArrays:
+        """New individuals with their objectives and constraints, as pymoo's evaluator leaves them."""
+        n = len(X)
+        return cls(np.asarray(X, dtype=np.float64), np.asarray(F, dtype=np.float64).reshape(n, -1),
+                   np.asarray(G, dtype=np.float64).reshape(n, -1), violation(np.asarray(G, dtype=np.float64)
+                                                                     .reshape(n, -1)),
+                   np.full(n, -1, dtype=np.int64), np.full(n, np.nan), np.asarray(origin, dtype=np.int64).reshape(n, 2))
+
+    def take(self, index: np.ndarray) -> PopulationArrays:
+        return PopulationArrays(self.X[index], self.F[index], self.G[index], self.CV[index], self.rank[index],
+                                self.crowding[index], self.origin[index])
+
+    def concat(self, other: PopulationArrays) -> PopulationArrays:
+        """`Population.merge(self, other)`: self's individuals first."""
+        return PopulationArrays(*(np.concatenate([a, b]) for a, b in (
+            (self.X, other.X), (self.F, other.F), (self.G, other.G), (self.CV, other.CV), (self.rank, other.rank),
+            (self.crowding, other.crowding), (self.origin, other.origin))))
+
+    def columns(self) -> _Columns:
+        """What the binary tournaments read (rank and crowding NaN where pymoo has None)."""
+        rank = np.where(self.rank < 0, np.nan, self.rank.astype(float))
+        return _Columns(self.CV[:, 0].copy(), self.F, rank, self.crowding)
+
+    def rows(self) -> _Rows:
+        """The genomes as the duplicate test reads them, derived once."""
+        if self._rows is None:
+            self._rows = _Rows.of(self.X)
+        return self._rows
+
+
+def violation(G: np.ndarray) -> np.ndarray:
+    """pymoo's constraint violation of each row of `G` (`Individual.CV` with the default config: the
+    sum of the positive parts of the inequality constraints, plus 0.0 for the absent equalities),
+    computed for all rows at once; (n, 1)."""
+    if G.shape[1] == 0:
+        return np.zeros((len(G), 1))
+    return (np.sum(np.maximum(0.0, G - 0.0), axis=1) + 0.0).reshape(-1, 1)
+
+
+def survive(survival: RankAndCrowding, pop: PopulationArrays, n_survive: int, constrained: bool,
+            random_state: np.random.Generator) -> PopulationArrays:
+    """`Survival.do` with `RankAndCrowding._do` (NSGA-II's default, crowding distance) on arrays: the
+    survivors in pymoo's order, rank and crowding set as pymoo sets them, the same random draws."""
+    n_survive = min(n_survive, len(pop))
+    rank, crowding = pop.rank.copy(), pop.crowding.copy()
+
+    def ranked(index: np.ndarray, n: int) -> np.ndarray:
+        F = pop.F[index].astype(float, copy=False)
+        survivors: list[int] = []
+        for k, front in enumerate(survival.nds.do(F, n_stop_if_ranked=n)):
+            kept = np.arange(len(front))
+            if len(survivors) + len(kept) > n:
+                n_remove = len(survivors) + len(front) - n
+                crowding_of_front = survival.crowding_func.do(F[front, :], n_remove=n_remove)
+                kept = randomized_argsort(crowding_of_front, order="descending", method="numpy",
+                                          random_state=random_state)[:-n_remove]
+            else:
+                crowding_of_front = survival.crowding_func.do(F[front, :], n_remove=0)
+            rank[index[front]] = k
+            crowding[index[front]] = crowding_of_front
+            survivors.extend(front[kept])
+        return index[np.asarray(survivors, dtype=np.int64)]
+
+    if constrained:
+        feasible = np.where(pop.CV[:, 0] <= 0.0)[0]  # `Individual.FEAS` with cv_eps 0
+        infeasible = np.where(~(pop.CV[:, 0] <= 0.0))[0]
+        infeasible = infeasible[np.argsort(pop.CV[infeasible, 0])]
+        chosen = ranked(feasible, min(len(feasible), n_survive)) if len(feasible) else np.empty(0, dtype=np.int64)
+        n_remaining = n_survive - len(chosen)
+        if n_remaining > 0:
+            chosen = np.concatenate([chosen, infeasible[:n_remaining]])
+    else:
+        chosen = ranked(np.arange(len(pop)), n_survive)
+    out = PopulationArrays(pop.X, pop.F, pop.G, pop.CV, rank, crowding, pop.origin).take(chosen)
+    return out

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pymoo.core.duplicate import DefaultDuplicateElimination
 from pymoo.core.mating import Mating
+from pymoo.core.population import Population
 from pymoo.core.repair import NoRepair
 from pymoo.operators.crossover.sbx import SBX
 from pymoo.operators.mutation.pm import PM
@@ -42,9 +43,26 @@ def _stock(driver: Nsga2Driver, spec: JobSpec) -> Nsga2Driver:
     return driver
 
 
+class _PymooSteady(Nsga2Driver):
+    """The steady-state steps through pymoo's own objects: `algorithm.mating.do` on its population,
+    a `Population` batch evaluated and told through `algorithm.tell` (the reference)."""
+
+    def ask_step(self, m: int) -> np.ndarray:
+        algo = self.algorithm
+        off = algo.mating.do(self._shape, algo.pop, m, algorithm=algo, random_state=algo.random_state)
+        X = self.problem.vary(np.array(off.get("X"), dtype=np.float64), algo.random_state)  # a step: gen > 1
+        return np.clip(self.problem.repair(X), self.problem.xl, self.problem.xu)
+
+    def tell_step(self, keys: np.ndarray, X: np.ndarray, F: np.ndarray, G: np.ndarray) -> None:
+        batch = Population.new("X", np.asarray(X, dtype=np.float64).reshape(len(keys), -1))
+        batch.set("origin", np.asarray(keys, dtype=np.int64).reshape(len(keys), 2))
+        self._tell_evaluated(batch, F, G)
+
+
 def _state(driver: Nsga2Driver) -> bytes:
     st = driver.capture()
-    return b"".join(a.tobytes() for a in (st.X, st.F, st.rank, st.crowding, st.origin)) + str(st.rng_state).encode()
+    arrays = (st.X, st.F, st.G, st.CV, st.rank, st.crowding, st.origin)
+    return b"".join(a.tobytes() for a in arrays) + str((st.gen, st.rng_state, st.n_iter, st.n_eval)).encode()
 
 
 CASES = [
@@ -73,7 +91,7 @@ def test_generational_runs_are_pymoos_bit_for_bit(problem: str, config: dict, po
         assert _state(ours) == _state(stock)
 
 
-@pytest.mark.parametrize(("problem", "config", "pop", "pc", "pm"), CASES[2:])
+@pytest.mark.parametrize(("problem", "config", "pop", "pc", "pm"), CASES)
 def test_steady_state_steps_are_pymoos_bit_for_bit(problem: str, config: dict, pop: int, pc: float,
                                                     pm: float) -> None:
     """Steps of every size (odd ones too, and more than the population) through `ask_step`."""
@@ -81,11 +99,11 @@ def test_steady_state_steps_are_pymoos_bit_for_bit(problem: str, config: dict, p
                                    "generations": 8, "seed": 5, "crossover_prob": pc, "mutation_prob": pm,
                                    "steady_batch": 7})
     prob = make_problem(problem, **spec.problem_kwargs())
-    ours, stock = SteadyDriver(spec, prob), _stock(SteadyDriver(spec, prob), spec)
+    ours, stock = SteadyDriver(spec, prob), _stock(_PymooSteady(spec, prob), spec)
     for d in (ours, stock):
         X = d.ask()
         d.tell(*_told(X, prob.n_obj, prob.n_constr))
-    for step, m in enumerate([7, 1, 13, 2 * pop + 3, 7, 4]):
+    for step, m in enumerate([7, 1, 13, 2 * pop + 3, 7, 4, 2 * pop, 9]):
         X, Y = ours.ask_step(m), stock.ask_step(m)
         assert X.tobytes() == Y.tobytes() and len(X) == m
         keys = np.column_stack([np.full(m, step + 2), np.arange(m)])
@@ -93,6 +111,8 @@ def test_steady_state_steps_are_pymoos_bit_for_bit(problem: str, config: dict, p
         ours.tell_step(keys, X, F, G)
         stock.tell_step(keys, Y, F, G)
         assert _state(ours) == _state(stock)
+        if step == 3:  # a restored driver goes on as the one that was captured
+            ours = SteadyDriver.restore(spec, prob, ours.capture())
 
 
 def test_an_operator_it_does_not_know_goes_through_pymoos_loop() -> None:
@@ -109,8 +129,6 @@ def test_an_operator_it_does_not_know_goes_through_pymoos_loop() -> None:
 @pytest.mark.parametrize("seed", range(4))
 def test_a_round_drops_the_duplicates_pymoo_drops(seed: int) -> None:
     """Copies within the round, of the population and of earlier rounds' offspring, and near misses."""
-    from pymoo.core.population import Population
-
     from service.runner.duplicates import _Rows
 
     rng = np.random.default_rng(seed)
@@ -126,3 +144,17 @@ def test_a_round_drops_the_duplicates_pymoo_drops(seed: int) -> None:
     stock = DefaultDuplicateElimination().do(Population.new("X", new), Population.new("X", parents),
                                              Population.new("X", off))
     assert 10 < len(ours) < 35 and ours.tobytes() == np.array([ind.X for ind in stock]).tobytes()
+
+
+@pytest.mark.parametrize("n_constr", [0, 1, 4, 13])
+def test_violation_is_pymoos_per_individual(n_constr: int) -> None:
+    from pymoo.core.individual import Individual, calc_cv
+
+    from service.runner.survival import violation
+
+    rng = np.random.default_rng(n_constr)
+    G = rng.normal(size=(200, n_constr)) * rng.choice([1e-12, 1.0, 1e6], size=(200, 1))
+    G[::7] = -0.0
+    G[::11] = 0.0
+    ref = np.array([[calc_cv(G=g, H=np.empty(0), config=Individual.default_config())] for g in G]).reshape(-1, 1)
+    assert violation(G).tobytes() == ref.tobytes()
