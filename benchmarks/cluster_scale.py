@@ -34,9 +34,10 @@ completes, so every generation's commit and lease renewal is in it):
   work to keep every worker busy (the hosts also record when work arrives), also when only some
   workers wait; the rest of the idle time is the placement's (node dispatch fixes a node's share
   when it is sent). Printed from the end of the initial generation on (`starved_after_gen1`), and
-  as `starved_steady` between the first rollout after it and the job's last rollout, with the
+  as `starved_steady` between the first rollout after it and the last work the job sent, with the
   once-per-job ends apart: `lead_s` (the initial generation's tell and commit to the next step's
-  first rollout) and `tail_s` (the last rollout to the job's completion).
+  first rollout), the drain once everything is sent, and `tail_s` (the last rollout to the job's
+  completion).
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
 
@@ -160,9 +161,10 @@ class ScaleResult:
     stall: float = float("nan")  # of the span, no rollout running anywhere: the cluster waits for the coordinator
     stall_after_gen1: float = float("nan")  # the same from the end of the initial generation on
     # worker time lost because the coordinator had not sent enough work, from the end of the initial
-    # generation on; `_steady` between the first rollout after it and the last rollout of the job,
-    # whose ends are once per job: `lead_s` (initial generation told and committed -> first rollout
-    # of the next step) and `tail_s` (last rollout -> job complete: its last tell and commit)
+    # generation on; `_steady` between the first rollout after it and the last work sent, whose ends
+    # are once per job: `lead_s` (initial generation told and committed -> first rollout of the next
+    # step), the drain after the last work sent (nothing left to send), and `tail_s` (last rollout
+    # -> job complete: its last tell and commit)
     starved_after_gen1: float = float("nan")
     starved_steady: float = float("nan")
     lead_s: float = float("nan")
@@ -343,6 +345,7 @@ def run_scale(
     after = [a for a, _ in spans if a >= gen1_end[0]]
     first_after = min(after, default=span[1])
     last_end = max((b for _, b in spans), default=span[1])
+    last_sent = max((t for t, _ in arrivals), default=span[1])  # after it the job only drains
     return ScaleResult(
         workers=workers,
         pop=pop,
@@ -353,7 +356,7 @@ def run_scale(
         stall=stall_fraction(spans, span[0], span[1]),
         stall_after_gen1=stall_fraction(spans, gen1_end[0], span[1]),
         starved_after_gen1=starved_fraction(arrivals, spans, workers, gen1_end[0], span[1]),
-        starved_steady=starved_fraction(arrivals, spans, workers, first_after, last_end),
+        starved_steady=starved_fraction(arrivals, spans, workers, first_after, last_sent),
         lead_s=first_after - gen1_end[0],
         tail_s=span[1] - last_end,
         coord_frac_rows=sum(g.wall_s - g.eval_s for g in gens) / rows_wall,

@@ -21,7 +21,6 @@ import numpy as np
 from pymoo.core.population import Population
 from pymoo.core.variable import get
 from pymoo.operators.crossover.sbx import SBX
-from pymoo.operators.repair.bounds_repair import repair_clamp
 from pymoo.util import default_random_state
 
 
@@ -29,32 +28,41 @@ def cross_sbx_kept(
     X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, prob_var: np.ndarray, prob_bin: np.ndarray,
     kept: np.ndarray, random_state: np.random.Generator, eps: float = 1.0e-14,
 ) -> np.ndarray:
-    """`pymoo.operators.crossover.sbx.cross_sbx` for the matings `kept` (the other matings come back as
-    their parents); the same draws from `random_state`."""
+    """`pymoo.operators.crossover.sbx.cross_sbx` for the matings `kept`; the same draws from
+    `random_state`. Only the kept matings' rows of the result are set (the caller reads no other)."""
     _, n_matings, n_var = X.shape
     cross = random_state.random((n_matings, n_var)) < prob_var
-    cross[np.abs(X[0] - X[1]) <= eps] = False
-    cross[:, xl == xu] = False
-    n_cross = int(cross.sum())
+    cross &= ~(np.abs(X[0] - X[1]) <= eps)  # as pymoo's `cross[abs(..) <= eps] = False`, NaN included
+    fixed = xl == xu
+    if fixed.any():
+        cross[:, fixed] = False
+    counts = cross.sum(axis=1)  # crossed genes per mating
+    n_cross = int(counts.sum())
     rand_all = random_state.random(n_cross)  # pymoo draws one per crossed gene of every mating
-    sel = np.zeros((n_matings, n_var), dtype=bool)
-    sel[kept] = cross[kept]  # the crossed genes whose children are kept
-    pick = sel[cross]  # ... among all crossed genes, in pymoo's (row-major) order
-    rows, cols = np.nonzero(sel)  # the same elements, in the same order, as indexing with `sel`
+    kept_rows = np.flatnonzero(kept)
+    local, cols = np.nonzero(cross[kept_rows])  # the kept matings' crossed genes, row-major as pymoo's
+    rows = kept_rows[local]
+    k_counts = counts[kept_rows]
+    # where each of them is among all crossed genes (pymoo's order): its mating's first, plus its rank
+    at = (np.cumsum(counts) - counts)[rows] + np.arange(len(rows)) - np.repeat(np.cumsum(k_counts) - k_counts, k_counts)
     p1, p2 = X[0][rows, cols], X[1][rows, cols]
     sm = p1 < p2
     y1, y2 = np.where(sm, p1, p2), np.where(sm, p2, p1)
     _xl, _xu = xl[cols], xu[cols]  # pymoo: the bounds repeated per mating, then masked
     eta_s = eta[rows, 0]
-    prob_bin_all = prob_bin[np.nonzero(cross)[0], 0]
-    rand = rand_all[pick]
+    rand = rand_all[at]
 
     def calc_betaq(beta: np.ndarray) -> np.ndarray:
+        # pymoo computes both branches for every gene and keeps one; each is computed here for the
+        # genes that keep it (elementwise, the same numbers)
         alpha = 2.0 - np.power(beta, -(eta_s + 1.0))
-        mask, mask_not = (rand <= (1.0 / alpha)), (rand > (1.0 / alpha))
+        inv = 1.0 / alpha
+        mask, mask_not = (rand <= inv), (rand > inv)
         betaq = np.zeros(mask.shape)
-        betaq[mask] = np.power((rand * alpha), (1.0 / (eta_s + 1.0)))[mask]
-        betaq[mask_not] = np.power((1.0 / (2.0 - rand * alpha)), (1.0 / (eta_s + 1.0)))[mask_not]
+        r, a, e = rand[mask], alpha[mask], eta_s[mask]
+        betaq[mask] = np.power((r * a), (1.0 / (e + 1.0)))
+        r, a, e = rand[mask_not], alpha[mask_not], eta_s[mask_not]
+        betaq[mask_not] = np.power((1.0 / (2.0 - r * a)), (1.0 / (e + 1.0)))
         return betaq
 
     delta = y2 - y1
@@ -63,14 +71,15 @@ def cross_sbx_kept(
     beta = 1.0 + (2.0 * (_xu - y2) / delta)
     c2 = 0.5 * ((y1 + y2) + calc_betaq(beta) * delta)
     child1, child2 = np.where(sm, c1, c2), np.where(sm, c2, c1)
-    swap_all = random_state.random(len(prob_bin_all)) < prob_bin_all  # drawn for every crossed gene
-    b = np.bitwise_xor(swap_all[pick], p1 > p2)
+    swap_all = random_state.random(n_cross)  # drawn for every crossed gene
+    b = np.bitwise_xor(swap_all[at] < prob_bin[rows, 0], p1 > p2)
     child1, child2 = np.where(b, (child2, child1), (child1, child2))
-    Q = np.copy(X)
-    Q[0, rows, cols] = child1
-    Q[1, rows, cols] = child2
-    for q in Q:  # the clamp is elementwise: only the kept matings' rows are ever read
-        q[kept] = repair_clamp(q[kept], xl, xu)
+    Q = np.empty_like(X)
+    Qk = X[:, kept_rows]  # a copy (fancy indexing)
+    Qk[0, local, cols] = child1
+    Qk[1, local, cols] = child2
+    Qk = np.where(Qk < xl, xl, Qk)  # `repair_clamp`, elementwise
+    Q[:, kept_rows] = np.where(Qk > xu, xu, Qk)
     return Q
 
 
@@ -99,17 +108,18 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         if np.any(cross):
             Q = self._do(problem, X, *args, random_state=random_state, kept=cross, **kwargs)
             Xp[:, cross] = Q[:, cross]
-        for k in np.flatnonzero(~cross):
-            if n_offsprings < n_parents:
-                s: Any = random_state.choice(np.arange(self.n_parents), size=n_offsprings, replace=False)
-            elif n_offsprings == n_parents:
-                s = np.arange(n_parents)
-            else:
-                s = []
-                while len(s) < n_offsprings:
-                    s.extend(random_state.permutation(n_parents))
-                s = s[:n_offsprings]
-            Xp[:, k] = np.copy(X[s, k])
+        if n_offsprings == n_parents:  # a mating that does not cross has its parents as children: no draws
+            Xp[:, ~cross] = X[:, ~cross]
+        else:
+            for k in np.flatnonzero(~cross):
+                if n_offsprings < n_parents:
+                    s: Any = random_state.choice(np.arange(self.n_parents), size=n_offsprings, replace=False)
+                else:
+                    s = []
+                    while len(s) < n_offsprings:
+                        s.extend(random_state.permutation(n_parents))
+                    s = s[:n_offsprings]
+                Xp[:, k] = np.copy(X[s, k])
         return Xp.reshape(-1, X.shape[-1])
 
     def _do(self, problem: Any, X: np.ndarray, *args: Any, random_state: Any = None, kept: Any = None,
@@ -121,7 +131,8 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         rand = random_state.random((len(prob_bin), 1))
         prob_bin[rand > prob_exch] = 0.0
         kept = np.ones(n_matings, dtype=bool) if kept is None else np.asarray(kept, dtype=bool)
-        Q = cross_sbx_kept(X.astype(float), problem.xl, problem.xu, eta, prob_var, prob_bin, kept, random_state)
+        Q = cross_sbx_kept(X.astype(float, copy=False), problem.xl, problem.xu, eta, prob_var, prob_bin, kept,
+                           random_state)
         if self.n_offsprings == 1:
             rand = random_state.random(size=n_matings) < 0.5
             Q[0, rand] = Q[1, rand]

@@ -30,7 +30,7 @@ _U = np.finfo(np.float64).eps / 2  # unit roundoff
 @dataclass(frozen=True)
 class _Rows:
     """What `_do` derives from one side's genomes: the genomes, whether all are finite, the row sums,
-    the largest row sum of magnitudes, and the rows in order of their sums."""
+    the row sums of magnitudes and their largest, and the rows in order of their sums."""
 
     Y: np.ndarray
     finite: bool
@@ -38,14 +38,34 @@ class _Rows:
     scale: float
     order: np.ndarray
     sorted_sums: np.ndarray
+    abs_sums: np.ndarray | None = None
 
     @classmethod
     def of(cls, Y: np.ndarray) -> _Rows:
         finite = bool(Y.ndim == 2 and np.isfinite(Y).all())
         sums = Y.sum(axis=1) if finite else np.zeros(0)
+        abs_sums = np.abs(Y).sum(axis=1) if finite else None
+        return cls._sorted(Y, finite, sums, abs_sums)
+
+    @classmethod
+    def _sorted(cls, Y: np.ndarray, finite: bool, sums: np.ndarray, abs_sums: np.ndarray | None) -> _Rows:
         order = np.argsort(sums, kind="stable")
-        scale = float(np.abs(Y).sum(axis=1).max(initial=0.0)) if finite else 0.0
-        return cls(Y, finite, sums, scale, order, sums[order])
+        scale = float(abs_sums.max(initial=0.0)) if abs_sums is not None else 0.0
+        return cls(Y, finite, sums, scale, order, sums[order], abs_sums)
+
+    def take(self, keep: np.ndarray) -> _Rows:
+        """The rows `keep` (a mask), as `of` would derive them, without summing them again: a row's
+        sums are the same numbers whatever rows are beside it."""
+        if not self.finite or self.abs_sums is None:
+            return _Rows.of(self.Y[keep])
+        return _Rows._sorted(self.Y[keep], True, self.sums[keep], self.abs_sums[keep])
+
+    def extended(self, other: _Rows, Y: np.ndarray) -> _Rows:
+        """These rows followed by `other`'s, whose genomes together are `Y`."""
+        if not (self.finite and other.finite) or self.abs_sums is None or other.abs_sums is None:
+            return _Rows.of(Y)
+        return _Rows._sorted(Y, True, np.concatenate([self.sums, other.sums]),
+                             np.concatenate([self.abs_sums, other.abs_sums]))
 
 
 class SortedDuplicateElimination(DefaultDuplicateElimination):

@@ -8,9 +8,10 @@ back one by one, and merges populations: most of the coordinator's `ask` (≈ 85
 offspring of 43 genes, ≈ 1 s of 2407) was that object traffic, not arithmetic.
 
 `ArrayMating` runs the same rounds on arrays: the same calls to the generator, with the same sizes, in
-the same order; the arithmetic is pymoo's own functions (`random_permutations`, `mut_pm`) and the
-runner's bit-for-bit equivalents of its SBX, tournament and duplicate test (`crossover.py`,
-`tournament.py`, `duplicates.py`); only the finished offspring become a `Population`. It takes this
+the same order; the arithmetic is pymoo's own (`random_permutations`) or the runner's bit-for-bit
+equivalents of its SBX, polynomial mutation, tournament and duplicate test (`crossover.py`,
+`mutation.py`, `tournament.py`, `duplicates.py`); only the finished offspring become a `Population`
+(`do`), or none at all (`breed`, the steady-state driver's). It takes this
 path only for the operators it knows to be those (NSGA-II's defaults as the runner builds them) and
 hands any other combination to pymoo's loop. `tests/service/test_runner_mating.py` compares the two
 over whole runs, offspring and generator state, generational and steady-state.
@@ -27,12 +28,13 @@ from pymoo.core.mating import Mating
 from pymoo.core.population import Population
 from pymoo.core.repair import NoRepair
 from pymoo.core.variable import get
-from pymoo.operators.mutation.pm import PM, mut_pm
+from pymoo.operators.mutation.pm import PM
 from pymoo.operators.selection.tournament import TournamentSelection
 from pymoo.util.misc import random_permutations
 
 from service.runner.crossover import KeptSBX
 from service.runner.duplicates import SortedDuplicateElimination, _Rows
+from service.runner.mutation import mutate_kept
 from service.runner.tournament import ArrayTournament, _Columns, binary_tournament
 
 
@@ -45,7 +47,7 @@ class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
         return (
             type(sel) is TournamentSelection and isinstance(sel.func_comp, ArrayTournament) and sel.pressure == 2
             and type(cx) is KeptSBX and cx.vtype is None and cx.repair is None and cx.n_parents == 2
-            and type(mut) is PM and mut.vtype is None and mut.repair is None
+            and type(mut) is PM and mut.vtype is None and mut.repair is None and not mut.at_least_once
             and type(self.repair) is NoRepair
             and type(self.eliminate_duplicates) is SortedDuplicateElimination
             and self.eliminate_duplicates.func is default_attr
@@ -67,17 +69,23 @@ class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
         it, and its genomes): the offspring genomes (fewer if the rounds ran out)."""
         if n_max_iterations is None:
             n_max_iterations = self.n_max_iterations
-        off = np.empty((0, problem.n_var))
+        off = np.empty((n_offsprings, problem.n_var))  # filled round by round, as pymoo merges them
+        n_off, off_rows = 0, None
         n_infills = 0
-        while len(off) < n_offsprings:
-            n_remaining = n_offsprings - len(off)
-            new = self._round(problem, parents.Y, columns, n_remaining, algorithm, random_state)
-            new = self._unique(new, parents, off)
-            off = np.concatenate([off, new[: n_offsprings - len(off)]])
+        while n_off < n_offsprings:
+            n_remaining = n_offsprings - n_off
+            new = self._unique(self._round(problem, parents.Y, columns, n_remaining, algorithm, random_state),
+                               parents, off_rows)
+            if len(new.Y) > n_remaining:  # more than needed: the first ones (pymoo's truncation)
+                new = new.take(np.arange(len(new.Y)) < n_remaining)
+            k = len(new.Y)
+            off[n_off : n_off + k] = new.Y
+            n_off += k
+            off_rows = new if off_rows is None else off_rows.extended(new, off[:n_off])
             n_infills += 1
             if n_infills >= n_max_iterations:
                 break
-        return off
+        return off[:n_off]
 
     def _round(self, problem: Any, Xpop: np.ndarray, columns: _Columns, n_remaining: int, algorithm: Any,
                random_state: np.random.Generator) -> np.ndarray:
@@ -92,26 +100,22 @@ class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
         S = binary_tournament(None, P, algorithm, columns=columns).reshape(n_matings, cx.n_parents)
         # Crossover.do: parents' genomes as (parent, mating, gene)
         X = cx.cross(problem, np.swapaxes(Xpop[S], 0, 1), random_state=random_state, algorithm=algorithm)
-        # Mutation.do with PolynomialMutation._do
-        Xp = mut_pm(X.astype(float), problem.xl, problem.xu, get(mut.eta, size=len(X)),
-                    mut.get_prob_var(problem, size=len(X)), at_least_once=mut.at_least_once,
-                    random_state=random_state)
-        chosen = random_state.random(size=len(X)) <= get(mut.prob, size=len(X))
-        X = np.array(X, dtype=np.float64)
-        X[chosen] = Xp[chosen]
-        return X
+        # Mutation.do with PolynomialMutation._do, its arithmetic for the offspring that keep it
+        return mutate_kept(X, problem.xl, problem.xu, get(mut.eta, size=len(X)),
+                           mut.get_prob_var(problem, size=len(X)), get(mut.prob, size=len(X)), random_state)
 
-    def _unique(self, new: np.ndarray, parents: _Rows, off: np.ndarray) -> np.ndarray:
+    def _unique(self, new: np.ndarray, parents: _Rows, off: _Rows | None) -> _Rows:
         """`DuplicateElimination.do(new, pop, off)`: drop the duplicates among `new`, then those of the
         population, then those of the offspring kept so far (each test skipped as pymoo skips it)."""
         flag = self.eliminate_duplicates.flag
+        rows = _Rows.of(new)
         if len(new) == 0:
-            return new
-        new = new[~flag(_Rows.of(new), None, np.full(len(new), False))]
-        for rows in (parents, _Rows.of(off) if len(off) else None):
-            if rows is None or len(rows.Y) == 0:
+            return rows
+        rows = rows.take(~flag(rows, None, np.full(len(rows.Y), False)))
+        for other in (parents, off):
+            if other is None or len(other.Y) == 0:
                 continue
-            if len(new) == 0:
+            if len(rows.Y) == 0:
                 break
-            new = new[~flag(_Rows.of(new), rows, np.full(len(new), False))]
-        return new
+            rows = rows.take(~flag(rows, other, np.full(len(rows.Y), False)))
+        return rows

@@ -140,7 +140,7 @@ def test_a_round_drops_the_duplicates_pymoo_drops(seed: int) -> None:
     new[24:28] = off[:4] + rng.choice([0.0, 5e-17, 1e-15], size=(4, 1))
     mating = Nsga2Driver(JobSpec.model_validate({"problem": "zdt1", "pop_size": 10, "generations": 2}),
                          make_problem("zdt1")).algorithm.mating
-    ours = mating._unique(new, _Rows.of(parents), off)
+    ours = mating._unique(new, _Rows.of(parents), _Rows.of(off)).Y
     stock = DefaultDuplicateElimination().do(Population.new("X", new), Population.new("X", parents),
                                              Population.new("X", off))
     assert 10 < len(ours) < 35 and ours.tobytes() == np.array([ind.X for ind in stock]).tobytes()
@@ -158,3 +158,26 @@ def test_violation_is_pymoos_per_individual(n_constr: int) -> None:
     G[::11] = 0.0
     ref = np.array([[calc_cv(G=g, H=np.empty(0), config=Individual.default_config())] for g in G]).reshape(-1, 1)
     assert violation(G).tobytes() == ref.tobytes()
+
+
+@pytest.mark.parametrize(("n", "n_var", "pm"), [(50, 3, 0.9), (40, 300, 0.1), (7, 2407, 1.0), (30, 5, 0.0)])
+def test_mutation_is_pymoos_on_the_offspring_that_keep_it(n: int, n_var: int, pm: float) -> None:
+    from pymoo.core.population import Population
+    from pymoo.core.problem import Problem as PymooProblem
+    from pymoo.core.variable import get
+
+    from service.runner.mutation import mutate_kept
+
+    rng = np.random.default_rng(n_var)
+    xl, xu = -rng.random(n_var), rng.random(n_var) + 0.5
+    xu[::9] = xl[::9]  # fixed genes are never mutated
+    X = xl + (xu - xl) * rng.random((n, n_var))
+    X[:, ::4] = xu[::4]  # on the bound: mutation may push it out, the clip brings it back
+    problem = PymooProblem(n_var=n_var, n_obj=1, xl=xl, xu=xu)
+    op = PM(prob=pm, eta=20)
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    ref = np.array([ind.X for ind in op.do(problem, Population.new("X", X.copy()), random_state=a)])
+    ours = mutate_kept(X, xl, xu, get(op.eta, size=n), op.get_prob_var(problem, size=n), get(op.prob, size=n), b)
+    assert ours.tobytes() == ref.tobytes()
+    assert a.bit_generator.state == b.bit_generator.state
+    assert pm == 0.0 or not np.array_equal(ours, X)
