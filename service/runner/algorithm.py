@@ -1,5 +1,16 @@
 """pymoo's NSGA-II driven through ask/tell, with its whole state as plain arrays.
 
+After the initial population the survivors are held as arrays too (`PopulationArrays`): every
+generation reads and writes the whole population (the tournaments every survivor's violation,
+objectives, rank and crowding, duplicate elimination every genome, survival every individual of
+survivors ∪ offspring, the commit all of it again), and through pymoo's `Population` of
+`Individual`s each of those reads is a Python attribute lookup per individual and key; at population
+1000 that object traffic, not the arithmetic, was most of the coordinator's time. The ask is then
+`ArrayMating.breed` and the tell `survival.survive`, which make pymoo's random draws and give pymoo's
+answers (`tests/service/test_runner_mating.py` runs them against pymoo's own NSGA-II, generation by
+generation and step by step: offspring, survivors, ranks, crowding and generator state). The
+initial population is asked and told through pymoo's objects, once per job.
+
 Resume must be bit-identical. Measured on pymoo 0.6.2 (32/32 cuts over 8 seeds): restoring X, F, G, CV,
 rank, crowding, the PCG64 bit-generator state of `algorithm.random_state`, n_iter and n_eval reproduces
 every later generation exactly; recomputing rank/crowding or re-seeding does not. `capture()` returns
@@ -25,7 +36,7 @@ from service.jobs.state import AlgorithmState
 from service.runner.crossover import KeptSBX
 from service.runner.duplicates import SortedDuplicateElimination
 from service.runner.mating import ArrayMating
-from service.runner.survival import ArrayRankAndCrowding
+from service.runner.survival import ArrayRankAndCrowding, PopulationArrays, survive
 from service.runner.tournament import tournament_selection
 
 
@@ -83,7 +94,55 @@ class Nsga2Driver:
             termination=NoTermination(),
         )
         self.algorithm.setup(self._shape, termination=NoTermination(), seed=spec.seed, verbose=False)
-        self._off: Population | None = None
+        self._off: Population | None = None  # the last ask's offspring, on pymoo's path
+        # after the initial population, on the array path: the survivors as arrays (None until the
+        # first ask after pymoo's tell of generation 1) and the last ask (its step, its genomes)
+        self._pop: PopulationArrays | None = None
+        self._asked: tuple[int, np.ndarray] | None = None
+
+    def on_arrays(self) -> bool:
+        """Whether generations after the first run on arrays: NSGA-II's own operators, as built here
+        (`mating.py`, `survival.py`); a driver given other operators runs pymoo's objects throughout."""
+        mating, survival = self.algorithm.mating, self.algorithm.survival
+        return isinstance(mating, ArrayMating) and mating.on_arrays() and type(survival) is ArrayRankAndCrowding
+
+    def _arrays(self) -> PopulationArrays:
+        if self._pop is None:  # pymoo's population after its tell of the initial generation
+            st = self._capture_pymoo()
+            self._pop = PopulationArrays(st.X, st.F, st.G, st.CV, st.rank, st.crowding, st.origin)
+        return self._pop
+
+    def _breed(self, m: int, gen: int) -> np.ndarray:
+        """`m` offspring (fewer if duplicate elimination ran out) of step `gen` from the survivors as
+        arrays, varied and repaired as `ask` does; remembered for `replace_offspring` and the tell."""
+        algo, n_var = self.algorithm, self.problem.n_var
+        if m == 0:
+            X = np.empty((0, n_var))
+        else:
+            pop = self._arrays()
+            X = algo.mating.breed(self._shape, pop.columns(), pop.rows(), m, algo, algo.random_state)
+            X = np.array(X, dtype=np.float64).reshape(len(X), n_var)
+            if len(X) and gen > 1:
+                X = self.problem.vary(X, algo.random_state)
+            if len(X):
+                X = np.asarray(np.clip(self.problem.repair(X), self.problem.xl, self.problem.xu), dtype=np.float64)
+        self._asked = (gen, X)
+        return X.copy()
+
+    def _survive(self, keys: np.ndarray, X: np.ndarray, F: np.ndarray, G: np.ndarray) -> None:
+        """`algorithm.tell` on arrays: survival over the survivors and these evaluated offspring."""
+        n, problem, algo = len(keys), self.problem, self.algorithm
+        batch = PopulationArrays.evaluated(
+            np.asarray(X, dtype=np.float64).reshape(n, problem.n_var),
+            np.asarray(F, dtype=np.float64).reshape(n, problem.n_obj),
+            np.asarray(G, dtype=np.float64).reshape(n, problem.n_constr),
+            np.asarray(keys, dtype=np.int64).reshape(n, 2),
+        )
+        merged = self._arrays().concat(batch)  # `Population.merge(pop, infills)`
+        self._pop = survive(algo.survival, merged, algo.pop_size, problem.n_constr > 0, algo.random_state)
+        algo.evaluator.n_eval += n  # what pymoo's evaluator counts for offspring it has not seen
+        algo.n_iter += 1  # `Algorithm.advance` after survival
+        self._asked = None
 
     @property
     def next_gen(self) -> int:
@@ -93,6 +152,11 @@ class Nsga2Driver:
     def ask(self) -> np.ndarray:
         """Offspring genomes of the next generation (seed genomes first in gen 1 when asked)."""
         gen = self.next_gen
+        if gen > 1 and self.on_arrays():
+            X = self._breed(int(self.algorithm.n_offsprings), gen)
+            if len(X) == 0:
+                raise RuntimeError("NSGA-II produced no offspring (duplicate elimination exhausted)")
+            return X
         off = self.algorithm.ask()
         if off is None or len(off) == 0:
             raise RuntimeError("NSGA-II produced no offspring (duplicate elimination exhausted)")
@@ -119,8 +183,11 @@ class Nsga2Driver:
 
     def replace_offspring(self, X: np.ndarray) -> None:
         """Check that the stored offspring equal what was just asked (they must, bit for bit)."""
-        assert self._off is not None
-        asked = self._off.get("X")
+        if self._asked is not None:
+            asked = self._asked[1]
+        else:
+            assert self._off is not None
+            asked = self._off.get("X")
         if asked.shape != X.shape or asked.tobytes() != np.ascontiguousarray(X, dtype=np.float64).tobytes():
             raise DeterminismError(
                 f"generation {self.next_gen}: restored algorithm asked for offspring that differ from the "
@@ -129,10 +196,15 @@ class Nsga2Driver:
 
     def tell(self, F: np.ndarray, G: np.ndarray) -> None:
         """Hand the evaluated objectives/constraints of the last `ask()` back to NSGA-II."""
+        if self._asked is not None:  # asked on the array path
+            gen, X = self._asked
+            self._survive(np.column_stack([np.full(len(X), gen, dtype=np.int64), np.arange(len(X))]), X, F, G)
+            return
         off = self._off
         if off is None:
             raise RuntimeError("tell() without ask()")
         self._tell_evaluated(off, F, G)
+        self._pop = None  # pymoo's population is the current one
 
     def _tell_evaluated(self, infills: Population, F: np.ndarray, G: np.ndarray) -> None:
         """Set the values computed outside pymoo on `infills` and run survival: how both the
@@ -146,6 +218,24 @@ class Nsga2Driver:
 
     def capture(self) -> AlgorithmState:
         """The state after the last `tell()` as plain arrays."""
+        if self._pop is None:
+            return self._capture_pymoo()
+        algo, pop, n = self.algorithm, self._pop, len(self._pop)
+        return AlgorithmState(
+            gen=int(algo.n_iter) - 1,
+            X=pop.X.copy(),
+            F=pop.F.copy(),
+            G=pop.G.reshape(n, self.problem.n_constr).copy(),
+            CV=pop.CV.reshape(n, 1).copy(),
+            rank=pop.rank.astype(np.int64),
+            crowding=pop.crowding.astype(np.float64),
+            origin=pop.origin.reshape(n, 2).astype(np.int64),
+            rng_state=algo.random_state.bit_generator.state,
+            n_iter=int(algo.n_iter),
+            n_eval=int(algo.evaluator.n_eval),
+        )
+
+    def _capture_pymoo(self) -> AlgorithmState:
         algo = self.algorithm
         pop = algo.pop
         n = len(pop)
@@ -169,6 +259,19 @@ class Nsga2Driver:
         driver = cls(spec, problem)
         algo = driver.algorithm
         n = len(state.X)
+        if driver.on_arrays():  # the survivors as arrays: no pymoo population is built
+            driver._pop = PopulationArrays(
+                state.X.astype(np.float64), state.F.astype(np.float64).reshape(n, problem.n_obj),
+                state.G.astype(np.float64).reshape(n, problem.n_constr), state.CV.astype(np.float64).reshape(n, 1),
+                state.rank.astype(np.int64), state.crowding.astype(np.float64),
+                state.origin.astype(np.int64).reshape(n, 2),
+            )
+            algo.pop, algo.off = None, None
+            algo.is_initialized = True
+            algo.n_iter = state.n_iter
+            algo.evaluator.n_eval = state.n_eval
+            algo.random_state.bit_generator.state = {k: v for k, v in state.rng_state.items() if k != "steady"}
+            return driver
         G = state.G.reshape(n, problem.n_constr)
         pop = Population.new(
             "X", state.X.copy(), "F", state.F.copy(), "G", G.copy(), "CV", state.CV.reshape(n, 1).copy()
@@ -187,6 +290,6 @@ class Nsga2Driver:
         algo.is_initialized = True
         algo.n_iter = state.n_iter
         algo.evaluator.n_eval = state.n_eval
-        algo.random_state.bit_generator.state = state.rng_state
+        algo.random_state.bit_generator.state = {k: v for k, v in state.rng_state.items() if k != "steady"}
         algo._set_optimum()
         return driver

@@ -81,7 +81,7 @@ def test_generational_runs_are_pymoos_bit_for_bit(problem: str, config: dict, po
     prob = make_problem(problem, **spec.problem_kwargs())
     ours, stock = Nsga2Driver(spec, prob), _stock(Nsga2Driver(spec, prob), spec)
     assert isinstance(ours.algorithm.mating, ArrayMating) and ours.algorithm.mating.on_arrays()
-    for _ in range(8):
+    for gen in range(1, 9):
         X, Y = ours.ask(), stock.ask()
         assert X.tobytes() == Y.tobytes()
         assert ours.algorithm.random_state.bit_generator.state == stock.algorithm.random_state.bit_generator.state
@@ -89,6 +89,9 @@ def test_generational_runs_are_pymoos_bit_for_bit(problem: str, config: dict, po
         ours.tell(F, G)
         stock.tell(F, G)
         assert _state(ours) == _state(stock)
+        if gen in (1, 4):  # restored after the initial population and later: goes on the same
+            ours = Nsga2Driver.restore(spec, prob, ours.capture())
+    assert ours._pop is not None and stock._pop is None  # ours ran on arrays, the reference on pymoo's objects
 
 
 @pytest.mark.parametrize(("problem", "config", "pop", "pc", "pm"), CASES)
