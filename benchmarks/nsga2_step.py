@@ -9,7 +9,7 @@ generation, told the same objectives and constraints (a fixed function of the ge
 ties and infeasible individuals occur); every generation's offspring and survivors are checked equal
 bit for bit, so the timings compare the same work. Prints, per genome size, the median CPU time of
 `ask` and `tell` per 1000 offspring for each, and pymoo's over ours. 43 genes is the fixed-speed
-genome, 2407 the cpg-gru one.
+genome (without its stride repair, which is the problem's and the same in both), 2407 the cpg-gru one.
 """
 
 from __future__ import annotations
@@ -26,6 +26,9 @@ from service.jobs.spec import JobSpec
 from service.runner.algorithm import Nsga2Driver
 
 PROBLEM_BY_GENES = {43: "fixed-speed", 2407: "cpg-gru"}
+# the fixed-speed problem's stride repair (≈ 0.5 ms per genome, the same in both drivers) is the
+# problem's, not NSGA-II's: left out so the figures are the algorithm's
+PROBLEM_CONFIG = {43: {"repair_stride": False}, 2407: {}}
 
 
 def told(X: np.ndarray, n_obj: int, n_constr: int) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +64,8 @@ def pymoo_driver(spec: JobSpec, problem: object) -> Nsga2Driver:
 def run(genes: int, pop: int, generations: int) -> dict[str, list[float]]:
     """CPU seconds of each generation's ask and tell (after the initial one), both drivers."""
     name = PROBLEM_BY_GENES[genes]
-    spec = JobSpec.model_validate({"problem": name, "pop_size": pop, "generations": generations + 1, "seed": 3})
+    spec = JobSpec.model_validate({"problem": name, "pop_size": pop, "generations": generations + 1, "seed": 3,
+                                   "problem_config": PROBLEM_CONFIG[genes]})
     problem = make_problem(name, **spec.problem_kwargs())
     ours, stock = Nsga2Driver(spec, problem), pymoo_driver(spec, problem)
     assert ours.on_arrays()
