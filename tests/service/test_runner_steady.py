@@ -91,9 +91,22 @@ def test_spec_validates_ask_ahead() -> None:
         validate_job({k: v for k, v in _spec(ask_ahead=1).items() if k != "steady_batch"})
 
 
-@pytest.mark.parametrize("ask_ahead", [0, 1])
-def test_serial_steady_run_equals_in_memory_runs(sessions, ask_ahead: int) -> None:  # type: ignore[no-untyped-def]
+def test_spec_validates_steady_inflight() -> None:
+    spec = validate_job(_spec()).spec
+    assert spec.steady_inflight is None and spec.in_flight == spec.pop_size  # the population by default
+    assert validate_job(_spec(steady_inflight=40)).spec.in_flight == 40
+    for bad, words in ((2, "at least steady_batch"), (0, "steady_inflight"), ("many", "steady_inflight")):
+        with pytest.raises(SpecError, match=words):
+            validate_job(_spec(steady_inflight=bad))
+    with pytest.raises(SpecError, match="^steady_inflight: needs steady_batch"):
+        validate_job({k: v for k, v in _spec(steady_inflight=20).items() if k != "steady_batch"})
+
+
+@pytest.mark.parametrize(("ask_ahead", "inflight"), [(0, None), (1, None), (0, 17), (1, 17)])
+def test_serial_steady_run_equals_in_memory_runs(sessions, ask_ahead: int, inflight: int | None) -> None:  # type: ignore[no-untyped-def]
     data = _spec(ask_ahead=1) if ask_ahead else _spec()
+    if inflight is not None:  # more in flight than the population: offspring of older survivors
+        data["steady_inflight"] = inflight
     with sessions() as s:
         job_id = repo.create_job(s, job=validate_job(data)).id
     runner = JobRunner(sessions=sessions, evaluator=SerialEvaluator(), lease_seconds=5, heartbeat_seconds=0.2)
@@ -116,8 +129,12 @@ def test_serial_steady_run_equals_in_memory_runs(sessions, ask_ahead: int) -> No
     else:  # each commit but the first and last names the next step's offspring, stored before it
         assert aheads[0] is None and aheads[-1] is None
         assert aheads[1:-1] == [r.n_offspring for r in rows[2:]]
+    if ask_ahead or inflight is not None:  # a different algorithm from the plain steady state
         other = replay(validate_job(_spec()).spec, problem, evaluate)
         assert unpack(final.pop_x).tobytes() != other[-1].X.tobytes()
+    if inflight is not None:  # the first step asked the whole in-flight set (and the next step's, ahead)
+        assert rows[1].n_offspring == inflight
+        assert len(bookkeeping_of(rows[1])[1]) == inflight - 3 + (aheads[1] or 0)
     # every applied result is a stored evaluation, and only applied or still in flight ones exist
     _, inflight = bookkeeping_of(final)
     with sessions() as s:
@@ -181,13 +198,15 @@ def _progress(sessions, job_id: int) -> tuple[str, int, int]:  # type: ignore[no
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("ask_ahead", [0, 1])
-def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path, ask_ahead: int) -> None:
+@pytest.mark.parametrize(("ask_ahead", "inflight"), [(0, None), (1, None), (1, 21)])
+def test_sigkill_resume_is_bit_identical(db_url: str, tmp_path: Path, ask_ahead: int, inflight: int | None) -> None:
     log = tmp_path / "evals.log"
     data = _spec(pop_size=12, generations=10, steady_batch=4, keep_every_k=1,
                  problem_config={"n_var": 6, "eval_delay": 0.02, "eval_log": str(log)})
     if ask_ahead:  # offspring bred one step early: killed between any two of its writes, same populations
         data["ask_ahead"] = 1
+    if inflight is not None:  # more in flight than the population
+        data["steady_inflight"] = inflight
     sessions = session_factory(get_engine(db_url))
     with sessions() as s:
         job_id = repo.create_job(s, job=validate_job(data)).id

@@ -96,6 +96,7 @@ def test_health_and_openapi_document(client: httpx.Client) -> None:
         ({"problem": "zdt1", "trial_seconds": 2}, "trial_seconds"),
         ({"problem": "zdt1", "steady_batch": 5, "ask_ahead": 2}, "ask_ahead"),
         ({"problem": "zdt1", "ask_ahead": 1}, "ask_ahead: needs steady_batch"),
+        ({"problem": "zdt1", "steady_inflight": 200}, "steady_inflight: needs steady_batch"),
         ({"pop_size": 10}, "problem"),
         ({"problem": "zdt1", "name": "bad\x00name"}, "name"),
     ],

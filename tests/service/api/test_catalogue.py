@@ -96,7 +96,8 @@ def test_cli_lists_problems_and_names_valid_config_keys(server: Server) -> None:
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "secondz" in r.stderr and "valid keys: seconds" in r.stderr and "max_lateral_drift" in r.stderr, r.stderr
     for bad, words in ((["--ask-ahead", "1"], "needs steady_batch"), (["--steady-batch", "4", "--ask-ahead", "2"],
-                                                                      "ask_ahead")):
+                                                                      "ask_ahead"),
+                       (["--steady-batch", "4", "--steady-inflight", "3"], "steady_inflight: at least steady_batch")):
         r = cli(server, "submit", "--problem", "zdt1", *bad)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert words in r.stderr and "Traceback" not in r.stderr, r.stderr
