@@ -39,8 +39,8 @@ def told(X: np.ndarray, n_obj: int, n_constr: int) -> tuple[np.ndarray, np.ndarr
     return F, G
 
 
-def pymoo_driver(spec: JobSpec, problem: object) -> Nsga2Driver:
-    """A driver on pymoo's own NSGA-II: its SBX, PM, binary tournament, duplicate elimination,
+def use_pymoo_operators(driver: Nsga2Driver, spec: JobSpec) -> Nsga2Driver:
+    """`driver` on pymoo's own NSGA-II: its SBX, PM, binary tournament, duplicate elimination,
     mating loop and survival (which the runner's array path replaces)."""
     from pymoo.algorithms.moo.nsga2 import binary_tournament
     from pymoo.core.duplicate import DefaultDuplicateElimination
@@ -51,7 +51,6 @@ def pymoo_driver(spec: JobSpec, problem: object) -> Nsga2Driver:
     from pymoo.operators.selection.tournament import TournamentSelection
     from pymoo.operators.survival.rank_and_crowding import RankAndCrowding
 
-    driver = Nsga2Driver(spec, problem)  # type: ignore[arg-type]
     algo = driver.algorithm
     algo.mating = Mating(TournamentSelection(func_comp=binary_tournament), SBX(prob=spec.crossover_prob, eta=15),
                          PM(prob=spec.mutation_prob, eta=20), repair=NoRepair(),
@@ -67,7 +66,7 @@ def run(genes: int, pop: int, generations: int) -> dict[str, list[float]]:
     spec = JobSpec.model_validate({"problem": name, "pop_size": pop, "generations": generations + 1, "seed": 3,
                                    "problem_config": PROBLEM_CONFIG[genes]})
     problem = make_problem(name, **spec.problem_kwargs())
-    ours, stock = Nsga2Driver(spec, problem), pymoo_driver(spec, problem)
+    ours, stock = Nsga2Driver(spec, problem), use_pymoo_operators(Nsga2Driver(spec, problem), spec)
     assert ours.on_arrays()
     times: dict[str, list[float]] = {"ours_ask": [], "ours_tell": [], "pymoo_ask": [], "pymoo_tell": []}
     for gen in range(1, generations + 2):

@@ -1,12 +1,13 @@
-"""NSGA-II's rank-and-crowding survival (pymoo 0.6.2) with the population read once, attribute by
-attribute, instead of through `Population.get`'s generic per-key lookup.
+"""NSGA-II's rank-and-crowding survival (pymoo 0.6.2), on pymoo's population read once and on arrays.
 
-`Survival.do` first splits the merged population (survivors + offspring, 2000 individuals at
-population 1000) by feasibility with `pop.get("F", "CV", "FEAS")`, which looks every key up by name
-on every individual; that lookup was most of the coordinator's `tell`. The values read here are the
-same attributes of the same individuals (`Individual.F`, and `CV`/`FEAS`, which pymoo's `get` reaches
-through the same properties), so the split, the survivors and their order are pymoo's;
-`tests/service/test_runner_mating.py` compares whole runs with pymoo's own survival.
+`Survival.do` splits the merged population (survivors + offspring, 2000 individuals at population
+1000) by feasibility with `pop.get("F", "CV", "FEAS")`, which looks every key up by name on every
+individual; that lookup was most of the coordinator's `tell`. `ArrayRankAndCrowding` reads the same
+attributes of the same individuals once (the initial generation's tell, through pymoo), and
+`survive` does the whole survival on `PopulationArrays` (every later one): the same split, pymoo's
+own non-dominated sorting, crowding distance and randomized argsort, so the survivors, their order,
+ranks, crowding and the generator's draws are pymoo's (`tests/service/test_runner_mating.py`
+compares whole runs with pymoo's own survival).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The runner's NSGA-II (mating on arrays, survival reading each individual once) gives pymoo's own
+"""The runner's NSGA-II (its mating loop, survival and population on arrays) gives pymoo's own
 NSGA-II offspring and survivors and leaves the job's generator in pymoo's state, bit for bit, over
 whole runs, generational and steady-state: stored jobs resume and replay."""
 
@@ -7,40 +7,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pymoo.core.duplicate import DefaultDuplicateElimination
-from pymoo.core.mating import Mating
 from pymoo.core.population import Population
-from pymoo.core.repair import NoRepair
 from pymoo.operators.crossover.sbx import SBX
 from pymoo.operators.mutation.pm import PM
-from pymoo.operators.selection.tournament import TournamentSelection
-from pymoo.operators.survival.rank_and_crowding import RankAndCrowding
 
 from catgait_core.problems.registry import make_problem
 from service.jobs.spec import JobSpec
 from service.runner.algorithm import Nsga2Driver
 from service.runner.mating import ArrayMating
 from service.runner.steady import SteadyDriver
+from tests.benchmarks.loader import load
 
-
-def _told(X: np.ndarray, n_obj: int, n_constr: int) -> tuple[np.ndarray, np.ndarray]:
-    """Objectives and constraints as a fixed function of the genomes: fronts, ties, infeasibles."""
-    s = np.round(X.sum(axis=1), 2)
-    F = np.stack([s, -np.round((X**2).sum(axis=1), 2)] + [s * 0.5] * (n_obj - 2), axis=1)[:, :n_obj]
-    # about three in four violate a constraint, by amounts that tie: the infeasible path of survival
-    G = np.array([np.round(np.sin(5.0 * s + j) - 0.6, 1) for j in range(n_constr)]).T.reshape(len(X), n_constr)
-    return F, G
-
-
-def _stock(driver: Nsga2Driver, spec: JobSpec) -> Nsga2Driver:
-    """`driver` with pymoo's own NSGA-II operators, mating loop and survival."""
-    from pymoo.algorithms.moo.nsga2 import binary_tournament
-
-    algo = driver.algorithm
-    algo.mating = Mating(TournamentSelection(func_comp=binary_tournament), SBX(prob=spec.crossover_prob, eta=15),
-                         PM(prob=spec.mutation_prob, eta=20), repair=NoRepair(),
-                         eliminate_duplicates=DefaultDuplicateElimination(), n_max_iterations=100)
-    algo.survival = RankAndCrowding()
-    return driver
+_BENCH = load("benchmarks/nsga2_step.py")
+# objectives and constraints as a fixed function of the genomes (fronts, ties, about three in four
+# offspring infeasible by amounts that tie), and pymoo's own NSGA-II operators on a driver
+_told, _stock = _BENCH.told, _BENCH.use_pymoo_operators
 
 
 class _PymooSteady(Nsga2Driver):
