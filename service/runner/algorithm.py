@@ -28,6 +28,7 @@ from pymoo.core.problem import Problem as PymooProblem
 from pymoo.core.repair import NoRepair
 from pymoo.core.termination import NoTermination
 from pymoo.operators.mutation.pm import PM
+from pymoo.operators.survival.rank_and_crowding import RankAndCrowding
 from pymoo.problems.static import StaticProblem
 
 from catgait_core.problems.base import Problem
@@ -36,7 +37,7 @@ from service.jobs.state import AlgorithmState
 from service.runner.crossover import KeptSBX
 from service.runner.duplicates import SortedDuplicateElimination
 from service.runner.mating import ArrayMating
-from service.runner.survival import ArrayRankAndCrowding, PopulationArrays, survive
+from service.runner.survival import PopulationArrays, survive
 from service.runner.tournament import tournament_selection
 
 
@@ -88,7 +89,6 @@ class Nsga2Driver:
                                PM(prob=spec.mutation_prob, eta=20), repair=NoRepair(),
                                eliminate_duplicates=dedup, n_max_iterations=100),
             eliminate_duplicates=dedup,
-            survival=ArrayRankAndCrowding(),  # pymoo's survival, the population read once
             output=None,
             seed=spec.seed,
             termination=NoTermination(),
@@ -104,12 +104,11 @@ class Nsga2Driver:
         """Whether generations after the first run on arrays: NSGA-II's own operators, as built here
         (`mating.py`, `survival.py`); a driver given other operators runs pymoo's objects throughout."""
         mating, survival = self.algorithm.mating, self.algorithm.survival
-        return isinstance(mating, ArrayMating) and mating.on_arrays() and type(survival) is ArrayRankAndCrowding
+        return isinstance(mating, ArrayMating) and mating.on_arrays() and type(survival) is RankAndCrowding
 
     def _arrays(self) -> PopulationArrays:
         if self._pop is None:  # pymoo's population after its tell of the initial generation
-            st = self._capture_pymoo()
-            self._pop = PopulationArrays(st.X, st.F, st.G, st.CV, st.rank, st.crowding, st.origin)
+            self._pop = PopulationArrays.of_state(self._capture_pymoo(), self.problem.n_obj, self.problem.n_constr)
         return self._pop
 
     def _breed(self, m: int, gen: int) -> np.ndarray:
@@ -258,38 +257,33 @@ class Nsga2Driver:
         """An algorithm that continues exactly where `state` was captured."""
         driver = cls(spec, problem)
         algo = driver.algorithm
-        n = len(state.X)
         if driver.on_arrays():  # the survivors as arrays: no pymoo population is built
-            driver._pop = PopulationArrays(
-                state.X.astype(np.float64), state.F.astype(np.float64).reshape(n, problem.n_obj),
-                state.G.astype(np.float64).reshape(n, problem.n_constr), state.CV.astype(np.float64).reshape(n, 1),
-                state.rank.astype(np.int64), state.crowding.astype(np.float64),
-                state.origin.astype(np.int64).reshape(n, 2),
-            )
-            algo.pop, algo.off = None, None
-            algo.is_initialized = True
-            algo.n_iter = state.n_iter
-            algo.evaluator.n_eval = state.n_eval
-            algo.random_state.bit_generator.state = {k: v for k, v in state.rng_state.items() if k != "steady"}
-            return driver
-        G = state.G.reshape(n, problem.n_constr)
-        pop = Population.new(
-            "X", state.X.copy(), "F", state.F.copy(), "G", G.copy(), "CV", state.CV.reshape(n, 1).copy()
-        )
-        # infeasible survivors were never ranked by pymoo (rank/crowding None): stored as -1 / NaN
-        rank = [None if r < 0 else int(r) for r in state.rank]
-        crowding = [None if np.isnan(c) else float(c) for c in state.crowding]
-        pop.set("origin", state.origin.copy())
-        for ind, r, c in zip(pop, rank, crowding, strict=True):
-            ind.set("rank", r)
-            ind.set("crowding", c)
-        for ind in pop:
-            ind.evaluated = {"F", "G", "H"}
-        algo.pop = pop
+            driver._pop = PopulationArrays.of_state(state, problem.n_obj, problem.n_constr)
+            algo.pop = None
+        else:
+            algo.pop = _population(state, problem.n_constr)
         algo.off = None
         algo.is_initialized = True
         algo.n_iter = state.n_iter
         algo.evaluator.n_eval = state.n_eval
         algo.random_state.bit_generator.state = {k: v for k, v in state.rng_state.items() if k != "steady"}
-        algo._set_optimum()
+        if algo.pop is not None:
+            algo._set_optimum()
         return driver
+
+
+def _population(state: AlgorithmState, n_constr: int) -> Population:
+    """pymoo's population of the survivors a captured state holds."""
+    n = len(state.X)
+    G = state.G.reshape(n, n_constr)
+    pop = Population.new("X", state.X.copy(), "F", state.F.copy(), "G", G.copy(), "CV", state.CV.reshape(n, 1).copy())
+    # infeasible survivors were never ranked by pymoo (rank/crowding None): stored as -1 / NaN
+    rank = [None if r < 0 else int(r) for r in state.rank]
+    crowding = [None if np.isnan(c) else float(c) for c in state.crowding]
+    pop.set("origin", state.origin.copy())
+    for ind, r, c in zip(pop, rank, crowding, strict=True):
+        ind.set("rank", r)
+        ind.set("crowding", c)
+    for ind in pop:
+        ind.evaluated = {"F", "G", "H"}
+    return pop
