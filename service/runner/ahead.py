@@ -23,22 +23,28 @@ written, so a restarted runner restores commit k, reloads them (without the ones
 applied), submits them after what is in flight and asks step k + 2 again (checked against row
 k + 2 when it was stored before the kill). `steady.replay()` recomputes a run.
 
-In time, step k + 1 runs (all on the runner thread but the commit): renew the lease, start commit
-k on its own thread (`JobContext.commit(behind=True)`), ask step k + 2 from the told algorithm,
-store its offspring and dispatch them behind what is in flight, hand results to the writer until
-`steady_batch` are in, tell. A step may thus be dispatched before the previous commit is durable;
-after a kill its results are found when its offspring are stored again (read with them and
-counted as arrived at once, in index order), so none is evaluated twice.
+In time, step k + 1 runs (on the runner thread but the commit and the writes): renew the lease,
+start commit k on its own thread (`JobContext.commit(behind=True)`, which first waits until step
+k + 1's offspring are stored), ask step k + 2 from the told algorithm, start its offspring's insert
+on a thread of its own, queue its pending rows on the result writer and dispatch them behind what
+is in flight, hand results to the writer until `steady_batch` are in, tell. The writer stores no
+result of a step before its offspring row is committed; its rollouts may start before (a kill
+then loses the row and the results together, and step k + 2 is asked again from commit k, which
+does not count it). A step may also be dispatched before the previous commit is durable; after a
+kill its results are found when its offspring are stored again (read with them and counted as
+arrived at once, in index order), so none is evaluated twice.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from sqlalchemy.orm import Session
 
 from service.jobs.state import AlgorithmState
 from service.runner.context import JobContext, RunResult
@@ -53,6 +59,7 @@ from service.runner.steady import (
     start_steady,
     stored_first,
 )
+from service.runner.writer import Written
 from service.storage import generations as gen_store
 from service.storage import reads
 from service.storage import repository as repo
@@ -68,20 +75,33 @@ class _Asked:
     X: np.ndarray
     stored: dict[int, reads.StoredResult]
     dispatched: bool = False  # put in flight as soon as stored, before the previous step's tell
+    written: Written | None = None  # the offspring's insert, when the result writer does it
 
 
-def _ask_and_store(ctx: JobContext, driver: SteadyDriver, gen: int, m: int) -> _Asked:
-    """Ask step `gen`'s `m` offspring, store them (the stored ones win, checked equal) and read any
-    result stored for them (a run killed after storing them may have evaluated some)."""
+def _ask_and_store(ctx: JobContext, driver: SteadyDriver, gen: int, m: int, stored_through: int) -> _Asked:
+    """Ask step `gen`'s `m` offspring and store them. A step after `stored_through` (the newest row
+    when the lease was taken) cannot have been stored: it is inserted on a thread of its own, ahead
+    of any of its results (`ResultWriter.before`), and the runner goes on. An earlier one may have
+    been (a run killed after storing it): the stored ones win, checked equal, and the results stored
+    for them are read."""
     X = driver.ask_step(m, gen=gen)
-    s = ctx.session
-    X = gen_store.store_offspring(
-        s, job_id=ctx.job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=gen % ctx.spec.keep_every_k == 0
-    )
+    s, keep = ctx.session, gen % ctx.spec.keep_every_k == 0
+    if gen > stored_through:
+        store = functools.partial(_store_new, job_id=ctx.job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=keep)
+        return _Asked(gen, X, {}, written=ctx.writer.before(gen, store, name=f"generation {gen}'s offspring"))
+    X = gen_store.store_offspring(s, job_id=ctx.job_id, owner=ctx.owner, gen=gen, x=X, keep_genomes=keep)
     driver.replace_offspring(X)
     with repo.reading(s):
         stored = reads.load_results(s, job_id=ctx.job_id, gen=gen)
     return _Asked(gen, X, stored)
+
+
+def _store_new(session: Session, *, job_id: int, owner: str, gen: int, x: np.ndarray, keep_genomes: bool) -> None:
+    """Store offspring no earlier run stored. Another copy there means another runner took the job
+    over since the lease was taken (and stored its own): this runner stops, as on a lost lease."""
+    stored = gen_store.store_offspring(session, job_id=job_id, owner=owner, gen=gen, x=x, keep_genomes=keep_genomes)
+    if stored.tobytes() != np.asarray(x, dtype=np.float64).tobytes():
+        raise repo.LeaseLost(f"job {job_id}: generation {gen}'s offspring were stored by another runner")
 
 
 def _reloaded(ctx: JobContext, gen: int, n: int) -> _Asked:
@@ -101,6 +121,8 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
     if isinstance(started, RunResult):
         return started
     driver, state, pending = started
+    with repo.reading(ctx.session):
+        stored_through = reads.last_stored_generation(ctx.session, job_id=ctx.job_id)
     n_ahead = asked_ahead(state)
     nxt = None if n_ahead is None else _reloaded(ctx, driver.next_gen, n_ahead)
     # keys of the step asked ahead that the restored commit applied already (dispatched ahead)
@@ -143,7 +165,7 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
             t0 = time.perf_counter()
             gen = committed + 1
             if nxt is None:  # the first step after the initial population: nothing asked ahead yet
-                nxt = _ask_and_store(ctx, driver, gen, asked_count(spec, committed, len(pending)))
+                nxt = _ask_and_store(ctx, driver, gen, asked_count(spec, committed, len(pending)), stored_through)
             assert nxt.gen == gen
             if not nxt.dispatched:  # first step or resumed: step gen's offspring go out now
                 add(nxt)
@@ -159,7 +181,7 @@ def run_ahead(ctx: JobContext, state: AlgorithmState | None) -> RunResult:
                 # step gen + 1, from the survivors before this step's tell, out as soon as it is stored:
                 # the workers that finish this step's short rollouts take it instead of waiting
                 m = asked_count(spec, gen, len(pending) - b)
-                nxt = _ask_and_store(ctx, driver, gen + 1, m)
+                nxt = _ask_and_store(ctx, driver, gen + 1, m, stored_through)
                 add(nxt)
                 nxt.dispatched = True
                 flight.dispatch(pending)
@@ -218,4 +240,5 @@ def _tell(
         "new_keys": keys,
         "keep_offspring_of": {g for g, _ in pending},
         "ended": time.perf_counter(),
+        "after": None if nxt is None else nxt.written,  # the offspring it counts as asked ahead are stored
     }

@@ -24,7 +24,7 @@ from service import telemetry
 from service.jobs.spec import JobSpec
 from service.jobs.state import AlgorithmState
 from service.runner.archive import Archive
-from service.runner.writer import ResultWriter
+from service.runner.writer import ResultWriter, Written
 from service.storage import generations as gen_store
 from service.storage import reads
 from service.storage import repository as repo
@@ -183,6 +183,7 @@ class JobContext:
         keep_offspring_of: Collection[int] | None = None,
         behind: bool = False,
         ended: float | None = None,
+        after: Written | None = None,
     ) -> None:
         """Update the archive with what was told and commit generation `gen` (one transaction).
 
@@ -190,7 +191,9 @@ class JobContext:
         (asking the next generation's offspring, which needs only the told algorithm in memory), and
         `settle()` waits for it: the caller settles before its next write, so the database sees the
         same writes in the same order as with a commit in place. `ended`: when the generation's own
-        work ended (`perf_counter`), for a commit issued later (`ask_ahead`); default now."""
+        work ended (`perf_counter`), for a commit issued later (`ask_ahead`); default now. `after`: a
+        write queued on the result writer that this commit depends on (the offspring it counts as
+        asked ahead), waited for before the transaction starts."""
         self.settle()
         change = self.archive.update(
             gen=gen, X=X, F=F, G=G, cap=self.spec.effective_archive_size, failed=failed, new_keys=new_keys
@@ -201,8 +204,10 @@ class JobContext:
             keep_offspring_of=keep_offspring_of,
         )
         if behind and self.sessions is not None:
-            self._behind = _CommitBehind(self.sessions, gen, write)
+            self._behind = _CommitBehind(self.sessions, gen, write, after)
             return
+        if after is not None:
+            after.wait()
         with telemetry.commit_timer():
             write(self.session)
         self._committed(gen)
@@ -222,14 +227,17 @@ class JobContext:
 class _CommitBehind(threading.Thread):
     """One generation's commit on its own session, while the runner thread asks the next offspring."""
 
-    def __init__(self, sessions: sessionmaker[Session], gen: int, write: Callable[[Session], None]) -> None:
+    def __init__(self, sessions: sessionmaker[Session], gen: int, write: Callable[[Session], None],
+                 after: Written | None = None) -> None:
         super().__init__(name=f"commit-gen-{gen}", daemon=True)
-        self.sessions, self.gen, self.write = sessions, gen, write
+        self.sessions, self.gen, self.write, self.after = sessions, gen, write, after
         self.error: BaseException | None = None
         self.start()
 
     def run(self) -> None:
         try:
+            if self.after is not None:
+                self.after.wait()
             with self.sessions() as s, telemetry.commit_timer():
                 self.write(s)
         except BaseException as exc:  # noqa: BLE001 - re-raised on the runner thread by wait()

@@ -27,6 +27,7 @@ equals an uninterrupted one. `replay()` recomputes every step from the recorded 
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -110,11 +111,14 @@ class Flight:
         self._next_token = 0
 
     def dispatch(self, pending: dict[Key, _Pending]) -> None:
-        """Create the pending rows of what has no result and is not out yet, then submit it."""
+        """Submit what has no result and is not out yet; its pending rows are created by the result
+        writer, in queue order behind its offspring and before any of its results."""
         ctx = self.ctx
         todo = [k for k, p in pending.items() if p.result is None and k not in self.submitted]
         for g in sorted({g for g, _ in todo}):
-            gen_store.mark_dispatched(ctx.session, job_id=ctx.job_id, gen=g, indices=[i for gg, i in todo if gg == g])
+            mark = functools.partial(gen_store.mark_dispatched, job_id=ctx.job_id, gen=g,
+                                     indices=[i for gg, i in todo if gg == g])
+            ctx.writer.call(mark, name=f"generation {g}'s pending rows")
         tasks = []
         for k in todo:
             self.tokens[self._next_token] = k

@@ -13,8 +13,8 @@ progress of the pending generation (`job_progress`).
                   history, generation_counters, generation_objectives, first_feasible_objectives,
                   archive, export_arrays
     genomes       genome_rows, find_genome, front_genomes, front_genomes_stored
-    resume        StoredResult, load_results, load_latest_generation, load_archive_objectives,
-                  load_offspring_genomes (what the lease holder reads to go on)
+    resume        StoredResult, load_results, load_latest_generation, last_stored_generation,
+                  load_archive_objectives, load_offspring_genomes (what the lease holder reads to go on)
     evaluations   Individual, get_individual, has_evaluation, evaluations_by_key, failed_evaluations,
                   evaluation_counts, worker_throughput, final_worker_throughput (the
                   committed totals of final generations), storage_stats
@@ -67,6 +67,7 @@ from service.storage.reads.populations import (
 )
 from service.storage.reads.resume import (
     StoredResult,
+    last_stored_generation,
     load_archive_objectives,
     load_latest_generation,
     load_offspring_genomes,
@@ -75,8 +76,9 @@ from service.storage.reads.resume import (
 
 __all__ = [
     "ArchiveMembers", "GenerationSummary", "Individual", "JobProgress", "JobView", "MemberEvaluation", "Population",
-    "ProblemEvaluation", "StoredPoint", "StoredResult", "load_archive_objectives", "load_latest_generation",
-    "load_offspring_genomes", "load_results", "WorkerThroughput", "archive", "count_jobs", "evaluation_counts",
+    "ProblemEvaluation", "StoredPoint", "StoredResult", "last_stored_generation", "load_archive_objectives",
+    "load_latest_generation", "load_offspring_genomes", "load_results", "WorkerThroughput", "archive", "count_jobs",
+    "evaluation_counts",
     "commit_reference", "evaluations_by_key", "export_arrays", "failed_evaluations", "final_worker_throughput",
     "find_genome", "first_feasible_objectives", "front_genomes", "front_genomes_stored", "generation_counters",
     "generation_objectives", "genome_rows", "get_individual", "get_job", "get_population", "has_evaluation",

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from service.jobs.state import AlgorithmState
@@ -62,6 +62,13 @@ def load_latest_generation(session: Session, *, job_id: int) -> AlgorithmState |
     if row.pop_x is None:
         raise StorageError(f"job {job_id}: latest generation {row.gen} lost its genomes")
     return _state_from_row(row)
+
+
+def last_stored_generation(session: Session, *, job_id: int) -> int:
+    """The newest generation row in any state, 0 if none: while the lease is held, no other process
+    stores a later one, so the offspring of later steps need no check against a stored copy."""
+    return int(session.scalar(select(func.coalesce(func.max(GenerationRow.gen), 0)).where(
+        GenerationRow.job_id == job_id)) or 0)
 
 
 def load_archive_objectives(session: Session, *, job_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
