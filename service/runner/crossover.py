@@ -26,13 +26,18 @@ from pymoo.util import default_random_state
 
 def cross_sbx_kept(
     X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, prob_var: np.ndarray, prob_bin: np.ndarray,
-    kept: np.ndarray, random_state: np.random.Generator, eps: float = 1.0e-14,
+    kept: np.ndarray, random_state: np.random.Generator, eps: float = 1.0e-14, overwrite: bool = False,
 ) -> np.ndarray:
     """`pymoo.operators.crossover.sbx.cross_sbx` for the matings `kept`; the same draws from
-    `random_state`. Only the kept matings' rows of the result are set (the caller reads no other)."""
+    `random_state`. Only the kept matings' rows of the result are set (the caller reads no other);
+    with `overwrite` they are written into `X` itself, which is returned: the other matings' rows
+    are then their parents, which is what `Crossover.do` makes of them."""
     _, n_matings, n_var = X.shape
     cross = random_state.random((n_matings, n_var)) < prob_var
-    cross &= ~(np.abs(X[0] - X[1]) <= eps)  # as pymoo's `cross[abs(..) <= eps] = False`, NaN included
+    same = np.subtract(X[0], X[1])
+    np.abs(same, out=same)
+    cross &= ~(same <= eps)  # as pymoo's `cross[abs(..) <= eps] = False`, NaN included
+    del same
     fixed = xl == xu
     if fixed.any():
         cross[:, fixed] = False
@@ -74,12 +79,13 @@ def cross_sbx_kept(
     swap_all = random_state.random(n_cross)  # drawn for every crossed gene
     b = np.bitwise_xor(swap_all[at] < prob_bin[rows, 0], p1 > p2)
     child1, child2 = np.where(b, (child2, child1), (child1, child2))
-    Q = np.empty_like(X)
     Qk = X[:, kept_rows]  # a copy (fancy indexing)
     Qk[0, local, cols] = child1
     Qk[1, local, cols] = child2
-    Qk = np.where(Qk < xl, xl, Qk)  # `repair_clamp`, elementwise
-    Q[:, kept_rows] = np.where(Qk > xu, xu, Qk)
+    np.copyto(Qk, xl, where=Qk < xl)  # `repair_clamp`: np.where(Q < xl, xl, Q), elementwise, in place
+    np.copyto(Qk, xu, where=Qk > xu)
+    Q = X if overwrite else np.empty_like(X)
+    Q[:, kept_rows] = Qk
     return Q
 
 
@@ -95,16 +101,24 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         X = np.swapaxes(np.array([[parent.get("X") for parent in mating] for mating in pop]), 0, 1)
         return Population.new("X", self.cross(problem, X, *args, random_state=random_state, **kwargs))
 
-    def cross(self, problem: Any, X: np.ndarray, *args: Any, random_state: Any, **kwargs: Any) -> np.ndarray:
+    def cross(self, problem: Any, X: np.ndarray, *args: Any, random_state: Any, overwrite: bool = False,
+              **kwargs: Any) -> np.ndarray:
         """The rest of `Crossover.do` on the parents' genomes `X` (parent, mating, gene): the offspring
-        genomes, in `Population.new`'s row order (all first children, then all second children)."""
+        genomes, in `Population.new`'s row order (all first children, then all second children).
+        `overwrite`: `X` is the caller's to spend; the children are then made in it."""
         n_parents, n_offsprings = self.n_parents, self.n_offsprings
         n_matings = X.shape[1]
         if self.vtype is not None:
             X = X.astype(self.vtype)
-        Xp = np.empty(shape=(n_offsprings, n_matings, problem.n_var), dtype=X.dtype)
         prob = get(self.prob, size=n_matings)
         cross = random_state.random(n_matings) < prob
+        if n_offsprings == n_parents and overwrite and X.dtype == np.float64 and X.flags.c_contiguous:
+            # a mating that does not cross has its parents as children (no draws): the crossing ones'
+            # children are written over their parents, in the caller's array
+            if np.any(cross):
+                self._do(problem, X, *args, random_state=random_state, kept=cross, overwrite=True, **kwargs)
+            return X.reshape(-1, X.shape[-1])
+        Xp = np.empty(shape=(n_offsprings, n_matings, problem.n_var), dtype=X.dtype)
         if np.any(cross):
             Q = self._do(problem, X, *args, random_state=random_state, kept=cross, **kwargs)
             Xp[:, cross] = Q[:, cross]
@@ -123,7 +137,7 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         return Xp.reshape(-1, X.shape[-1])
 
     def _do(self, problem: Any, X: np.ndarray, *args: Any, random_state: Any = None, kept: Any = None,
-            **kwargs: Any) -> np.ndarray:
+            overwrite: bool = False, **kwargs: Any) -> np.ndarray:
         """`SimulatedBinaryCrossover._do` with `cross_sbx_kept` (all matings kept when none given)."""
         _, n_matings, _ = X.shape
         eta, prob_var, prob_exch, prob_bin = get(self.eta, self.prob_var, self.prob_exch, self.prob_bin,
@@ -132,7 +146,7 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         prob_bin[rand > prob_exch] = 0.0
         kept = np.ones(n_matings, dtype=bool) if kept is None else np.asarray(kept, dtype=bool)
         Q = cross_sbx_kept(X.astype(float, copy=False), problem.xl, problem.xu, eta, prob_var, prob_bin, kept,
-                           random_state)
+                           random_state, overwrite=overwrite and self.n_offsprings == 2)
         if self.n_offsprings == 1:
             rand = random_state.random(size=n_matings) < 0.5
             Q[0, rand] = Q[1, rand]

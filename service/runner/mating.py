@@ -98,11 +98,12 @@ class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
         P = random_permutations(n_perms, len(Xpop), random_state=random_state)[:n_random]
         P = np.reshape(P, (n_matings * cx.n_parents, self.selection.pressure))
         S = binary_tournament(None, P, algorithm, columns=columns).reshape(n_matings, cx.n_parents)
-        # Crossover.do: parents' genomes as (parent, mating, gene)
-        X = cx.cross(problem, np.swapaxes(Xpop[S], 0, 1), random_state=random_state, algorithm=algorithm)
+        # Crossover.do: parents' genomes as (parent, mating, gene), a fresh array the children are made in
+        X = cx.cross(problem, Xpop[S.T], random_state=random_state, algorithm=algorithm, overwrite=True)
         # Mutation.do with PolynomialMutation._do, its arithmetic for the offspring that keep it
         return mutate_kept(X, problem.xl, problem.xu, get(mut.eta, size=len(X)),
-                           mut.get_prob_var(problem, size=len(X)), get(mut.prob, size=len(X)), random_state)
+                           mut.get_prob_var(problem, size=len(X)), get(mut.prob, size=len(X)), random_state,
+                           overwrite=True)
 
     def _unique(self, new: np.ndarray, parents: _Rows, off: _Rows | None) -> _Rows:
         """`DuplicateElimination.do(new, pop, off)`: drop the duplicates among `new`, then those of the

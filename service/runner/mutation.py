@@ -18,9 +18,10 @@ import numpy as np
 
 
 def mutate_kept(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, prob_var: np.ndarray,
-                prob: np.ndarray, random_state: np.random.Generator) -> np.ndarray:
+                prob: np.ndarray, random_state: np.random.Generator, overwrite: bool = False) -> np.ndarray:
     """`Mutation.do` with `PolynomialMutation._do` (`at_least_once=False`) on genomes `X` (n, n_var):
-    `eta`, `prob_var` and `prob` per offspring as pymoo's `get` gives them. Returns the new genomes."""
+    `eta`, `prob_var` and `prob` per offspring as pymoo's `get` gives them. Returns the new genomes,
+    with `overwrite` in `X` itself (a float64 array the caller has no other use for)."""
     n, n_var = X.shape
     mut = random_state.random((n, n_var)) < (np.ones(n) * prob_var)[:, None]  # `mut_binomial`
     fixed = xl == xu
@@ -29,7 +30,7 @@ def mutate_kept(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, 
     counts = mut.sum(axis=1)
     rand_all = random_state.random(int(counts.sum()))  # one per mutated gene of every offspring
     chosen = random_state.random(size=n) <= prob  # which offspring keep the mutation
-    out = np.array(X, dtype=np.float64)
+    out = X if overwrite and X.dtype == np.float64 else np.array(X, dtype=np.float64)
     rows_kept = np.flatnonzero(chosen)
     if len(rows_kept) == 0:
         return out

@@ -44,3 +44,25 @@ def test_kept_sbx_is_pymoos_sbx_bit_for_bit(problem: str, config: dict, pop: int
         crossed += int((~np.isin(X, parents)).any(axis=1).sum())  # children with a gene no parent has
     assert crossed > pop  # SBX made new genes, so the children compared were computed, not copied
     assert ours.capture().X.tobytes() == stock.capture().X.tobytes()
+
+
+@pytest.mark.parametrize("n_var", [5, 2407])
+def test_children_made_in_the_parents_array_are_the_same(n_var: int) -> None:
+    from pymoo.core.problem import Problem as PymooProblem
+
+    rng = np.random.default_rng(n_var)
+    xl, xu = -rng.random(n_var), rng.random(n_var) + 0.5
+    xu[::7] = xl[::7]  # fixed genes never cross
+    X = xl + (xu - xl) * rng.random((2, 60, n_var))
+    X[1, ::5] = X[0, ::5]  # identical parents
+    X[:, :, ::3] = xu[::3]  # on the bound
+    X[0, 3, 1] = xu[1] + 1.0  # a parent outside the box: pymoo clamps the crossing children's genes
+    problem = PymooProblem(n_var=n_var, n_obj=1, xl=xl, xu=xu)
+    op = KeptSBX(prob=0.5, eta=15)
+    a, b = np.random.default_rng(1), np.random.default_rng(1)
+    ref = op.cross(problem, X.copy(), random_state=a)
+    spent = X.copy()
+    ours = op.cross(problem, spent, random_state=b, overwrite=True)
+    assert ours.tobytes() == ref.tobytes()
+    assert a.bit_generator.state == b.bit_generator.state
+    assert np.shares_memory(ours, spent) and not np.array_equal(ours, X.reshape(-1, n_var))

@@ -165,3 +165,25 @@ def test_mutation_is_pymoos_on_the_offspring_that_keep_it(n: int, n_var: int, pm
     assert ours.tobytes() == ref.tobytes()
     assert a.bit_generator.state == b.bit_generator.state
     assert pm == 0.0 or not np.array_equal(ours, X)
+
+
+def test_mutation_made_in_the_offspring_array_is_the_same() -> None:
+    from pymoo.core.problem import Problem as PymooProblem
+    from pymoo.core.variable import get
+
+    from service.runner.mutation import mutate_kept
+
+    n, n_var = 40, 300
+    rng = np.random.default_rng(2)
+    xl, xu = -rng.random(n_var), rng.random(n_var) + 0.5
+    X = xl + (xu - xl) * rng.random((n, n_var))
+    X[::3, 7] = xu[7] + 2.0  # outside the box: the offspring that keep the mutation are clipped
+    op = PM(prob=0.5, eta=20)
+    problem = PymooProblem(n_var=n_var, n_obj=1, xl=xl, xu=xu)
+    args = (xl, xu, get(op.eta, size=n), op.get_prob_var(problem, size=n), get(op.prob, size=n))
+    a, b = np.random.default_rng(9), np.random.default_rng(9)
+    ref = mutate_kept(X, *args, a)
+    spent = X.copy()
+    ours = mutate_kept(spent, *args, b, overwrite=True)
+    assert ours.tobytes() == ref.tobytes() and ours is spent
+    assert a.bit_generator.state == b.bit_generator.state and not np.array_equal(ref, X)
