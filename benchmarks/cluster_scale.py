@@ -37,7 +37,8 @@ completes, so every generation's commit and lease renewal is in it):
   as `starved_steady` between the first rollout after it and the last work the job sent, with the
   once-per-job ends apart: `lead_s` (the initial generation's tell and commit to the next step's
   first rollout), the drain once everything is sent, and `tail_s` (the last rollout to the job's
-  completion).
+  completion). `busy_steady` is the workers' busy fraction over that same window: what a job of
+  thousands of steps, all steady phase, would keep busy.
 
     .venv/bin/python benchmarks/cluster_scale.py --workers 256 --pop 1000 --genes 2407 --generations 5
 
@@ -167,6 +168,7 @@ class ScaleResult:
     # -> job complete: its last tell and commit)
     starved_after_gen1: float = float("nan")
     starved_steady: float = float("nan")
+    busy_steady: float = float("nan")  # busy over the same window as `starved_steady`
     lead_s: float = float("nan")
     tail_s: float = float("nan")
     step_cpu: dict[str, float] = field(default_factory=dict)  # thread CPU seconds per generation
@@ -190,6 +192,14 @@ def stall_fraction(spans: list[tuple[float, float]], start: float, end: float) -
             covered += b - a
             reach = b
     return 1.0 - covered / (end - start) if end > start else float("nan")
+
+
+def busy_fraction(spans: list[tuple[float, float]], workers: int, start: float, end: float) -> float:
+    """The fraction of the workers' time in [start, end] spent in rollouts (each span clipped to it):
+    `busy` of a window, e.g. the steady phase without the job's once-per-job ends."""
+    if end <= start:
+        return float("nan")
+    return sum(max(0.0, min(b, end) - max(a, start)) for a, b in spans) / (workers * (end - start))
 
 
 def starved_fraction(arrivals: list[tuple[float, int]], spans: list[tuple[float, float]], workers: int,
@@ -357,6 +367,7 @@ def run_scale(
         stall_after_gen1=stall_fraction(spans, gen1_end[0], span[1]),
         starved_after_gen1=starved_fraction(arrivals, spans, workers, gen1_end[0], span[1]),
         starved_steady=starved_fraction(arrivals, spans, workers, first_after, last_sent),
+        busy_steady=busy_fraction(spans, workers, first_after, last_sent),
         lead_s=first_after - gen1_end[0],
         tail_s=span[1] - last_end,
         coord_frac_rows=sum(g.wall_s - g.eval_s for g in gens) / rows_wall,
@@ -475,6 +486,7 @@ def main(argv: list[str] | None = None) -> int:
     cpu = " ".join(f"{k}={1000 * v:.1f}" for k, v in sorted(r.step_cpu.items()))
     print(f"step_cpu_ms_per_gen: {cpu}")
     print(f"starved_after_gen1={r.starved_after_gen1:.4f} starved_steady={r.starved_steady:.4f} "
+          f"busy_steady={r.busy_steady:.3f} "
           f"lead_s={r.lead_s:.3f} tail_s={r.tail_s:.3f}")
     print(r.line())
     return 0

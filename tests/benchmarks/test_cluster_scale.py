@@ -174,3 +174,12 @@ def test_starved_is_the_worker_time_no_work_was_sent_for() -> None:
     assert cs.starved_fraction(arrivals, spans, 2, 1.0, 3.0) == 0.0
     assert cs.starved_fraction(arrivals, spans, 2, 0.0, 6.0) == (1.0 + 1.0 + 2.0 * 2.0) / 12.0
     assert cs.starved_fraction([], [], 4, 0.0, 1.0) == 1.0
+
+
+def test_busy_of_a_window_counts_the_rollout_time_inside_it() -> None:
+    cs = _module()
+    spans = [(0.0, 2.0), (1.0, 3.0), (2.0, 4.0)]
+    assert cs.busy_fraction(spans, 2, 0.0, 4.0) == 6.0 / 8.0
+    assert cs.busy_fraction(spans, 2, 1.0, 3.0) == 4.0 / 4.0  # both workers busy throughout
+    assert cs.busy_fraction(spans, 3, 3.0, 5.0) == 1.0 / 6.0
+    assert cs.busy_fraction(spans, 2, 2.0, 2.0) != cs.busy_fraction(spans, 2, 2.0, 2.0)  # empty window: NaN
