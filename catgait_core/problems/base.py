@@ -53,7 +53,9 @@ def jsonable(value: Any) -> Any:
     kind = type(value)
     if kind is float:
         return value if math.isfinite(value) else None
-    if kind is list and all(type(v) is float for v in value):
+    if kind is list and set(map(type, value)) == {float}:
+        if math.isfinite(sum(value)):  # no NaN or infinity among them (C loops, not a Python one)
+            return value[:]
         return [v if math.isfinite(v) else None for v in value]
     if kind is str or kind is bool or kind is int or value is None:
         return value

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Collection
@@ -142,7 +143,7 @@ class JobContext:
             g = np.asarray(ev.constraints, dtype=np.float64).reshape(-1)
             if f.shape != (problem.n_obj,) or g.shape != (problem.n_constr,):
                 ev, error = None, f"evaluation returned shapes {f.shape}/{g.shape}"
-            elif not (np.all(np.isfinite(f)) and np.all(np.isfinite(g))):
+            elif not all(map(math.isfinite, f.tolist() + g.tolist())):  # np.all: ~7 µs on two tiny arrays
                 ev, error = None, f"evaluation returned non-finite values: F={f.tolist()} G={g.tolist()}"
         failed = ev is None
         if ev is None:

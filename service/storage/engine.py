@@ -3,14 +3,17 @@
 SQLite gets WAL (readers never block the writer, so the dashboard can read while the runner
 commits), a busy timeout (concurrent writers wait instead of failing) and synchronous=NORMAL (a
 commit survives a process SIGKILL; only an OS crash can drop the last transactions, which the
-at-least-once evaluation contract tolerates). PostgreSQL URLs are normalised to psycopg 3.
+at-least-once evaluation contract tolerates). PostgreSQL URLs are normalised to psycopg 3. Both
+write JSON columns with `dumps_json`.
 """
 
 from __future__ import annotations
 
+import json
 import threading
 from typing import Any
 
+import orjson
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
@@ -38,10 +41,23 @@ def _sqlite_on_connect(dbapi_connection: Any, _record: Any) -> None:
     cur.close()
 
 
+def dumps_json(value: Any) -> str:
+    """A JSON column's text: orjson's (compact, the same values as `json.dumps` parsed back).
+
+    Every result's metrics are written as JSON (a cpg-gru result's hold a speed trace of hundreds of
+    floats): `json.dumps` took ~70 µs of the coordinator per result, orjson ~5 µs. What orjson does
+    not take (ints past 64 bits, float subclasses) goes to `json.dumps`, which takes them as before."""
+    try:
+        return orjson.dumps(value, option=orjson.OPT_NON_STR_KEYS).decode()
+    except TypeError:
+        return json.dumps(value)
+
+
 def create_db_engine(url: str, **kwargs: Any) -> Engine:
     """A new engine for `url` with the per-dialect settings above."""
     url = normalise_url(url)
     parsed = make_url(url)
+    kwargs.setdefault("json_serializer", dumps_json)
     if parsed.get_backend_name() == "sqlite":
         if parsed.database in (None, "", ":memory:"):
             raise ValueError("in-memory SQLite cannot be shared by runner and API; use a file")

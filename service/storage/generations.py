@@ -9,7 +9,6 @@ come from there.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,6 +25,7 @@ from sqlalchemy.orm import Session
 from service.jobs import convergence
 from service.jobs.state import AlgorithmState
 from service.storage.arrays import pack, rng_state_to_json, unpack
+from service.storage.engine import dumps_json
 from service.storage.models import (
     ArchiveRow,
     EvaluationRow,
@@ -252,8 +252,8 @@ _STORE_RESULTS_PG = (
 
 
 def _result_arrays(items: Sequence[dict[str, Any]]) -> dict[str, list[Any]]:
-    """The batch's columns as lists, each value as `_STORE_RESULT` would bind it (metrics through the
-    column type's own JSON processing, so the stored text is the same)."""
+    """The batch's columns as lists, each value as `_STORE_RESULT` would bind it (metrics with the
+    engines' JSON serializer, `dumps_json`, so the stored text is the same)."""
     return {
         "job": [it["job_id"] for it in items],
         "gen": [it["gen"] for it in items],
@@ -261,7 +261,7 @@ def _result_arrays(items: Sequence[dict[str, Any]]) -> dict[str, list[Any]]:
         "status": ["failed" if it.get("failed") else "done" for it in items],
         "f": [pack(np.asarray(it["f"], dtype=np.float64)) for it in items],
         "g": [pack(np.asarray(it["g"], dtype=np.float64)) for it in items],
-        "metrics": [json.dumps(it.get("metrics")) for it in items],
+        "metrics": [dumps_json(it.get("metrics")) for it in items],
         "error": [it.get("error") for it in items],
         "attempts": [it.get("attempts", 1) for it in items],
         "duration_s": [it.get("duration_s") for it in items],

@@ -45,11 +45,14 @@ def test_short_paths_give_the_general_conversion() -> None:
         "mean_speed": 0.71, "nan": float("nan"), "inf": -math.inf, "np": np.float64(2.5), "np32": np.float32(0.5),
         "fell": True, "npbool": np.bool_(False), "n": 3, "npint": np.int64(7), "none": None, "reason": "pitch",
         "trace": {"t": floats, "v": [*floats[:5], float("nan"), math.inf], "mixed": [1.0, np.float64(2.0), 3, None]},
-        "array": np.array([1.0, np.nan, 3.0]), "tuple": (1.0, 2.0), "empty": [], "nested": [[1.0, 2.0], [np.nan]],
+        "array": np.array([1.0, np.nan, 3.0]),
+        "huge": [1e308, 1e308], "big_nan": [1e308, 1e308, float("nan")],
+        "tuple": (1.0, 2.0), "empty": [], "nested": [[1.0, 2.0], [np.nan]],
         4: "key made a string",
     }
     got, want = jsonable(metrics), general(metrics)
     assert _typed(got) == _typed(want)
     assert json.dumps(got, allow_nan=False) == json.dumps(want, allow_nan=False)
-    for leaf in (0.25, float("nan"), math.inf, [], [0.5, float("nan")], "s", None, 2, True):
+    for leaf in (0.25, float("nan"), math.inf, [], [0.5, float("nan")], [1e308, 1e308], "s", None, 2, True):
         assert _typed(jsonable(leaf)) == _typed(general(leaf))
+    assert jsonable(floats) is not floats  # a copy: the caller's list is not handed on

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -190,7 +191,8 @@ def test_a_batch_of_results_stores_what_one_by_one_stores(sessions) -> None:  # 
     def items(job_id: int) -> list[dict]:  # type: ignore[type-arg]
         return [
             {"job_id": job_id, "gen": 1, "index": i, "f": np.array([0.1 * i, 2.0]), "g": np.empty(0),
-             "failed": i == 2, "metrics": None if i == 3 else {"speed": 1.5, "trace": [0.5, None], "fell": i == 1},
+             "failed": i == 2,
+             "metrics": None if i == 3 else {"speed": 1.5, "trace": [0.5, None], "fell": i == 1, "n": 2**70 * (i == 5)},
              "error": "boom" if i == 2 else None, "attempts": 1 + i % 2, "duration_s": None if i == 4 else 0.25 * i,
              "worker": f"w{i}"}
             for i in range(6)
@@ -212,6 +214,7 @@ def test_a_batch_of_results_stores_what_one_by_one_stores(sessions) -> None:  # 
             assert all(r[0] for r in s.execute(
                 text("SELECT finished_at IS NOT NULL FROM evaluations WHERE job_id = :j"), {"j": job_id}))
         assert rows[True] == rows[False]
+        assert json.loads(rows[True][5][4]) == {"speed": 1.5, "trace": [0.5, None], "fell": False, "n": 2**70}
         again = items(job_id)[:3]
         again[1] = dict(again[1], f=again[1]["f"] + 1)
         assert gen_store.store_evaluations(s, again) == ["duplicate", "conflict", "duplicate"]
