@@ -37,7 +37,8 @@ def pack(array: Any) -> bytes:
     if arr.ndim > 8:
         raise ArrayFormatError("at most 8 dimensions")
     header = _MAGIC + struct.pack("<BB", code, arr.ndim) + struct.pack(f"<{arr.ndim}I", *arr.shape)
-    return header + np.ascontiguousarray(arr).tobytes()
+    # joined from the array's own buffer: one copy of the data (a 2407-gene population is 19 MB)
+    return b"".join((header, np.ascontiguousarray(arr).data))
 
 
 def unpack(blob: bytes | memoryview | None) -> np.ndarray | None:
