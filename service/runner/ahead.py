@@ -100,7 +100,8 @@ def _store_new(session: Session, *, job_id: int, owner: str, gen: int, x: np.nda
     """Store offspring no earlier run stored. Another copy there means another runner took the job
     over since the lease was taken (and stored its own): this runner stops, as on a lost lease."""
     stored = gen_store.store_offspring(session, job_id=job_id, owner=owner, gen=gen, x=x, keep_genomes=keep_genomes)
-    if stored.tobytes() != np.asarray(x, dtype=np.float64).tobytes():
+    # `x` itself comes back when this insert stored it: only a copy found there is compared (19 MB)
+    if stored is not x and stored.tobytes() != np.asarray(x, dtype=np.float64).tobytes():
         raise repo.LeaseLost(f"job {job_id}: generation {gen}'s offspring were stored by another runner")
 
 
