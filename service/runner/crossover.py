@@ -27,11 +27,16 @@ from pymoo.util import default_random_state
 def cross_sbx_kept(
     X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, prob_var: np.ndarray, prob_bin: np.ndarray,
     kept: np.ndarray, random_state: np.random.Generator, eps: float = 1.0e-14, overwrite: bool = False,
+    in_bounds: bool = False, changed: np.ndarray | None = None,
 ) -> np.ndarray:
     """`pymoo.operators.crossover.sbx.cross_sbx` for the matings `kept`; the same draws from
     `random_state`. Only the kept matings' rows of the result are set (the caller reads no other);
     with `overwrite` they are written into `X` itself, which is returned: the other matings' rows
-    are then their parents, which is what `Crossover.do` makes of them."""
+    are then their parents, which is what `Crossover.do` makes of them. `in_bounds`: the caller
+    knows no gene of `X` is below `xl` or above `xu` (the clamp's own tests), so pymoo's clamp of
+    whole child rows can only change the crossed genes, and only those are clamped. `changed` (one
+    flag per mating), if given, is set where a kept mating has a crossed gene: the children of every
+    other mating are their parents, unchanged."""
     _, n_matings, n_var = X.shape
     cross = random_state.random((n_matings, n_var)) < prob_var
     same = np.subtract(X[0], X[1])
@@ -44,42 +49,38 @@ def cross_sbx_kept(
     counts = cross.sum(axis=1)  # crossed genes per mating
     n_cross = int(counts.sum())
     rand_all = random_state.random(n_cross)  # pymoo draws one per crossed gene of every mating
+    swap_all = random_state.random(n_cross)  # and then another, for the swap of the two children
     kept_rows = np.flatnonzero(kept)
-    local, cols = np.nonzero(cross[kept_rows])  # the kept matings' crossed genes, row-major as pymoo's
+    local, cols = nonzero_2d(cross[kept_rows])  # the kept matings' crossed genes, row-major as pymoo's
     rows = kept_rows[local]
     k_counts = counts[kept_rows]
+    if changed is not None:
+        changed[kept_rows[k_counts > 0]] = True
     # where each of them is among all crossed genes (pymoo's order): its mating's first, plus its rank
     at = (np.cumsum(counts) - counts)[rows] + np.arange(len(rows)) - np.repeat(np.cumsum(k_counts) - k_counts, k_counts)
-    p1, p2 = X[0][rows, cols], X[1][rows, cols]
-    sm = p1 < p2
-    y1, y2 = np.where(sm, p1, p2), np.where(sm, p2, p1)
-    _xl, _xu = xl[cols], xu[cols]  # pymoo: the bounds repeated per mating, then masked
-    eta_s = eta[rows, 0]
-    rand = rand_all[at]
-
-    def calc_betaq(beta: np.ndarray) -> np.ndarray:
-        # pymoo computes both branches for every gene and keeps one; each is computed here for the
-        # genes that keep it (elementwise, the same numbers)
-        alpha = 2.0 - np.power(beta, -(eta_s + 1.0))
-        inv = 1.0 / alpha
-        mask, mask_not = (rand <= inv), (rand > inv)
-        betaq = np.zeros(mask.shape)
-        r, a, e = rand[mask], alpha[mask], eta_s[mask]
-        betaq[mask] = np.power((r * a), (1.0 / (e + 1.0)))
-        r, a, e = rand[mask_not], alpha[mask_not], eta_s[mask_not]
-        betaq[mask_not] = np.power((1.0 / (2.0 - r * a)), (1.0 / (e + 1.0)))
-        return betaq
-
-    delta = y2 - y1
-    beta = 1.0 + (2.0 * (y1 - _xl) / delta)
-    c1 = 0.5 * ((y1 + y2) - calc_betaq(beta) * delta)
-    beta = 1.0 + (2.0 * (_xu - y2) / delta)
-    c2 = 0.5 * ((y1 + y2) + calc_betaq(beta) * delta)
-    child1, child2 = np.where(sm, c1, c2), np.where(sm, c2, c1)
-    swap_all = random_state.random(n_cross)  # drawn for every crossed gene
-    b = np.bitwise_xor(swap_all[at] < prob_bin[rows, 0], p1 > p2)
-    child1, child2 = np.where(b, (child2, child1), (child1, child2))
-    Qk = X[:, kept_rows]  # a copy (fancy indexing)
+    Xc = np.ascontiguousarray(X)
+    flat = rows * n_var + cols  # the genes' places in one parent's (mating x gene) block
+    p1, p2 = Xc[0].reshape(-1).take(flat), Xc[1].reshape(-1).take(flat)
+    eta_m = eta[:, 0]
+    uniform = bool((eta_m == eta_m[0]).all()) if len(eta_m) else True
+    _xl, _xu = xl.take(cols), xu.take(cols)  # pymoo: the bounds repeated per mating, then masked
+    child1, child2 = np.empty_like(p1), np.empty_like(p1)
+    with np.errstate(all="ignore"):  # what pymoo computes and throws away warns there, not here
+        _sbx_children(p1, p2, _xl, _xu, rand_all.take(at),
+                      swap_all.take(at) < prob_bin[:, 0].take(rows), eta_m[0] if uniform else eta_m.take(rows),
+                      child1, child2)
+    if in_bounds:
+        for child in (child1, child2):  # `repair_clamp` on the only genes it can change
+            np.copyto(child, _xl, where=child < _xl)
+            np.copyto(child, _xu, where=child > _xu)
+        Q = Xc if overwrite or Xc is not X else np.array(Xc)  # Xc is then X itself or already a copy
+        Q[0].reshape(-1)[flat] = child1
+        Q[1].reshape(-1)[flat] = child2
+        if overwrite and Q is not X:
+            X[...] = Q
+            return X
+        return Q
+    Qk = Xc[:, kept_rows]  # a copy (fancy indexing)
     Qk[0, local, cols] = child1
     Qk[1, local, cols] = child2
     np.copyto(Qk, xl, where=Qk < xl)  # `repair_clamp`: np.where(Q < xl, xl, Q), elementwise, in place
@@ -87,6 +88,66 @@ def cross_sbx_kept(
     Q = X if overwrite else np.empty_like(X)
     Q[:, kept_rows] = Qk
     return Q
+
+
+def nonzero_2d(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`np.nonzero` of a 2-d mask (the same indices, row-major), through the flat indices: numpy's
+    2-d nonzero took 4 ms for a 500 x 2407 mask of crossed genes, this 0.5 ms."""
+    flat = np.flatnonzero(mask)
+    rows = flat // mask.shape[1]
+    return rows, flat - rows * mask.shape[1]
+
+
+def _sbx_children(p1: np.ndarray, p2: np.ndarray, xl: np.ndarray, xu: np.ndarray, rand: np.ndarray,
+                  swap: np.ndarray, eta: Any, out1: np.ndarray, out2: np.ndarray) -> None:
+    """pymoo's SBX arithmetic on the crossed genes given flat (parents, bounds, draws, per-gene `eta`
+    or one for all), into `out1`/`out2`: its operations in its order, each once, in place where it
+    can be (every element gets pymoo's value; the temporaries of a 2407-gene ask are what this saves)."""
+    sm = p1 < p2
+    y1, y2 = np.where(sm, p1, p2), np.where(sm, p2, p1)
+    neg, root = -(eta + 1.0), 1.0 / (eta + 1.0)
+    delta = np.subtract(y2, y1)
+    s = np.add(y1, y2)
+    bq = np.empty_like(delta)
+    beta = np.subtract(y1, xl)  # 1.0 + (2.0 * (y1 - xl) / delta)
+    beta *= 2.0
+    beta /= delta
+    beta += 1.0
+    _betaq(beta, rand, neg, root, bq)
+    bq *= delta
+    c1 = np.subtract(s, bq)  # 0.5 * ((y1 + y2) - betaq * delta)
+    c1 *= 0.5
+    beta = np.subtract(xu, y2, out=beta)  # 1.0 + (2.0 * (xu - y2) / delta)
+    beta *= 2.0
+    beta /= delta
+    beta += 1.0
+    _betaq(beta, rand, neg, root, bq)
+    bq *= delta
+    c2 = np.add(s, bq, out=s)  # 0.5 * ((y1 + y2) + betaq * delta)
+    c2 *= 0.5
+    # pymoo: child1, child2 = where(sm, c1, c2), where(sm, c2, c1), then swapped where b = (swap <
+    # prob_bin) xor (p1 > p2): so the first child is c1 exactly where sm differs from b
+    first = sm != (swap ^ (p1 > p2))
+    np.copyto(out1, c2)
+    np.copyto(out1, c1, where=first)
+    np.copyto(out2, c1)
+    np.copyto(out2, c2, where=first)
+
+
+def _betaq(beta: np.ndarray, rand: np.ndarray, neg: Any, root: Any, out: np.ndarray) -> np.ndarray:
+    """pymoo's `calc_betaq` into `out` (spends `beta`): both branches' powers computed only where
+    pymoo keeps them (`where=`), the genes of neither (NaN) left 0 as pymoo leaves them."""
+    alpha = np.power(beta, neg, out=beta)
+    np.subtract(2.0, alpha, out=alpha)  # 2.0 - beta ** -(eta + 1)
+    inv = np.divide(1.0, alpha)
+    mask, mask_not = rand <= inv, rand > inv
+    ra = np.multiply(rand, alpha, out=inv)
+    out.fill(0.0)
+    np.power(ra, root, out=out, where=mask)
+    np.subtract(2.0, ra, out=ra)
+    np.divide(1.0, ra, out=ra)
+    np.power(ra, root, out=out, where=mask_not)
+    return out
 
 
 class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
@@ -102,10 +163,13 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         return Population.new("X", self.cross(problem, X, *args, random_state=random_state, **kwargs))
 
     def cross(self, problem: Any, X: np.ndarray, *args: Any, random_state: Any, overwrite: bool = False,
-              **kwargs: Any) -> np.ndarray:
+              in_bounds: bool = False, changed: np.ndarray | None = None, **kwargs: Any) -> np.ndarray:
         """The rest of `Crossover.do` on the parents' genomes `X` (parent, mating, gene): the offspring
         genomes, in `Population.new`'s row order (all first children, then all second children).
-        `overwrite`: `X` is the caller's to spend; the children are then made in it."""
+        `overwrite`: `X` is the caller's to spend; the children are then made in it. `in_bounds`: no
+        gene of `X` is outside the problem's bounds (`cross_sbx_kept`). `changed` (one flag per
+        mating): set where the children may differ from the parents, i.e. everywhere unless they are
+        made in `X`, where only the matings `cross_sbx_kept` says changed are."""
         n_parents, n_offsprings = self.n_parents, self.n_offsprings
         n_matings = X.shape[1]
         if self.vtype is not None:
@@ -116,11 +180,14 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
             # a mating that does not cross has its parents as children (no draws): the crossing ones'
             # children are written over their parents, in the caller's array
             if np.any(cross):
-                self._do(problem, X, *args, random_state=random_state, kept=cross, overwrite=True, **kwargs)
+                self._do(problem, X, *args, random_state=random_state, kept=cross, overwrite=True,
+                         in_bounds=in_bounds, changed=changed, **kwargs)
             return X.reshape(-1, X.shape[-1])
+        if changed is not None:
+            changed[:] = True
         Xp = np.empty(shape=(n_offsprings, n_matings, problem.n_var), dtype=X.dtype)
         if np.any(cross):
-            Q = self._do(problem, X, *args, random_state=random_state, kept=cross, **kwargs)
+            Q = self._do(problem, X, *args, random_state=random_state, kept=cross, in_bounds=in_bounds, **kwargs)
             Xp[:, cross] = Q[:, cross]
         if n_offsprings == n_parents:  # a mating that does not cross has its parents as children: no draws
             Xp[:, ~cross] = X[:, ~cross]
@@ -137,7 +204,8 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         return Xp.reshape(-1, X.shape[-1])
 
     def _do(self, problem: Any, X: np.ndarray, *args: Any, random_state: Any = None, kept: Any = None,
-            overwrite: bool = False, **kwargs: Any) -> np.ndarray:
+            overwrite: bool = False, in_bounds: bool = False, changed: np.ndarray | None = None,
+            **kwargs: Any) -> np.ndarray:
         """`SimulatedBinaryCrossover._do` with `cross_sbx_kept` (all matings kept when none given)."""
         _, n_matings, _ = X.shape
         eta, prob_var, prob_exch, prob_bin = get(self.eta, self.prob_var, self.prob_exch, self.prob_bin,
@@ -146,7 +214,8 @@ class KeptSBX(SBX):  # type: ignore[misc]  # pymoo has no type hints
         prob_bin[rand > prob_exch] = 0.0
         kept = np.ones(n_matings, dtype=bool) if kept is None else np.asarray(kept, dtype=bool)
         Q = cross_sbx_kept(X.astype(float, copy=False), problem.xl, problem.xu, eta, prob_var, prob_bin, kept,
-                           random_state, overwrite=overwrite and self.n_offsprings == 2)
+                           random_state, overwrite=overwrite and self.n_offsprings == 2, in_bounds=in_bounds,
+                           changed=changed)
         if self.n_offsprings == 1:
             rand = random_state.random(size=n_matings) < 0.5
             Q[0, rand] = Q[1, rand]

@@ -70,12 +70,17 @@ class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
         if n_max_iterations is None:
             n_max_iterations = self.n_max_iterations
         off = np.empty((n_offsprings, problem.n_var))  # filled round by round, as pymoo merges them
+        # every round's parents are rows of this population: if none of its genes is outside the
+        # bounds (by the clamps' own tests), the operators' clamps of whole rows change only the genes
+        # they computed, and need to look at no other
+        in_bounds = not (np.any(parents.Y < problem.xl) or np.any(parents.Y > problem.xu))
         n_off, off_rows = 0, None
         n_infills = 0
         while n_off < n_offsprings:
             n_remaining = n_offsprings - n_off
-            new = self._unique(self._round(problem, parents.Y, columns, n_remaining, algorithm, random_state),
-                               parents, off_rows)
+            children, changed = self._round(problem, parents.Y, columns, n_remaining, algorithm, random_state,
+                                            in_bounds)
+            new = self._unique(children, parents, off_rows, changed)
             if len(new.Y) > n_remaining:  # more than needed: the first ones (pymoo's truncation)
                 new = new.take(np.arange(len(new.Y)) < n_remaining)
             k = len(new.Y)
@@ -88,8 +93,10 @@ class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
         return off[:n_off]
 
     def _round(self, problem: Any, Xpop: np.ndarray, columns: _Columns, n_remaining: int, algorithm: Any,
-               random_state: np.random.Generator) -> np.ndarray:
-        """`Mating._do` on arrays: tournament selection, SBX, then polynomial mutation."""
+               random_state: np.random.Generator, in_bounds: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """`Mating._do` on arrays: tournament selection, SBX, then polynomial mutation. `in_bounds`:
+        no gene of `Xpop` is outside the problem's bounds (so neither is any child SBX makes).
+        Returns the children and which of them may differ from their parent (False: a copy of it)."""
         cx, mut = self.crossover, self.mutation
         n_matings = math.ceil(n_remaining / cx.n_offsprings)
         # TournamentSelection._do
@@ -99,16 +106,29 @@ class ArrayMating(Mating):  # type: ignore[misc]  # pymoo has no type hints
         P = np.reshape(P, (n_matings * cx.n_parents, self.selection.pressure))
         S = binary_tournament(None, P, algorithm, columns=columns).reshape(n_matings, cx.n_parents)
         # Crossover.do: parents' genomes as (parent, mating, gene), a fresh array the children are made in
-        X = cx.cross(problem, Xpop[S.T], random_state=random_state, algorithm=algorithm, overwrite=True)
+        crossed = np.zeros(n_matings, dtype=bool)
+        X = cx.cross(problem, Xpop[S.T], random_state=random_state, algorithm=algorithm, overwrite=True,
+                     in_bounds=in_bounds, changed=crossed)
+        # each mating's two children are rows m and n_matings + m (all first children, then all second)
+        changed = np.tile(crossed, 2) if len(X) == 2 * n_matings else np.ones(len(X), dtype=bool)
         # Mutation.do with PolynomialMutation._do, its arithmetic for the offspring that keep it
-        return mutate_kept(X, problem.xl, problem.xu, get(mut.eta, size=len(X)),
-                           mut.get_prob_var(problem, size=len(X)), get(mut.prob, size=len(X)), random_state,
-                           overwrite=True)
+        X = mutate_kept(X, problem.xl, problem.xu, get(mut.eta, size=len(X)), mut.get_prob_var(problem, size=len(X)),
+                        get(mut.prob, size=len(X)), random_state, overwrite=True, in_bounds=in_bounds, changed=changed)
+        return X, changed
 
-    def _unique(self, new: np.ndarray, parents: _Rows, off: _Rows | None) -> _Rows:
+    def _unique(self, new: np.ndarray, parents: _Rows, off: _Rows | None, changed: np.ndarray | None = None) -> _Rows:
         """`DuplicateElimination.do(new, pop, off)`: drop the duplicates among `new`, then those of the
-        population, then those of the offspring kept so far (each test skipped as pymoo skips it)."""
-        flag = self.eliminate_duplicates.flag
+        population, then those of the offspring kept so far (each test skipped as pymoo skips it).
+
+        `changed` False marks a child known to be a copy of its parent, a row of the population. With
+        finite genomes that copy is at distance 0 from the population, so pymoo drops it, and any row
+        within `epsilon` of it is as close to that parent and dropped too: taking the copies out
+        before the tests leaves the same rows in the same order, without testing the copies (most of
+        the children at the thesis's low crossover and mutation probabilities)."""
+        dup = self.eliminate_duplicates
+        flag = dup.flag
+        if changed is not None and len(new) and parents.finite and dup.epsilon >= 0 and not changed.all():
+            new = new[changed]
         rows = _Rows.of(new)
         if len(new) == 0:
             return rows

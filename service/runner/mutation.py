@@ -16,12 +16,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from service.runner.crossover import nonzero_2d
+
 
 def mutate_kept(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, prob_var: np.ndarray,
-                prob: np.ndarray, random_state: np.random.Generator, overwrite: bool = False) -> np.ndarray:
+                prob: np.ndarray, random_state: np.random.Generator, overwrite: bool = False,
+                in_bounds: bool = False, changed: np.ndarray | None = None) -> np.ndarray:
     """`Mutation.do` with `PolynomialMutation._do` (`at_least_once=False`) on genomes `X` (n, n_var):
     `eta`, `prob_var` and `prob` per offspring as pymoo's `get` gives them. Returns the new genomes,
-    with `overwrite` in `X` itself (a float64 array the caller has no other use for)."""
+    with `overwrite` in `X` itself (a float64 array the caller has no other use for). `in_bounds`:
+    the caller knows no gene of `X` is below `xl` or above `xu` (the clamp's own tests), so pymoo's
+    clamp of the mutated rows leaves them as they are after the mutated genes' own clamp. `changed`
+    (one flag per genome), if given, is set for the genomes with a mutated gene: no other changes."""
     n, n_var = X.shape
     mut = random_state.random((n, n_var)) < (np.ones(n) * prob_var)[:, None]  # `mut_binomial`
     fixed = xl == xu
@@ -34,14 +40,17 @@ def mutate_kept(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, 
     rows_kept = np.flatnonzero(chosen)
     if len(rows_kept) == 0:
         return out
-    local, cols = np.nonzero(mut[rows_kept])  # row-major, as pymoo's `X[mut]`
+    local, cols = nonzero_2d(mut[rows_kept])  # row-major, as pymoo's `X[mut]`
     rows = rows_kept[local]
+    if changed is not None:
+        changed[rows] = True
     k_counts = counts[rows_kept]
     starts = (np.cumsum(counts) - counts)[rows]
     within = np.arange(len(rows)) - np.repeat(np.cumsum(k_counts) - k_counts, k_counts)
     rand = rand_all[starts + within]
 
-    x = out[rows, cols]
+    flat = rows * n_var + cols if in_bounds and out.flags.c_contiguous else None
+    x = out[rows, cols] if flat is None else out.reshape(-1).take(flat)
     _xl, _xu = xl[cols], xu[cols]
     eta_s = eta[rows]
     delta1 = (x - _xl) / (_xu - _xl)
@@ -62,6 +71,9 @@ def mutate_kept(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, 
     y = x + deltaq * (_xu - _xl)
     y[y < _xl] = _xl[y < _xl]
     y[y > _xu] = _xu[y > _xu]
+    if flat is not None:
+        out.reshape(-1)[flat] = y
+        return out
     kept = out[rows_kept]
     kept[local, cols] = y
     kept = np.where(kept < xl, xl, kept)  # `set_to_bounds_if_outside`, on the offspring that keep it

@@ -66,3 +66,28 @@ def test_children_made_in_the_parents_array_are_the_same(n_var: int) -> None:
     assert ours.tobytes() == ref.tobytes()
     assert a.bit_generator.state == b.bit_generator.state
     assert np.shares_memory(ours, spent) and not np.array_equal(ours, X.reshape(-1, n_var))
+
+
+@pytest.mark.parametrize("n_var", [5, 2407])
+def test_children_of_parents_in_bounds_are_the_same_and_say_which_matings_changed(n_var: int) -> None:
+    from pymoo.core.problem import Problem as PymooProblem
+
+    rng = np.random.default_rng(n_var + 3)
+    xl, xu = -rng.random(n_var), rng.random(n_var) + 0.5
+    xu[::7] = xl[::7]
+    X = xl + (xu - xl) * rng.random((2, 80, n_var))
+    X[1, ::5] = X[0, ::5]  # identical parents: their matings change nothing
+    X[:, :, 1::3] = xu[1::3]  # on the bound, which is in bounds
+    X[0, 2, 2 % n_var] = np.nan  # neither below nor above: in bounds for the clamp
+    problem = PymooProblem(n_var=n_var, n_obj=1, xl=xl, xu=xu)
+    op = KeptSBX(prob=0.6, eta=15)
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    ref = op.cross(problem, X.copy(), random_state=a)
+    changed = np.zeros(80, dtype=bool)
+    spent = X.copy()
+    ours = op.cross(problem, spent, random_state=b, overwrite=True, in_bounds=True, changed=changed)
+    assert ours.tobytes() == ref.tobytes() and np.shares_memory(ours, spent)
+    assert a.bit_generator.state == b.bit_generator.state
+    before = X.reshape(-1, n_var)
+    differs = ~np.all((ref == before) | (np.isnan(ref) & np.isnan(before)), axis=1).reshape(2, 80).any(axis=0)
+    assert differs.any() and not (differs & ~changed).any() and not changed[::5].any()

@@ -187,3 +187,53 @@ def test_mutation_made_in_the_offspring_array_is_the_same() -> None:
     ours = mutate_kept(spent, *args, b, overwrite=True)
     assert ours.tobytes() == ref.tobytes() and ours is spent
     assert a.bit_generator.state == b.bit_generator.state and not np.array_equal(ref, X)
+
+
+@pytest.mark.parametrize(("n_var", "pm"), [(300, 0.5), (2407, 1.0)])
+def test_mutation_of_genomes_in_bounds_is_the_same_and_says_which_changed(n_var: int, pm: float) -> None:
+    from pymoo.core.problem import Problem as PymooProblem
+    from pymoo.core.variable import get
+
+    from service.runner.mutation import mutate_kept
+
+    n = 60
+    rng = np.random.default_rng(n_var + 1)
+    xl, xu = -rng.random(n_var), rng.random(n_var) + 0.5
+    xu[::9] = xl[::9]
+    X = xl + (xu - xl) * rng.random((n, n_var))
+    X[:, ::4] = xu[::4]  # on the bound: in bounds by the clamp's tests, and pushed out by mutation
+    X[:, 1::4] = xl[1::4]
+    X[3, 5] = np.nan  # NaN is in bounds for the clamp (neither below nor above): left as it is
+    op = PM(prob=pm, eta=20)
+    problem = PymooProblem(n_var=n_var, n_obj=1, xl=xl, xu=xu)
+    args = (xl, xu, get(op.eta, size=n), op.get_prob_var(problem, size=n), get(op.prob, size=n))
+    a, b = np.random.default_rng(4), np.random.default_rng(4)
+    ref = mutate_kept(X, *args, a)
+    changed = np.zeros(n, dtype=bool)
+    ours = mutate_kept(X.copy(), *args, b, overwrite=True, in_bounds=True, changed=changed)
+    assert ours.tobytes() == ref.tobytes()
+    assert a.bit_generator.state == b.bit_generator.state
+    differs = ~np.all((ref == X) | (np.isnan(ref) & np.isnan(X)), axis=1)
+    assert differs.any() and not (differs & ~changed).any()  # every changed genome is flagged
+
+
+def test_copies_of_parents_left_out_before_the_duplicate_tests_leave_the_same_offspring() -> None:
+    from service.runner.duplicates import _Rows
+
+    spec = JobSpec.model_validate({"problem": "zdt1", "problem_config": {"n_var": 30}, "pop_size": 40,
+                                   "generations": 3, "seed": 2})
+    prob = make_problem("zdt1", **spec.problem_kwargs())
+    mating = Nsga2Driver(spec, prob).algorithm.mating
+    rng = np.random.default_rng(0)
+    pop = rng.random((40, 30))
+    parents = _Rows.of(pop)
+    new = np.concatenate([pop[[3, 3, 7]], pop[[3]] + 1e-18, rng.random((4, 30)), pop[[9]]])
+    new[5] = new[4]  # a duplicate among the new ones
+    changed = np.array([False, False, False, True, True, True, True, True, False])
+    assert mating._unique(new, parents, None, changed).Y.tobytes() == mating._unique(new, parents, None).Y.tobytes()
+    with_nan = pop.copy()
+    with_nan[3, 0] = np.nan  # a NaN genome is no duplicate of itself: its copies must stay
+    nan_rows = _Rows.of(with_nan)
+    copies = with_nan[[3, 3]]
+    kept = mating._unique(copies, nan_rows, None, np.zeros(2, dtype=bool))
+    assert len(kept.Y) == 2 and kept.Y.tobytes() == mating._unique(copies, nan_rows, None).Y.tobytes()
