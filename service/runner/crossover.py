@@ -35,8 +35,8 @@ def cross_sbx_kept(
     are then their parents, which is what `Crossover.do` makes of them. `in_bounds`: the caller
     knows no gene of `X` is below `xl` or above `xu` (the clamp's own tests), so pymoo's clamp of
     whole child rows can only change the crossed genes, and only those are clamped. `changed` (one
-    flag per mating), if given, is set where a kept mating has a crossed gene: the children of every
-    other mating are their parents, unchanged."""
+    flag per mating), if given, is set where the children may differ from their parents: the kept
+    matings with a crossed gene (`in_bounds`) or all kept matings (otherwise)."""
     _, n_matings, n_var = X.shape
     cross = random_state.random((n_matings, n_var)) < prob_var
     same = np.subtract(X[0], X[1])
@@ -54,8 +54,8 @@ def cross_sbx_kept(
     local, cols = nonzero_2d(cross[kept_rows])  # the kept matings' crossed genes, row-major as pymoo's
     rows = kept_rows[local]
     k_counts = counts[kept_rows]
-    if changed is not None:
-        changed[kept_rows[k_counts > 0]] = True
+    if changed is not None:  # without `in_bounds` the clamp of whole rows may change any kept mating
+        changed[kept_rows[k_counts > 0] if in_bounds else kept_rows] = True
     # where each of them is among all crossed genes (pymoo's order): its mating's first, plus its rank
     at = (np.cumsum(counts) - counts)[rows] + np.arange(len(rows)) - np.repeat(np.cumsum(k_counts) - k_counts, k_counts)
     Xc = np.ascontiguousarray(X)

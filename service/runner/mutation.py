@@ -27,7 +27,8 @@ def mutate_kept(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, 
     with `overwrite` in `X` itself (a float64 array the caller has no other use for). `in_bounds`:
     the caller knows no gene of `X` is below `xl` or above `xu` (the clamp's own tests), so pymoo's
     clamp of the mutated rows leaves them as they are after the mutated genes' own clamp. `changed`
-    (one flag per genome), if given, is set for the genomes with a mutated gene: no other changes."""
+    (one flag per genome), if given, is set where a genome may have changed: those with a mutated
+    gene (`in_bounds`) or all that keep the mutation (otherwise)."""
     n, n_var = X.shape
     mut = random_state.random((n, n_var)) < (np.ones(n) * prob_var)[:, None]  # `mut_binomial`
     fixed = xl == xu
@@ -42,8 +43,8 @@ def mutate_kept(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, eta: np.ndarray, 
         return out
     local, cols = nonzero_2d(mut[rows_kept])  # row-major, as pymoo's `X[mut]`
     rows = rows_kept[local]
-    if changed is not None:
-        changed[rows] = True
+    if changed is not None:  # without `in_bounds` the clamp of whole rows may change any kept one
+        changed[rows if in_bounds else rows_kept] = True
     k_counts = counts[rows_kept]
     starts = (np.cumsum(counts) - counts)[rows]
     within = np.arange(len(rows)) - np.repeat(np.cumsum(k_counts) - k_counts, k_counts)

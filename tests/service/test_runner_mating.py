@@ -237,3 +237,36 @@ def test_copies_of_parents_left_out_before_the_duplicate_tests_leave_the_same_of
     copies = with_nan[[3, 3]]
     kept = mating._unique(copies, nan_rows, None, np.zeros(2, dtype=bool))
     assert len(kept.Y) == 2 and kept.Y.tobytes() == mating._unique(copies, nan_rows, None).Y.tobytes()
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered in power:RuntimeWarning")  # pymoo's own SBX
+@pytest.mark.parametrize(("n_var", "pc", "pm"), [(4, 0.9, 0.9), (30, 0.3, 0.5)])
+def test_a_population_outside_the_bounds_breeds_pymoos_offspring(n_var: int, pc: float, pm: float) -> None:
+    """Genes beyond the bounds (a problem's repair may leave them there): pymoo clamps every crossed
+    and every mutated child row whole, so children whose computed genes did not move still change."""
+    import dataclasses
+
+    from service.runner.algorithm import _population
+
+    spec = JobSpec.model_validate({"problem": "zdt1", "problem_config": {"n_var": n_var}, "pop_size": 30,
+                                   "generations": 5, "seed": 8, "crossover_prob": pc, "mutation_prob": pm})
+    prob = make_problem("zdt1", **spec.problem_kwargs())
+    first = Nsga2Driver(spec, prob)
+    first.tell(*_told(first.ask(), prob.n_obj, prob.n_constr))
+    st = first.capture()
+    X = st.X.copy()
+    X[::3, 1] = prob.xu[1] + 0.5
+    X[1::4, 2] = prob.xl[2] - 0.25
+    st = dataclasses.replace(st, X=X)
+    ours = Nsga2Driver.restore(spec, prob, st)
+    stock = _stock(Nsga2Driver.restore(spec, prob, st), spec)
+    stock._pop, stock.algorithm.pop = None, _population(st, prob.n_constr)  # restored as a pymoo-operator driver is
+    stock.algorithm._set_optimum()
+    assert ours.on_arrays()
+    for _ in range(3):
+        A, B = ours.ask(), stock.ask()
+        assert A.tobytes() == B.tobytes()
+        assert ours.algorithm.random_state.bit_generator.state == stock.algorithm.random_state.bit_generator.state
+        F, G = _told(A, prob.n_obj, prob.n_constr)
+        ours.tell(F, G)
+        stock.tell(F, G)
