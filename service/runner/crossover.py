@@ -61,14 +61,11 @@ def cross_sbx_kept(
     Xc = np.ascontiguousarray(X)
     flat = rows * n_var + cols  # the genes' places in one parent's (mating x gene) block
     p1, p2 = Xc[0].reshape(-1).take(flat), Xc[1].reshape(-1).take(flat)
-    eta_m = eta[:, 0]
-    uniform = bool((eta_m == eta_m[0]).all()) if len(eta_m) else True
     _xl, _xu = xl.take(cols), xu.take(cols)  # pymoo: the bounds repeated per mating, then masked
     child1, child2 = np.empty_like(p1), np.empty_like(p1)
     with np.errstate(all="ignore"):  # what pymoo computes and throws away warns there, not here
         _sbx_children(p1, p2, _xl, _xu, rand_all.take(at),
-                      swap_all.take(at) < prob_bin[:, 0].take(rows), eta_m[0] if uniform else eta_m.take(rows),
-                      child1, child2)
+                      swap_all.take(at) < prob_bin[:, 0].take(rows), eta[:, 0].take(rows), child1, child2)
     if in_bounds:
         for child in (child1, child2):  # `repair_clamp` on the only genes it can change
             np.copyto(child, _xl, where=child < _xl)
@@ -99,12 +96,14 @@ def nonzero_2d(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _sbx_children(p1: np.ndarray, p2: np.ndarray, xl: np.ndarray, xu: np.ndarray, rand: np.ndarray,
-                  swap: np.ndarray, eta: Any, out1: np.ndarray, out2: np.ndarray) -> None:
-    """pymoo's SBX arithmetic on the crossed genes given flat (parents, bounds, draws, per-gene `eta`
-    or one for all), into `out1`/`out2`: its operations in its order, each once, in place where it
-    can be (every element gets pymoo's value; the temporaries of a 2407-gene ask are what this saves)."""
+                  swap: np.ndarray, eta: np.ndarray, out1: np.ndarray, out2: np.ndarray) -> None:
+    """pymoo's SBX arithmetic on the crossed genes given flat (parents, bounds, draws, `eta`), into
+    `out1`/`out2`: its operations in its order, each once, in place where it can be (every element
+    gets pymoo's value; the temporaries of a 2407-gene ask are what this saves)."""
     sm = p1 < p2
     y1, y2 = np.where(sm, p1, p2), np.where(sm, p2, p1)
+    # exponents per gene, as pymoo's: numpy takes a scalar (or stride-0) exponent of 2, 0.5 or -1 to
+    # square, sqrt or reciprocal, whose last bits differ from pow's (eta 0 or 1 would hit them)
     neg, root = -(eta + 1.0), 1.0 / (eta + 1.0)
     delta = np.subtract(y2, y1)
     s = np.add(y1, y2)
@@ -134,7 +133,7 @@ def _sbx_children(p1: np.ndarray, p2: np.ndarray, xl: np.ndarray, xu: np.ndarray
     np.copyto(out2, c2, where=first)
 
 
-def _betaq(beta: np.ndarray, rand: np.ndarray, neg: Any, root: Any, out: np.ndarray) -> np.ndarray:
+def _betaq(beta: np.ndarray, rand: np.ndarray, neg: np.ndarray, root: np.ndarray, out: np.ndarray) -> np.ndarray:
     """pymoo's `calc_betaq` into `out` (spends `beta`): both branches' powers computed only where
     pymoo keeps them (`where=`), the genes of neither (NaN) left 0 as pymoo leaves them."""
     alpha = np.power(beta, neg, out=beta)

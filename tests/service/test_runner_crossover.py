@@ -91,3 +91,23 @@ def test_children_of_parents_in_bounds_are_the_same_and_say_which_matings_change
     before = X.reshape(-1, n_var)
     differs = ~np.all((ref == before) | (np.isnan(ref) & np.isnan(before)), axis=1).reshape(2, 80).any(axis=0)
     assert differs.any() and not (differs & ~changed).any() and not changed[::5].any()
+
+
+@pytest.mark.parametrize("eta", [0.0, 1.0, 15.0])
+def test_children_are_pymoos_for_every_eta(eta: float) -> None:
+    """eta 0 and 1 give exponents (-1, 0.5) that numpy computes by other means when they are scalars."""
+    from pymoo.core.population import Population
+    from pymoo.core.problem import Problem as PymooProblem
+
+    n_var, n = 40, 60
+    rng = np.random.default_rng(7)
+    xl, xu = -rng.random(n_var), rng.random(n_var) + 0.5
+    pop = Population.new("X", xl + (xu - xl) * rng.random((n, n_var)))
+    parents = rng.integers(0, n, size=(n // 2, 2))
+    problem = PymooProblem(n_var=n_var, n_obj=1, xl=xl, xu=xu)
+    a, b = np.random.default_rng(2), np.random.default_rng(2)
+    ref = np.array([ind.X for ind in SBX(prob=0.9, eta=eta).do(problem, pop, parents, random_state=a)])
+    X = np.swapaxes(np.array([[pop[i].X for i in m] for m in parents]), 0, 1)
+    ours = KeptSBX(prob=0.9, eta=eta).cross(problem, X, random_state=b, overwrite=True, in_bounds=True)
+    assert ours.tobytes() == ref.tobytes()
+    assert a.bit_generator.state == b.bit_generator.state
